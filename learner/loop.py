@@ -1,0 +1,195 @@
+"""The learning loop of the paper's Algorithm 1 as one object.
+
+``Learner`` keeps the trials (observed states x_0..x_T and the controls u_0..u_{T-1} as sent),
+fits the GP dynamics model on all non-excluded trials (inputs (x_{t-1}, u_{t-1}), targets
+x_t - x_{t-1}), improves the policy against the model, and predicts the trajectory. ``transfer``
+starts a related task from this learner's data, model and policy (the paper's sequential
+controllers). ``save``/``load`` keep the whole state in one ``.npz`` file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+
+from .cost import Cost
+from .gp import GP
+from .policies import Policy, policy_from_dict
+from .search import PolicySearchResult, Progress, optimize_policy
+from .sparse import SparseGP, fit_dynamics
+from .trajectory import predict_costs
+
+FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """Settings of the learning loop (snapshotted with every saved learner)."""
+
+    horizon: int = 10  # T: prediction and episode length in steps (the arm: 5 s at 2 Hz)
+    policy_maxiter: int = 150  # L-BFGS-B iterations per policy search run
+    restarts: int = 0  # extra policy-search runs from perturbed starts (best J kept)
+    restart_scale: float = 0.5  # std of the perturbation of every policy parameter
+    gp_maxiter: int = 300  # L-BFGS-B iterations of evidence maximisation
+    noise_floor: float | None = None  # lower bound on the GP noise std (target units)
+    sparse_threshold: int = 400  # FITC from this many training points on (the paper: 400)
+    n_inducing: int = 200  # FITC pseudo-inputs
+    bucket: int = 64  # pad training sets to multiples of this (one compile per bucket)
+    seed: int = 0  # restarts and pseudo-input initialisation
+
+
+@dataclass
+class Trial:
+    states: np.ndarray  # (T+1, D): x_0 .. x_T
+    controls: np.ndarray  # (T, U): u_0 .. u_{T-1}
+    excluded: bool = False
+
+
+class Learner:
+    """PILCO's Algorithm 1: add trials, fit the model, improve the policy, predict."""
+
+    def __init__(self, policy: Policy, cost: Cost, m0, S0, config: LearnerConfig | None = None):
+        self.policy = policy
+        self.cost = cost
+        self.m0 = np.asarray(m0, float).reshape(-1)
+        D = len(self.m0)
+        self.S0 = np.asarray(S0, float).reshape(D, D)
+        self.config = config or LearnerConfig()
+        self.trials: list[Trial] = []
+        self.model: GP | None = None
+        self.last_search: PolicySearchResult | None = None
+
+    @property
+    def state_dim(self) -> int:
+        return len(self.m0)
+
+    # -- data --------------------------------------------------------------------------------
+    def add_trial(self, states, controls, excluded: bool = False) -> int:
+        """Store a trial (x_0..x_T, u_0..u_{T-1}); returns its index. Nothing is renumbered."""
+        states = np.asarray(states, float).reshape(-1, self.state_dim)
+        controls = np.asarray(controls, float).reshape(len(states) - 1, self.policy.control_dim)
+        self.trials.append(Trial(states.copy(), controls.copy(), excluded))
+        return len(self.trials) - 1
+
+    def exclude(self, index: int, excluded: bool = True) -> None:
+        """Keep a trial but leave it out of (or put it back into) the training data."""
+        self.trials[index].excluded = excluded
+
+    def training_data(self) -> tuple[np.ndarray, np.ndarray]:
+        """Inputs (x_{t-1}, u_{t-1}) and targets x_t - x_{t-1} of all included trials; steps
+        with a non-finite value (a lost track) are left out."""
+        D, U = self.state_dim, self.policy.control_dim
+        X = [np.hstack([t.states[:-1], t.controls]) for t in self.trials if not t.excluded]
+        Y = [np.diff(t.states, axis=0) for t in self.trials if not t.excluded]
+        if not X:
+            return np.zeros((0, D + U)), np.zeros((0, D))
+        X, Y = np.vstack(X), np.vstack(Y)
+        ok = np.all(np.isfinite(X), 1) & np.all(np.isfinite(Y), 1)
+        return X[ok], Y[ok]
+
+    # -- Algorithm 1 -------------------------------------------------------------------------
+    def fit_model(self) -> GP:
+        """Line 4: learn the GP dynamics model on all data (warm start from the last model)."""
+        X, Y = self.training_data()
+        if len(X) < 2:
+            raise ValueError("need at least one trial with two steps to fit a model")
+        c = self.config
+        init = self.model.log_hyp if self.model is not None else None
+        self.model = fit_dynamics(X, Y, sparse_threshold=c.sparse_threshold,
+                                  n_inducing=c.n_inducing, init=init, noise_floor=c.noise_floor,
+                                  maxiter=c.gp_maxiter, seed=c.seed, bucket=c.bucket)
+        return self.model
+
+    def improve_policy(self, progress: Progress | None = None) -> PolicySearchResult:
+        """Lines 5-10: policy search on the current model, from the current policy."""
+        if self.model is None:
+            raise RuntimeError("fit the model before improving the policy")
+        c = self.config
+        self.last_search = optimize_policy(
+            self.model, self.policy, self.cost, self.m0, self.S0, c.horizon,
+            maxiter=c.policy_maxiter, restarts=c.restarts, restart_scale=c.restart_scale,
+            seed=c.seed + len(self.trials), progress=progress)
+        self.policy = self.last_search.policy
+        return self.last_search
+
+    def predict(self):
+        """Predicted p(x_1..x_T) under the current policy and model: means, covs, E[c(x_t)]."""
+        if self.model is None:
+            raise RuntimeError("no model yet")
+        return predict_costs(self.model, self.policy, self.cost, self.m0, self.S0,
+                             self.config.horizon)
+
+    def learn(self, progress: Progress | None = None):
+        """One learning iteration without the robot: fit, improve, predict."""
+        self.fit_model()
+        result = self.improve_policy(progress)
+        return result, self.predict()
+
+    # -- transfer ----------------------------------------------------------------------------
+    def transfer(self, cost: Cost | None = None, m0=None, S0=None,
+                 config: LearnerConfig | None = None) -> Learner:
+        """A learner for a related task that starts from this one's data, model and policy."""
+        new = Learner(self.policy, cost or self.cost, self.m0 if m0 is None else m0,
+                      self.S0 if S0 is None else S0, config or self.config)
+        new.trials = [Trial(t.states.copy(), t.controls.copy(), t.excluded) for t in self.trials]
+        new.model = self.model
+        return new
+
+    # -- persistence -------------------------------------------------------------------------
+    def save(self, path: str | os.PathLike[str]) -> None:
+        """The whole state (settings, trials, model, policy, cost, p(x0)) in one .npz file."""
+        meta = {"format": FORMAT_VERSION, "config": asdict(self.config),
+                "cost": _jsonable(self.cost.to_dict()),
+                "policy_kind": self.policy.kind, "control_dim": self.policy.control_dim,
+                "excluded": [t.excluded for t in self.trials],
+                "model": None if self.model is None else type(self.model).__name__}
+        arrays = {"m0": self.m0, "S0": self.S0}
+        for i, t in enumerate(self.trials):
+            arrays[f"trial{i}_states"], arrays[f"trial{i}_controls"] = t.states, t.controls
+        pol = self.policy.to_dict()
+        for k in ("u_min", "u_max", *self.policy.param_names):
+            if pol[k] is not None:
+                arrays[f"policy_{k}"] = pol[k]
+        if self.model is not None:
+            arrays.update(model_X=self.model.X, model_Y=self.model.Y,
+                          model_log_hyp=self.model.log_hyp)
+            if isinstance(self.model, SparseGP):
+                arrays["model_inducing"] = self.model.inducing
+        with open(path, "wb") as f:
+            np.savez_compressed(f, meta=np.array(json.dumps(meta)), **arrays)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike[str]) -> Learner:
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(str(z["meta"]))
+            if meta["format"] != FORMAT_VERSION:
+                raise ValueError(f"unsupported learner file format {meta['format']}")
+            a = {k: z[k] for k in z.files}
+        config = replace(LearnerConfig(), **meta["config"])
+        pol = {"kind": meta["policy_kind"], "control_dim": meta["control_dim"],
+               "u_min": a.get("policy_u_min"), "u_max": a.get("policy_u_max")}
+        pol.update({k[len("policy_"):]: v for k, v in a.items() if k.startswith("policy_")})
+        learner = cls(policy_from_dict(pol), Cost.from_dict(meta["cost"]), a["m0"], a["S0"],
+                      config)
+        for i, excluded in enumerate(meta["excluded"]):
+            learner.add_trial(a[f"trial{i}_states"], a[f"trial{i}_controls"], excluded)
+        if meta["model"] == "SparseGP":
+            learner.model = SparseGP(a["model_X"], a["model_Y"], a["model_log_hyp"],
+                                     a["model_inducing"], bucket=config.bucket)
+        elif meta["model"] == "GP":
+            learner.model = GP(a["model_X"], a["model_Y"], a["model_log_hyp"],
+                               bucket=config.bucket)
+        return learner
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return x

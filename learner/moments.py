@@ -1,0 +1,125 @@
+"""Exact moment matching (pure jax functions), as in the original PILCO code's gp0/gp1/gp2/gSat.
+
+Everything here takes and returns jax arrays and is meant to be traced inside ``jax.jit``; the
+classes in ``gp.py``, ``sparse.py`` and ``policies.py`` wrap it for numpy callers.
+
+Notation (PILCO-CONVENTIONS.md): an input ``x ~ N(m, s)`` of dimension D, E outputs, ``log_hyp``
+of shape (D+2, E) with rows log length-scales, log sf, log sn. A model for moment matching is
+``MMArrays(centres, beta, iK, log_hyp)``: for the full GP the centres are the training inputs,
+``beta = (K + sn^2 I)^-1 y`` and ``iK = (K + sn^2 I)^-1``; for FITC the centres are the
+pseudo-inputs and ``beta``, ``iK`` the FITC equivalents (thesis p. 40). Padding rows have
+``beta = 0`` and zero rows/columns in ``iK``, so they add exact zeros.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax.numpy as jnp
+from jax.scipy.linalg import cho_solve
+
+from . import _jax  # noqa: F401  (float64)
+
+
+class MMArrays(NamedTuple):
+    """What moment matching needs of a (full or sparse) GP."""
+
+    centres: jnp.ndarray  # (n, D)
+    beta: jnp.ndarray  # (n, E)
+    iK: jnp.ndarray  # (E, n, n)
+    log_hyp: jnp.ndarray  # (D+2, E)
+
+
+def _sym(a: jnp.ndarray) -> jnp.ndarray:
+    return (a + jnp.swapaxes(a, -1, -2)) / 2
+
+
+def gp_moments(model: MMArrays, m: jnp.ndarray, s: jnp.ndarray, model_variance: bool = True):
+    """Mean M (E), covariance S (E, E) and cross-covariance C = cov[x, f] (D, E) at N(m, s).
+
+    ``model_variance=True`` is gp0/gp1: S holds Var_x[mu(x)] + E_x[sigma^2(x)] on its diagonal
+    (latent variance, no noise sn^2). ``False`` is gp2 (the RBF policy): the covariance of the
+    GP mean function only. ``s`` may be zero or singular: nothing here inverts it; the cross
+    covariance is ``s V`` with ``V_e = sum_i beta_ei q_ei (s + Lambda_e)^-1 (x_i - m)``.
+    """
+    X, beta, iK, lh = model
+    D = X.shape[1]
+    eye = jnp.eye(D)
+    iell = jnp.exp(-lh[:D]).T  # (E, D) inverse length-scales
+    lsf2 = 2.0 * lh[D]  # (E,) log signal variance
+    inp = X - m  # (n, D)
+
+    # Mean and inv(s) * input-output covariance (gp0 step 2).
+    scaled = inp[None] * iell[:, None, :]  # (E, n, D): Lambda^-1/2 (x_i - m)
+    B = iell[:, :, None] * s[None] * iell[:, None, :] + eye  # Lambda^-1/2 s Lambda^-1/2 + I
+    LB = jnp.linalg.cholesky(B)
+    t = jnp.swapaxes(cho_solve((LB, True), jnp.swapaxes(scaled, 1, 2)), 1, 2)  # scaled B^-1
+    lb = jnp.exp(-0.5 * jnp.sum(scaled * t, -1)) * beta.T  # (E, n): beta_i q_i / c
+    c = jnp.exp(lsf2) / jnp.prod(jnp.diagonal(LB, axis1=1, axis2=2), -1)  # sf^2 / sqrt|B|
+    M = c * jnp.sum(lb, -1)
+    V = jnp.einsum("end,en->de", t * iell[:, None, :], lb) * c  # (D, E)
+    k = lsf2[:, None] - 0.5 * jnp.sum(scaled**2, -1)  # (E, n)
+
+    # Second moments (gp0 step 3): R = s (Lambda_a^-1 + Lambda_b^-1) + I, written through the
+    # symmetric Z = P^1/2 s P^1/2 + I with P = diag(Lambda_a^-1 + Lambda_b^-1): det R = det Z and
+    # R^-1 s = s - s P^1/2 Z^-1 P^1/2 s, so no unsymmetric solve and no inverse of s.
+    ii = inp[None] * iell[:, None, :] ** 2  # (E, n, D): Lambda^-1 (x_i - m)
+    sqp = jnp.sqrt(iell[:, None, :] ** 2 + iell[None, :, :] ** 2)  # (E, E, D)
+    Z = sqp[..., :, None] * s * sqp[..., None, :] + eye
+    LZ = jnp.linalg.cholesky(Z)
+    W = s * sqp[..., None, :]  # s P^1/2
+    Q = (s - W @ cho_solve((LZ, True), jnp.swapaxes(W, -1, -2))) / 2  # R^-1 s / 2
+    t2 = 1.0 / jnp.prod(jnp.diagonal(LZ, axis1=-2, axis2=-1), -1)  # 1 / sqrt|R|, (E, E)
+    aQ = jnp.einsum("and,abde->abne", ii, Q)
+    qa = jnp.sum(aQ * ii[:, None], -1)  # (E, E, n)
+    qb = jnp.einsum("bnd,abde,bne->abn", ii, Q, ii)
+    cross = jnp.einsum("abne,bme->abnm", aQ, ii)
+    logL = k[:, None, :, None] + k[None, :, None, :] + qa[..., :, None] + qb[..., None, :]
+    L = jnp.exp(logL + 2.0 * cross)  # (E, E, n, n)
+    S = jnp.einsum("an,abnm,bm->ab", beta.T, L, beta.T) * t2
+    if model_variance:
+        diagL = jnp.diagonal(L, axis1=0, axis2=1)  # (n, n, E)
+        tr = jnp.einsum("enm,nme->e", iK, diagL)
+        S = S + jnp.diag(jnp.exp(lsf2) - tr * jnp.diagonal(t2))
+    S = _sym(S - jnp.outer(M, M))
+    return M, S, s @ V
+
+
+def sin_saturation(m: jnp.ndarray, s: jnp.ndarray, center: jnp.ndarray, halfrange: jnp.ndarray):
+    """Moments of ``u = center + halfrange * (9 sin v + sin 3v) / 8`` for ``v ~ N(m, s)``.
+
+    The original code's gSat (through gSin on the augmented input [v; 3v] with weights
+    [9e, e]/8). Returns M (U), S (U, U) and r (U) with ``cov[v, u] = s diag(r)``, so the
+    covariance of anything jointly Gaussian with v and u is ``cov[., v] diag(r)``.
+    """
+    U = m.shape[0]
+    P = jnp.concatenate([jnp.eye(U), 3.0 * jnp.eye(U)])
+    ma = P @ m
+    sa = P @ s @ P.T
+    w = jnp.concatenate([9.0 * halfrange, halfrange]) / 8.0
+    va = jnp.diagonal(sa)
+    M2 = w * jnp.exp(-va / 2) * jnp.sin(ma)
+    lq = -(va[:, None] + va[None, :]) / 2
+    q = jnp.exp(lq)
+    S2 = (jnp.exp(lq + sa) - q) * jnp.cos(ma[:, None] - ma[None, :]) - (
+        jnp.exp(lq - sa) - q
+    ) * jnp.cos(ma[:, None] + ma[None, :])
+    S2 = jnp.outer(w, w) * S2 / 2
+    cv = w * jnp.exp(-va / 2) * jnp.cos(ma)
+    M = center + M2[:U] + M2[U:]
+    S = S2[:U, :U] + S2[:U, U:] + S2[U:, :U] + S2[U:, U:]
+    return M, _sym(S), cv[:U] + 3.0 * cv[U:]
+
+
+def gaussian_bump_expectation(m, s, centre, cov):
+    """E[exp(-1/2 (x-c)^T cov^-1 (x-c))] for x ~ N(m, s), in closed form.
+
+    ``= det(I + s W)^-1/2 exp(-1/2 (m-c)^T W (I + s W)^-1 (m-c))`` with ``W = cov^-1``, written as
+    ``sqrt(|cov| / |cov + s|) exp(-1/2 (m-c)^T (cov + s)^-1 (m-c))`` (equal, and never inverts s).
+    """
+    Lc = jnp.linalg.cholesky(cov)
+    Ls = jnp.linalg.cholesky(cov + s)
+    d = m - centre
+    z = cho_solve((Ls, True), d)
+    logdet = jnp.sum(jnp.log(jnp.diagonal(Lc))) - jnp.sum(jnp.log(jnp.diagonal(Ls)))
+    return jnp.exp(logdet - 0.5 * d @ z)

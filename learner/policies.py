@@ -1,0 +1,211 @@
+"""Policies with exact moments: linear ``u = A x + b`` and the RBF policy (the original ``congp``),
+both optionally squashed by the sine saturation ``u = c + h (9 sin v + sin 3v) / 8`` into
+per-control ranges ``[u_min, u_max]`` (c the centre, h the half range).
+
+With ``u_min = -maxU, u_max = maxU`` the squashed linear policy is the original code's
+``conCat(@conlin, @gSat)``. A policy is a value: its parameters are a dict of arrays, and
+``with_params`` returns a new policy. The pure jax parts (``raw_moments``, ``raw_point``) are
+static functions so that compiled trajectory code is shared by every policy of a kind.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import _jax  # noqa: F401  (float64)
+from .moments import MMArrays, gp_moments, sin_saturation
+
+RBF_NOISE_STD = 0.01  # congp: a GP with signal std 1 and noise std 0.01
+
+
+def saturate(v, center, halfrange):
+    """``center + halfrange * (9 sin v + sin 3v) / 8``: maps R onto [center - h, center + h]."""
+    return center + halfrange * (9 * jnp.sin(v) + jnp.sin(3 * v)) / 8
+
+
+def policy_moments(raw_moments, squash: bool, params, bounds, m, s):
+    """Moments of u at x ~ N(m, s): M (U), S (U, U), C = cov[x, u] (D, U)."""
+    Mv, Sv, Cv = raw_moments(params, m, s)
+    if not squash:
+        return Mv, Sv, Cv
+    M, S, r = sin_saturation(Mv, Sv, bounds[0], bounds[1])
+    return M, S, Cv * r[None, :]
+
+
+def policy_point(raw_point, squash: bool, params, bounds, x):
+    v = raw_point(params, x)
+    return saturate(v, bounds[0], bounds[1]) if squash else v
+
+
+class Policy:
+    """Common part of the policies: bounds, squashing, numpy-facing moments and evaluation."""
+
+    kind: ClassVar[str]
+    param_names: ClassVar[tuple[str, ...]]
+
+    def __init__(self, params: dict, control_dim: int, u_min=None, u_max=None):
+        self.params = {k: np.asarray(params[k], dtype=float) for k in self.param_names}
+        if (u_min is None) != (u_max is None):
+            raise ValueError("give both u_min and u_max, or neither")
+        self.u_min = None if u_min is None else np.broadcast_to(
+            np.asarray(u_min, float), (control_dim,)).copy()
+        self.u_max = None if u_max is None else np.broadcast_to(
+            np.asarray(u_max, float), (control_dim,)).copy()
+        if self.u_min is not None and np.any(self.u_max <= self.u_min):
+            raise ValueError("u_max must exceed u_min")
+        self.control_dim = control_dim
+
+    @property
+    def squashed(self) -> bool:
+        return self.u_min is not None
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(centre, half range) of the saturation; (0, 1) when not squashed (unused then)."""
+        if not self.squashed:
+            return np.zeros(self.control_dim), np.ones(self.control_dim)
+        return (self.u_max + self.u_min) / 2, (self.u_max - self.u_min) / 2
+
+    def with_params(self, params: dict) -> Policy:
+        new = object.__new__(type(self))
+        new.__dict__.update(self.__dict__)
+        new.params = {k: np.asarray(params[k], dtype=float).reshape(self.params[k].shape)
+                      for k in self.param_names}
+        return new
+
+    def perturbed(self, rng: np.random.Generator, scale: float = 0.5) -> Policy:
+        """A copy with N(0, scale^2) added to every parameter (restarts of the policy search)."""
+        return self.with_params({k: v + scale * rng.standard_normal(v.shape)
+                                 for k, v in self.params.items()})
+
+    def moments(self, m, s):
+        """Exact moments of u for x ~ N(m, s): mean (U), covariance (U, U), cov[x, u] (D, U)."""
+        m = np.asarray(m, float).reshape(-1)
+        s = np.asarray(s, float).reshape(len(m), len(m))
+        out = _moments_jit(type(self).raw_moments, self.squashed, self.jax_params(),
+                           self.bounds, m, s)
+        return tuple(np.asarray(a) for a in out)
+
+    def __call__(self, x) -> np.ndarray:
+        """The control at state x (D,) or at a batch of states (N, D)."""
+        x = np.asarray(x, float)
+        f = jax.vmap(_point_jit, in_axes=(None, None, None, None, 0))
+        xs = np.atleast_2d(x)
+        u = np.asarray(f(type(self).raw_point, self.squashed, self.jax_params(), self.bounds, xs))
+        return u[0] if x.ndim == 1 else u
+
+    def jax_params(self) -> dict:
+        return {k: jnp.asarray(v) for k, v in self.params.items()}
+
+    def to_dict(self) -> dict:
+        """Everything needed to rebuild the policy (see ``policy_from_dict``)."""
+        return {"kind": self.kind, "u_min": self.u_min, "u_max": self.u_max,
+                "control_dim": self.control_dim, **self.params}
+
+    def __repr__(self) -> str:
+        shapes = {k: v.shape for k, v in self.params.items()}
+        return f"{type(self).__name__}({shapes}, squashed={self.squashed})"
+
+
+_moments_jit = jax.jit(policy_moments, static_argnums=(0, 1))
+_point_jit = jax.jit(policy_point, static_argnums=(0, 1))
+
+
+class LinearPolicy(Policy):
+    """``u = A x + b`` (A is U x D), squashed into [u_min, u_max] when bounds are given."""
+
+    kind = "linear"
+    param_names = ("A", "b")
+
+    def __init__(self, A, b, u_min=None, u_max=None):
+        A = np.atleast_2d(np.asarray(A, float))
+        super().__init__({"A": A, "b": np.asarray(b, float).reshape(A.shape[0])},
+                         A.shape[0], u_min, u_max)
+
+    @classmethod
+    def zeros(cls, state_dim: int, control_dim: int, u_min=None, u_max=None) -> LinearPolicy:
+        """The paper's initialisation psi = 0 (the centre of the control range)."""
+        return cls(np.zeros((control_dim, state_dim)), np.zeros(control_dim), u_min, u_max)
+
+    @property
+    def A(self) -> np.ndarray:
+        return self.params["A"]
+
+    @property
+    def b(self) -> np.ndarray:
+        return self.params["b"]
+
+    @staticmethod
+    def raw_moments(params, m, s):
+        A, b = params["A"], params["b"]
+        return A @ m + b, A @ s @ A.T, s @ A.T
+
+    @staticmethod
+    def raw_point(params, x):
+        return params["A"] @ x + params["b"]
+
+
+class RBFPolicy(Policy):
+    """The mean of a GP (signal std 1, noise std 0.01) with learnable basis inputs ``centres``
+    (N, D), ``targets`` (N, U) and log length-scales ``log_ell`` (D, U), one GP per control."""
+
+    kind = "rbf"
+    param_names = ("centres", "targets", "log_ell")
+
+    def __init__(self, centres, targets, log_ell=None, u_min=None, u_max=None):
+        centres = np.atleast_2d(np.asarray(centres, float))
+        targets = np.asarray(targets, float).reshape(len(centres), -1)
+        if log_ell is None:
+            log_ell = np.zeros((centres.shape[1], targets.shape[1]))
+        log_ell = np.asarray(log_ell, float).reshape(centres.shape[1], targets.shape[1])
+        super().__init__({"centres": centres, "targets": targets, "log_ell": log_ell},
+                         targets.shape[1], u_min, u_max)
+
+    @classmethod
+    def random(cls, m0, S0, n_basis: int, control_dim: int, rng: np.random.Generator,
+               u_min=None, u_max=None) -> RBFPolicy:
+        """The original code's start: centres drawn from p(x0), targets 0.1 N(0, 1), and
+        length-scales the initial state std."""
+        m0 = np.asarray(m0, float)
+        centres = rng.multivariate_normal(m0, np.asarray(S0, float), size=n_basis)
+        ell = np.sqrt(np.maximum(np.diag(S0), 1e-12))
+        log_ell = np.repeat(np.log(ell)[:, None], control_dim, 1)
+        return cls(centres, 0.1 * rng.standard_normal((n_basis, control_dim)), log_ell,
+                   u_min, u_max)
+
+    @staticmethod
+    def _mm_arrays(params) -> MMArrays:
+        X, Y, lell = params["centres"], params["targets"], params["log_ell"]
+        n, U = Y.shape
+        lh = jnp.concatenate([lell, jnp.zeros((1, U)), jnp.full((1, U), np.log(RBF_NOISE_STD))])
+        Xs = X[None] / jnp.exp(lell.T)[:, None, :]  # (U, n, D)
+        sq = jnp.sum((Xs[:, :, None, :] - Xs[:, None, :, :]) ** 2, -1)
+        K = jnp.exp(-sq / 2) + RBF_NOISE_STD**2 * jnp.eye(n)
+        beta = jax.vmap(lambda K, y: jnp.linalg.solve(K, y), in_axes=(0, 1), out_axes=1)(K, Y)
+        return MMArrays(X, beta, jnp.zeros((U, n, n)), lh)
+
+    @staticmethod
+    def raw_moments(params, m, s):
+        return gp_moments(RBFPolicy._mm_arrays(params), m, s, model_variance=False)
+
+    @staticmethod
+    def raw_point(params, x):
+        M, _, _ = gp_moments(RBFPolicy._mm_arrays(params), x, jnp.zeros((len(x), len(x))), False)
+        return M
+
+
+POLICY_KINDS: dict[str, type[Policy]] = {"linear": LinearPolicy, "rbf": RBFPolicy}
+
+
+def policy_from_dict(d: dict) -> Policy:
+    """Inverse of ``Policy.to_dict``."""
+    cls = POLICY_KINDS[str(d["kind"])]
+    policy = object.__new__(cls)
+    u_min = None if d.get("u_min") is None else d["u_min"]
+    Policy.__init__(policy, {k: d[k] for k in cls.param_names}, int(d["control_dim"]),
+                    u_min, d.get("u_max"))
+    return policy

@@ -1,0 +1,121 @@
+"""Gradient-based policy search: scipy's L-BFGS-B on J(psi) with exact jax gradients.
+
+Warm start from the given policy, optional random restarts (the start perturbed by N(0, scale^2)
+on every parameter; the run with the lowest predicted J wins), a history of J per L-BFGS
+iteration, and a progress callback that may stop the search early (return True).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import jax.numpy as jnp
+import numpy as np
+import scipy.optimize as sopt
+
+from .cost import Cost
+from .gp import GP
+from .policies import Policy
+from .trajectory import _check, flatten, objective_and_grad, param_spec
+
+#: ``progress(restart, iteration, J) -> stop?`` called after every L-BFGS iteration.
+Progress = Callable[[int, int, float], bool | None]
+
+
+@dataclass
+class SearchRun:
+    """One L-BFGS-B run: J at the start and after each iteration, and how it ended."""
+
+    history: list[float]
+    J: float
+    evaluations: int
+    message: str
+    stopped: bool = False
+
+
+@dataclass
+class PolicySearchResult:
+    policy: Policy
+    history: list[float]  # J before the first and after each L-BFGS iteration of the best run
+    J: float
+    initial_J: float
+    runs: list[SearchRun] = field(default_factory=list)
+    best_run: int = 0
+
+    @property
+    def stopped(self) -> bool:
+        return any(r.stopped for r in self.runs)
+
+
+class _Stop(Exception):
+    pass
+
+
+def _run(f, x0: np.ndarray, maxiter: int, progress: Progress | None, restart: int):
+    evals = [0]
+
+    def fun(x):
+        evals[0] += 1
+        return f(x)
+
+    J0 = fun(x0)[0]
+    history = [J0]
+    best = {"x": x0, "J": J0}
+
+    def cb(intermediate_result):
+        J = float(intermediate_result.fun)
+        history.append(J)
+        if J < best["J"]:
+            best.update(x=np.array(intermediate_result.x), J=J)
+        if progress is not None and progress(restart, len(history) - 1, J):
+            raise _Stop
+
+    try:
+        res = sopt.minimize(fun, x0, jac=True, method="L-BFGS-B", callback=cb,
+                            options={"maxiter": maxiter})
+        if res.fun <= best["J"]:
+            best.update(x=res.x, J=float(res.fun))
+        return best["x"], SearchRun(history, best["J"], evals[0], str(res.message))
+    except _Stop:
+        return best["x"], SearchRun(history, best["J"], evals[0], "stopped by caller", True)
+
+
+def optimize_policy(gp: GP, policy: Policy, cost: Cost, m0, S0, horizon: int, *,
+                    maxiter: int = 150, restarts: int = 0, restart_scale: float = 0.5,
+                    seed: int = 0, progress: Progress | None = None) -> PolicySearchResult:
+    """Minimise J(psi) = sum_t E[c(x_t)] over the policy parameters, starting from ``policy``.
+
+    ``restarts`` extra runs start from ``policy.perturbed(rng, restart_scale)``; the policy
+    with the lowest predicted J over all runs is returned.
+    """
+    m0, D = _check(gp, policy, m0)
+    S0 = jnp.asarray(np.asarray(S0, float).reshape(D, D))
+    spec = param_spec(policy)
+    kind, squash, bounds = type(policy).raw_moments, policy.squashed, policy.bounds
+    model, carr, m0j = gp.mm_arrays(), cost.arrays, jnp.asarray(m0)
+
+    def f(x):
+        J, g = objective_and_grad(kind, squash, spec, int(horizon), jnp.asarray(x), bounds,
+                                  model, carr, m0j, S0)
+        J = float(J)
+        g = np.asarray(g, dtype=float)
+        if not np.isfinite(J) or not np.all(np.isfinite(g)):
+            return 1e10, np.zeros_like(g)
+        return J, g
+
+    rng = np.random.default_rng(seed)
+    starts = [policy] + [policy.perturbed(rng, restart_scale) for _ in range(restarts)]
+    best_x, best_i, runs = None, 0, []
+    for i, start in enumerate(starts):
+        x, run = _run(f, flatten(start.params, spec), maxiter, progress, i)
+        runs.append(run)
+        if best_x is None or run.J < runs[best_i].J:
+            best_x, best_i = x, i
+        if run.stopped:
+            break
+    sizes = [int(np.prod(s)) for _, s in spec]
+    parts = np.split(best_x, np.cumsum(sizes)[:-1])
+    best = policy.with_params({name: p.reshape(shape) for (name, shape), p in zip(spec, parts)})
+    return PolicySearchResult(best, runs[best_i].history, runs[best_i].J, runs[0].history[0],
+                              runs, best_i)

@@ -1,0 +1,167 @@
+"""FITC sparse GP with pseudo-inputs (the original code's gp1), for large data sets.
+
+Training covariance ``Q_nn + Lambda`` with ``Q_nn = K_nm Kmm^-1 K_mn``,
+``Lambda = diag(K_nn - Q_nn) + sn^2 I`` and a ridge of 1e-6 on ``Kmm``. Moment matching uses the
+same closed forms as the full GP with the pseudo-inputs as centres,
+``beta = B^-1 K_mn Lambda^-1 y`` and ``Kmm^-1 - B^-1`` in place of ``(K + sn^2 I)^-1``, where
+``B = Kmm + K_mn Lambda^-1 K_nm`` (Deisenroth's thesis, p. 40). The pseudo-inputs are shared by
+all outputs, initialised from a random subset of the training inputs and optimised with the
+hyperparameters on the FITC evidence.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import scipy.linalg as sla
+
+from . import _jax  # noqa: F401  (float64)
+from .gp import (
+    DEFAULT_BUCKET,
+    GP,
+    Curb,
+    _curb_penalty,
+    bucket_size,
+    cholesky_with_jitter,
+    fit_log_hyp,
+    minimize_lbfgsb,
+    noise_floor_array,
+    pad_rows,
+    se_kernel,
+)
+
+RIDGE = 1e-6
+
+
+def _se(A, B, lh_e):
+    D = A.shape[1]
+    a, b = A / jnp.exp(lh_e[:D]), B / jnp.exp(lh_e[:D])
+    sq = jnp.sum((a[:, None, :] - b[None, :, :]) ** 2, -1)
+    return jnp.exp(2 * lh_e[D] - sq / 2)
+
+
+def _fitc_nle_one(lh_e, Zu, X, y, mask):
+    """-log FITC evidence of one output; masked points have Lambda = 1 and zero K_mn columns."""
+    D = X.shape[1]
+    m = Zu.shape[0]
+    Lm = jnp.linalg.cholesky(_se(Zu, Zu, lh_e) + RIDGE * jnp.eye(m))
+    Vm = jax.scipy.linalg.solve_triangular(Lm, _se(Zu, X, lh_e) * mask[None, :], lower=True)
+    lam = jnp.where(mask > 0, jnp.exp(2 * lh_e[D]) - jnp.sum(Vm**2, 0)
+                    + jnp.exp(2 * lh_e[D + 1]), 1.0)
+    Vl = Vm / jnp.sqrt(lam)
+    La = jnp.linalg.cholesky(jnp.eye(m) + Vl @ Vl.T)
+    ys = y * mask / jnp.sqrt(lam)
+    c = jax.scipy.linalg.solve_triangular(La, Vl @ ys, lower=True)
+    logdet = 2 * jnp.sum(jnp.log(jnp.diagonal(La))) + jnp.sum(jnp.log(lam))
+    n = jnp.sum(mask)
+    return 0.5 * (ys @ ys - c @ c) + 0.5 * logdet + 0.5 * n * np.log(2 * np.pi)
+
+
+def fitc_neg_log_evidence(log_hyp, inducing, X, Y, mask):
+    """Sum over outputs of -log FITC evidence (pseudo-inputs shared by the outputs)."""
+    f = jax.vmap(_fitc_nle_one, in_axes=(1, None, None, 1, None))
+    return jnp.sum(f(log_hyp, inducing, X, Y, mask))
+
+
+@partial(jax.jit, static_argnames=("curb", "m"))
+def _fitc_objective(flat, X, Y, mask, log_std_x, curb: Curb, m: int):
+    D, E = X.shape[1], Y.shape[1]
+
+    def f(flat):
+        lh = flat[: (D + 2) * E].reshape(D + 2, E)
+        Zu = flat[(D + 2) * E :].reshape(m, D)
+        return fitc_neg_log_evidence(lh, Zu, X, Y, mask) + _curb_penalty(lh, log_std_x, curb)
+
+    return jax.value_and_grad(f)(flat)
+
+
+class SparseGP(GP):
+    """FITC sparse GP; the same ``moments``, ``predict``, ``noise_std`` and ``snr`` as ``GP``."""
+
+    def __init__(self, X, Y, log_hyp, inducing, *, bucket: int | None = DEFAULT_BUCKET):
+        self.inducing = np.atleast_2d(np.asarray(inducing, dtype=float))
+        super().__init__(X, Y, log_hyp, bucket=bucket)
+        if self.inducing.shape[1] != self.input_dim:
+            raise ValueError("inducing inputs must have the training inputs' dimension")
+
+    def _factorise(self) -> None:
+        """beta and Kmm^-1 - B^-1 per output (gp1's cached variables)."""
+        n, D = self.X.shape
+        E = self.Y.shape[1]
+        Zu = self.inducing
+        m = len(Zu)
+        self.beta = np.zeros((m, E))
+        self.iK = np.zeros((E, m, m))
+        for e in range(E):
+            lh = self.log_hyp[:, e]
+            Kmm = se_kernel(Zu, Zu, lh) + RIDGE * np.eye(m)
+            Kmn = se_kernel(Zu, self.X, lh)
+            Lm = cholesky_with_jitter(Kmm)
+            Vm = sla.solve_triangular(Lm, Kmn, lower=True)
+            lam = np.exp(2 * lh[D]) - np.sum(Vm**2, 0) + np.exp(2 * lh[D + 1])
+            B = Kmm + (Kmn / lam) @ Kmn.T
+            LB = cholesky_with_jitter(B)
+            self.beta[:, e] = sla.cho_solve((LB, True), Kmn @ (self.Y[:, e] / lam))
+            self.iK[e] = sla.cho_solve((Lm, True), np.eye(m)) - sla.cho_solve((LB, True), np.eye(m))
+
+    def _centres_beta_iK(self):
+        return self.inducing, self.beta, self.iK
+
+    def _moment_bucket(self) -> None:
+        return None  # the pseudo-inputs have a fixed count: one compiled shape already
+
+    def log_evidence(self) -> float:
+        """log of the FITC evidence, summed over outputs."""
+        mask = np.ones(len(self.X))
+        return -float(fitc_neg_log_evidence(jnp.asarray(self.log_hyp), self.inducing,
+                                            self.X, self.Y, mask))
+
+    @classmethod
+    def fit(cls, X, Y, *, n_inducing: int = 200, init=None, inducing=None, noise_floor=None,
+            curb: Curb = Curb(), maxiter: int = 300, seed: int = 0,
+            bucket: int | None = DEFAULT_BUCKET) -> SparseGP:
+        """Hyperparameters from a full GP on a random subset (unless ``init`` is given), then
+        hyperparameters and pseudo-inputs together on the FITC evidence (as the original
+        code's train.m)."""
+        X, Y = np.asarray(X, float), np.asarray(Y, float)
+        n, D = X.shape
+        E = Y.shape[1]
+        rng = np.random.default_rng(seed)
+        if inducing is None:
+            inducing = X[rng.choice(n, size=min(n_inducing, n), replace=False)]
+        inducing = np.asarray(inducing, float)
+        m = len(inducing)
+        if init is None:
+            subset = rng.choice(n, size=min(n, max(m, 2 * D)), replace=False)
+            init = fit_log_hyp(X[subset], Y[subset], noise_floor=noise_floor_array(Y, noise_floor),
+                               curb=curb, maxiter=maxiter, bucket=bucket)
+        size = bucket_size(n, bucket)
+        Xp, Yp, mask = pad_rows(X, size, X[0]), pad_rows(Y, size), pad_rows(np.ones(n), size)
+        log_std_x = np.log(np.maximum(np.std(X, axis=0, ddof=1), 1e-6))
+        floor = np.log(noise_floor_array(Y, noise_floor))
+        lh0 = np.asarray(init, float).copy()
+        lh0[D + 1] = np.maximum(lh0[D + 1], floor + 1e-6)
+        bounds = ([(None, None)] * ((D + 1) * E) + [(f, None) for f in floor]
+                  + [(None, None)] * (m * D))
+
+        def objective(flat):
+            return _fitc_objective(flat, Xp, Yp, mask, log_std_x, curb, m)
+
+        res = minimize_lbfgsb(objective, np.concatenate([lh0.ravel(), inducing.ravel()]),
+                              bounds=bounds, maxiter=maxiter)
+        lh = res.x[: (D + 2) * E].reshape(D + 2, E)
+        return cls(X, Y, lh, res.x[(D + 2) * E :].reshape(m, D), bucket=bucket)
+
+
+def fit_dynamics(X, Y, *, sparse_threshold: int = 400, n_inducing: int = 200, init=None,
+                 noise_floor=None, maxiter: int = 300, seed: int = 0,
+                 bucket: int | None = DEFAULT_BUCKET) -> GP:
+    """A full GP below ``sparse_threshold`` training points, FITC from there on (the paper:
+    sparse for n >= 400)."""
+    if len(X) >= sparse_threshold:
+        return SparseGP.fit(X, Y, n_inducing=n_inducing, init=init, noise_floor=noise_floor,
+                            maxiter=maxiter, seed=seed, bucket=bucket)
+    return GP.fit(X, Y, init=init, noise_floor=noise_floor, maxiter=maxiter, bucket=bucket)
