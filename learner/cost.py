@@ -36,9 +36,12 @@ def expected_cost(c: CostArrays, m, s):
     """E[c(x)] for x ~ N(m, s) (pure jax)."""
     D = m.shape[0]
     eye = jnp.eye(D)
-    bump = jax.vmap(gaussian_bump_expectation, in_axes=(None, None, None, 0))
-    target = jnp.mean(bump(m, s, c.target, c.widths[:, None, None] ** 2 * eye))
-    obstacles = bump(m, s, c.obs_centres, c.obs_covs) if c.obs_centres.shape[0] else jnp.zeros(0)
+    per_width = jax.vmap(gaussian_bump_expectation, in_axes=(None, None, None, 0))
+    per_obstacle = jax.vmap(gaussian_bump_expectation, in_axes=(None, None, 0, 0))
+    target = jnp.mean(per_width(m, s, c.target, c.widths[:, None, None] ** 2 * eye))
+    if c.obs_centres.shape[0] == 0:
+        return 1.0 - target
+    obstacles = per_obstacle(m, s, c.obs_centres, c.obs_covs)
     return 1.0 - target + jnp.sum(c.obs_weights * obstacles)
 
 

@@ -120,6 +120,6 @@ def gaussian_bump_expectation(m, s, centre, cov):
     Lc = jnp.linalg.cholesky(cov)
     Ls = jnp.linalg.cholesky(cov + s)
     d = m - centre
-    z = cho_solve((Ls, True), d)
+    z = cho_solve((Ls, True), d[:, None])[:, 0]
     logdet = jnp.sum(jnp.log(jnp.diagonal(Lc))) - jnp.sum(jnp.log(jnp.diagonal(Ls)))
     return jnp.exp(logdet - 0.5 * d @ z)

@@ -1,0 +1,92 @@
+"""Moment matching against Monte Carlo and against the literal numpy transcription of gp0.m."""
+
+import numpy as np
+import pytest
+
+from learner import GP, SparseGP
+from learner import reference as ref
+
+from .helpers import mc_gp_moments, random_cov, random_gp_data, random_log_hyp
+
+CASES = [  # (D, E, n, rank of s): full, singular and zero input covariances
+    (1, 1, 15, 1),
+    (2, 3, 30, 2),
+    (4, 2, 40, 2),
+    (7, 3, 50, 7),
+    (7, 3, 50, 3),
+    (5, 2, 25, 0),
+]
+
+
+def _gp(seed, D, E, n):
+    rng = np.random.default_rng(seed)
+    X, Y = random_gp_data(rng, n, D, E)
+    return rng, GP(X, Y, random_log_hyp(rng, D, E))
+
+
+@pytest.mark.parametrize(("D", "E", "n", "rank"), CASES)
+def test_gp_moments_match_monte_carlo(D, E, n, rank):
+    rng, gp = _gp(100 + D * 10 + rank, D, E, n)
+    m = 0.5 * rng.standard_normal(D)
+    s, F = random_cov(rng, D, rank, scale=0.5)
+    M, S, C = gp.moments(m, s)
+    Mmc, Smc, Cmc = mc_gp_moments(gp, m, F, rng)
+    scale = np.sqrt(np.max(np.diag(Smc)))
+    np.testing.assert_allclose(M, Mmc, atol=0.01 * scale)
+    np.testing.assert_allclose(S, Smc, atol=0.01 * scale**2)
+    np.testing.assert_allclose(C, Cmc, atol=0.01 * scale * max(np.sqrt(np.max(np.diag(s))), 1e-3))
+    assert np.allclose(S, S.T)
+    assert np.all(np.linalg.eigvalsh(S) > -1e-12)
+
+
+@pytest.mark.parametrize(("D", "E", "n", "rank"), CASES)
+def test_gp_moments_equal_gp0_transcription(D, E, n, rank):
+    rng, gp = _gp(200 + D + rank, D, E, n)
+    m = rng.standard_normal(D)
+    s, _ = random_cov(rng, D, rank)
+    M, S, C = gp.moments(m, s)
+    Mr, Sr, Vr = ref.gp0(gp.X, gp.Y, gp.log_hyp, m, s)
+    np.testing.assert_allclose(M, Mr, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(S, Sr, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(C, s @ Vr, rtol=1e-9, atol=1e-12)
+
+
+def test_zero_input_covariance_is_the_posterior_without_noise():
+    rng, gp = _gp(3, 4, 3, 30)
+    x = rng.standard_normal(4)
+    M, S, C = gp.moments(x, np.zeros((4, 4)))
+    mu, var = gp.predict(x[None])
+    np.testing.assert_allclose(M, mu[0], rtol=1e-10)
+    np.testing.assert_allclose(S, np.diag(var[0]), atol=1e-12)  # diagonal, latent, no sn^2
+    assert np.all(C == 0)
+    _, var_noisy = gp.predict(x[None], include_noise=True)
+    np.testing.assert_allclose(var_noisy - var, gp.noise_std[None] ** 2)
+
+
+@pytest.mark.parametrize("rank", [4, 2, 0])
+def test_fitc_moments_match_monte_carlo(rank):
+    rng = np.random.default_rng(7 + rank)
+    D, E, n, m_ind = 4, 2, 120, 15
+    X, Y = random_gp_data(rng, n, D, E)
+    sgp = SparseGP(X, Y, random_log_hyp(rng, D, E), X[rng.choice(n, m_ind, replace=False)])
+    m = 0.3 * rng.standard_normal(D)
+    s, F = random_cov(rng, D, rank, scale=0.5)
+    M, S, C = sgp.moments(m, s)
+    Mmc, Smc, Cmc = mc_gp_moments(sgp, m, F, rng)
+    scale = np.sqrt(np.max(np.diag(Smc)))
+    np.testing.assert_allclose(M, Mmc, atol=0.01 * scale)
+    np.testing.assert_allclose(S, Smc, atol=0.01 * scale**2)
+    np.testing.assert_allclose(C, Cmc, atol=0.01 * scale * max(np.sqrt(np.max(np.diag(s))), 1e-3))
+
+
+def test_fitc_with_inducing_at_the_data_is_the_full_gp():
+    """FITC with pseudo-inputs equal to the training inputs reproduces the full GP (up to the
+    1e-6 ridge, negligible with short length-scales, where K_mm is well conditioned)."""
+    rng = np.random.default_rng(11)
+    X, Y = random_gp_data(rng, 20, 3, 2)
+    lh = random_log_hyp(rng, 3, 2)
+    lh[:3] = np.log(0.4)
+    full, sparse = GP(X, Y, lh), SparseGP(X, Y, lh, X)
+    m, (s, _) = rng.standard_normal(3), random_cov(rng, 3)
+    for a, b in zip(full.moments(m, s), sparse.moments(m, s)):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-8)

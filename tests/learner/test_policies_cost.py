@@ -1,0 +1,125 @@
+"""Saturation, policy and expected-cost moments against Monte Carlo and the original code."""
+
+import numpy as np
+import pytest
+
+from learner import Cost, LinearPolicy, RBFPolicy, block_widths
+from learner import reference as ref
+
+from .helpers import random_cov, sample
+
+N_MC = 400_000
+
+
+def _mc_policy(policy, m, F, rng):
+    xs = sample(rng, m, F, N_MC)
+    us = policy(xs)
+    return us.mean(0), np.cov(us.T, bias=True), (xs - xs.mean(0)).T @ (us - us.mean(0)) / N_MC
+
+
+def test_sine_saturation_is_the_original_not_a_single_sine():
+    p = LinearPolicy(np.zeros((1, 1)), [0.7], u_min=[-2.0], u_max=[2.0])
+    v = 0.7
+    assert p(np.zeros(1))[0] == pytest.approx(2.0 * (9 * np.sin(v) + np.sin(3 * v)) / 8)
+    assert p.with_params({"A": [[0.0]], "b": [np.pi / 2]})(np.zeros(1))[0] == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize("rank", [3, 1, 0])
+def test_squashed_linear_policy_matches_monte_carlo(rank):
+    rng = np.random.default_rng(rank)
+    D, U = 3, 4
+    policy = LinearPolicy(rng.standard_normal((U, D)), rng.standard_normal(U),
+                          u_min=0.75 * np.ones(U), u_max=2.25 * np.ones(U))
+    m = rng.standard_normal(D)
+    s, F = random_cov(rng, D, rank, scale=0.6)
+    M, S, C = policy.moments(m, s)
+    Mmc, Smc, Cmc = _mc_policy(policy, m, F, rng)
+    np.testing.assert_allclose(M, Mmc, atol=3e-3)
+    np.testing.assert_allclose(S, Smc, atol=3e-3)
+    np.testing.assert_allclose(C, Cmc, atol=3e-3)
+
+
+def test_squashed_linear_policy_equals_concat_conlin_gsat():
+    rng = np.random.default_rng(5)
+    D, U = 3, 4
+    A, b, max_u = rng.standard_normal((U, D)), rng.standard_normal(U), np.array([1, 2, .5, 3.])
+    policy = LinearPolicy(A, b, u_min=-max_u, u_max=max_u)
+    for rank in (3, 2, 0):
+        m = rng.standard_normal(D)
+        s, _ = random_cov(rng, D, rank)
+        M, S, C = policy.moments(m, s)
+        Mr, Sr, Vr = ref.conlin_gsat(A, b, max_u, m, s)
+        np.testing.assert_allclose(M, Mr, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(S, Sr, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(C, s @ Vr, rtol=1e-12, atol=1e-14)
+
+
+def test_unsquashed_linear_moments_are_exact():
+    rng = np.random.default_rng(2)
+    A, b = rng.standard_normal((2, 3)), rng.standard_normal(2)
+    m, (s, _) = rng.standard_normal(3), random_cov(rng, 3)
+    M, S, C = LinearPolicy(A, b).moments(m, s)
+    np.testing.assert_allclose(M, A @ m + b)
+    np.testing.assert_allclose(S, A @ s @ A.T)
+    np.testing.assert_allclose(C, s @ A.T)
+
+
+@pytest.mark.parametrize("rank", [3, 1])
+def test_rbf_policy_matches_monte_carlo(rank):
+    rng = np.random.default_rng(10 + rank)
+    D, U = 3, 2
+    policy = RBFPolicy(rng.standard_normal((12, D)), rng.standard_normal((12, U)),
+                       np.log(0.8) * np.ones((D, U)))
+    m = 0.3 * rng.standard_normal(D)
+    s, F = random_cov(rng, D, rank, scale=0.4)
+    M, S, C = policy.moments(m, s)
+    Mmc, Smc, Cmc = _mc_policy(policy, m, F, rng)
+    scale = np.sqrt(np.max(np.diag(Smc)))
+    np.testing.assert_allclose(M, Mmc, atol=0.01 * scale)
+    np.testing.assert_allclose(S, Smc, atol=0.01 * scale**2)
+    np.testing.assert_allclose(C, Cmc, atol=0.01 * scale)
+
+
+def test_squashed_rbf_policy_saturates_the_gaussian_of_its_raw_output():
+    """As in the original code, the squashing treats the RBF output v as jointly Gaussian with x:
+    sample (x, v) from that Gaussian, squash v, and compare."""
+    rng = np.random.default_rng(3)
+    D, U = 3, 2
+    raw = RBFPolicy(rng.standard_normal((12, D)), rng.standard_normal((12, U)),
+                    np.log(0.8) * np.ones((D, U)))
+    lo, hi = -np.ones(U), 2 * np.ones(U)
+    squashed = RBFPolicy(*raw.params.values(), u_min=lo, u_max=hi)
+    m = 0.3 * rng.standard_normal(D)
+    s, _ = random_cov(rng, D, scale=0.4)
+    Mv, Sv, Cv = raw.moments(m, s)
+    joint = rng.multivariate_normal(np.r_[m, Mv], np.block([[s, Cv], [Cv.T, Sv]]), N_MC)
+    xs, v = joint[:, :D], joint[:, D:]
+    us = (hi + lo) / 2 + (hi - lo) / 2 * (9 * np.sin(v) + np.sin(3 * v)) / 8
+    M, S, C = squashed.moments(m, s)
+    np.testing.assert_allclose(M, us.mean(0), atol=3e-3)
+    np.testing.assert_allclose(S, np.cov(us.T, bias=True), atol=3e-3)
+    np.testing.assert_allclose(C, (xs - xs.mean(0)).T @ (us - us.mean(0)) / N_MC, atol=3e-3)
+
+
+@pytest.mark.parametrize("rank", [3, 1, 0])
+def test_expected_cost_matches_monte_carlo_and_loss_sat(rank):
+    rng = np.random.default_rng(20 + rank)
+    b = 0.04
+    target = np.array([0.3, 0.1, 0.2])
+    obstacles = [(target + [0.0, 0.0, -b], (0.75 * b) ** 2 * np.eye(3), 1.0),
+                 (target + [0.02, 0.0, -2 * b], np.diag([1e-4, 4e-4, 2e-4]), 0.5)]
+    cost = Cost(target, block_widths(b), obstacles)
+    m = target + 0.03 * rng.standard_normal(3)
+    s, F = random_cov(rng, 3, rank, scale=0.03)
+    xs = sample(rng, m, F, N_MC)
+    mc = cost(xs)
+    assert cost.expected(m, s) == pytest.approx(mc.mean(), abs=4 * mc.std() / np.sqrt(N_MC) + 1e-12)
+    assert cost.expected(m, s) == pytest.approx(
+        ref.loss_sat_mixture(target, block_widths(b), obstacles, m, s), rel=1e-12)
+
+
+def test_cost_is_zero_at_the_target_without_obstacles_and_near_one_far_away():
+    cost = Cost(np.zeros(3), block_widths(0.04))
+    assert cost(np.zeros(3)) == pytest.approx(0.0, abs=1e-15)
+    assert cost(np.array([1.0, 0, 0])) == pytest.approx(1.0, abs=1e-12)
+    assert cost.expected(np.zeros(3), np.zeros((3, 3))) == pytest.approx(0.0, abs=1e-15)
