@@ -15,7 +15,9 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.scipy.linalg import cho_solve
 
 from . import _jax  # noqa: F401  (float64)
@@ -32,6 +34,28 @@ class MMArrays(NamedTuple):
 
 def _sym(a: jnp.ndarray) -> jnp.ndarray:
     return (a + jnp.swapaxes(a, -1, -2)) / 2
+
+
+@jax.custom_vjp
+def _weighted_exp_sum(qa, qb, AQ, Bm, weights):
+    """``sum_ij weights_pij exp(qa_pi + qb_pj + 2 AQ_pi . Bm_pj)`` per pair p: the O(n^2)
+    core of the second moments, with a hand-written adjoint (about half the cost of jax's)."""
+    return _weighted_exp_sum_fwd(qa, qb, AQ, Bm, weights)[0]
+
+
+def _weighted_exp_sum_fwd(qa, qb, AQ, Bm, weights):
+    L = jnp.exp(qa[:, :, None] + qb[:, None, :] + 2.0 * (AQ @ jnp.swapaxes(Bm, 1, 2)))
+    return jnp.sum(weights * L, axis=(1, 2)), (L, AQ, Bm, weights)
+
+
+def _weighted_exp_sum_bwd(res, g):
+    L, AQ, Bm, weights = res
+    G = g[:, None, None] * weights * L  # d out / d exponent
+    return (jnp.sum(G, 2), jnp.sum(G, 1), 2.0 * G @ Bm, 2.0 * jnp.swapaxes(G, 1, 2) @ AQ,
+            g[:, None, None] * L)
+
+
+_weighted_exp_sum.defvjp(_weighted_exp_sum_fwd, _weighted_exp_sum_bwd)
 
 
 def gp_moments(model: MMArrays, m: jnp.ndarray, s: jnp.ndarray, model_variance: bool = True):
@@ -60,27 +84,31 @@ def gp_moments(model: MMArrays, m: jnp.ndarray, s: jnp.ndarray, model_variance: 
     V = jnp.einsum("end,en->de", t * iell[:, None, :], lb) * c  # (D, E)
     k = lsf2[:, None] - 0.5 * jnp.sum(scaled**2, -1)  # (E, n)
 
-    # Second moments (gp0 step 3): R = s (Lambda_a^-1 + Lambda_b^-1) + I, written through the
-    # symmetric Z = P^1/2 s P^1/2 + I with P = diag(Lambda_a^-1 + Lambda_b^-1): det R = det Z and
+    # Second moments (gp0 step 3) for the output pairs a <= b only (S is symmetric):
+    # R = s (Lambda_a^-1 + Lambda_b^-1) + I, written through the symmetric
+    # Z = P^1/2 s P^1/2 + I with P = diag(Lambda_a^-1 + Lambda_b^-1): det R = det Z and
     # R^-1 s = s - s P^1/2 Z^-1 P^1/2 s, so no unsymmetric solve and no inverse of s.
+    E = beta.shape[1]
+    ia, ib = np.triu_indices(E)
     ii = inp[None] * iell[:, None, :] ** 2  # (E, n, D): Lambda^-1 (x_i - m)
-    sqp = jnp.sqrt(iell[:, None, :] ** 2 + iell[None, :, :] ** 2)  # (E, E, D)
-    Z = sqp[..., :, None] * s * sqp[..., None, :] + eye
+    sqp = jnp.sqrt(iell[ia] ** 2 + iell[ib] ** 2)  # (P, D)
+    Z = sqp[:, :, None] * s * sqp[:, None, :] + eye
     LZ = jnp.linalg.cholesky(Z)
-    W = s * sqp[..., None, :]  # s P^1/2
+    W = s * sqp[:, None, :]  # s P^1/2
     Q = (s - W @ cho_solve((LZ, True), jnp.swapaxes(W, -1, -2))) / 2  # R^-1 s / 2
-    t2 = 1.0 / jnp.prod(jnp.diagonal(LZ, axis1=-2, axis2=-1), -1)  # 1 / sqrt|R|, (E, E)
-    aQ = jnp.einsum("and,abde->abne", ii, Q)
-    qa = jnp.sum(aQ * ii[:, None], -1)  # (E, E, n)
-    qb = jnp.einsum("bnd,abde,bne->abn", ii, Q, ii)
-    cross = jnp.einsum("abne,bme->abnm", aQ, ii)
-    logL = k[:, None, :, None] + k[None, :, None, :] + qa[..., :, None] + qb[..., None, :]
-    L = jnp.exp(logL + 2.0 * cross)  # (E, E, n, n)
-    S = jnp.einsum("an,abnm,bm->ab", beta.T, L, beta.T) * t2
+    t2 = 1.0 / jnp.prod(jnp.diagonal(LZ, axis1=-2, axis2=-1), -1)  # 1 / sqrt|R|, (P,)
+    A, Bm = ii[ia], ii[ib]  # (P, n, D)
+    AQ = A @ Q
+    qa = k[ia] + jnp.sum(AQ * A, -1)  # (P, n)
+    qb = k[ib] + jnp.sum((Bm @ Q) * Bm, -1)
+    weights = beta.T[ia][:, :, None] * beta.T[ib][:, None, :]  # (P, n, n)
+    diag = np.flatnonzero(ia == ib)  # the pairs (a, a), in output order
     if model_variance:
-        diagL = jnp.diagonal(L, axis1=0, axis2=1)  # (n, n, E)
-        tr = jnp.einsum("enm,nme->e", iK, diagL)
-        S = S + jnp.diag(jnp.exp(lsf2) - tr * jnp.diagonal(t2))
+        weights = weights.at[diag].add(-iK)
+    pair = _weighted_exp_sum(qa, qb, AQ, Bm, weights) * t2  # (P,)
+    if model_variance:
+        pair = pair.at[diag].add(jnp.exp(lsf2))
+    S = jnp.zeros((E, E)).at[ia, ib].set(pair).at[ib, ia].set(pair)
     S = _sym(S - jnp.outer(M, M))
     return M, S, s @ V
 

@@ -1,0 +1,121 @@
+"""Exact gradients (jax) of J and of the evidence against central finite differences."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from learner import GP, Cost, LinearPolicy, RBFPolicy, block_widths
+from learner.gp import neg_log_evidence
+from learner.sparse import fitc_neg_log_evidence
+from learner.trajectory import flatten, objective_and_grad, param_spec
+
+from .helpers import random_cov, random_gp_data, random_log_hyp
+
+
+def central_differences(f, x, h=1e-6):
+    g = np.zeros_like(x)
+    for i in range(len(x)):
+        e = np.zeros_like(x)
+        e[i] = h
+        g[i] = (f(x + e) - f(x - e)) / (2 * h)
+    return g
+
+
+def _arm_like_model(rng, n=40):
+    """A GP on (x, u) -> dx with the arm's shape: D = 3 state, U = 4 servos (ms)."""
+    X = np.hstack([0.05 * rng.standard_normal((n, 3)), 1.5 + 0.3 * rng.standard_normal((n, 4))])
+    Y = 0.1 * np.tanh(X[:, 3:6] - 1.5) - 0.3 * X[:, :3] + 0.005 * rng.standard_normal((n, 3))
+    return GP.fit(X, Y, maxiter=100)
+
+
+@pytest.mark.parametrize("kind", ["linear", "rbf"])
+def test_policy_gradient_matches_finite_differences(kind):
+    rng = np.random.default_rng(0)
+    gp = _arm_like_model(rng)
+    m0, S0 = np.zeros(3), (0.01**2) * np.eye(3)
+    lo, hi = 0.75 * np.ones(4), 2.25 * np.ones(4)
+    if kind == "linear":
+        policy = LinearPolicy(rng.standard_normal((4, 3)), 0.3 * rng.standard_normal(4), lo, hi)
+    else:
+        policy = RBFPolicy.random(m0, 25 * S0, 5, 4, rng, lo, hi)
+    b = 0.04
+    cost = Cost([0.03, -0.02, 0.02], block_widths(b),
+                [([0.03, -0.02, -0.02], (0.75 * b) ** 2 * np.eye(3), 1.0)])
+    spec = param_spec(policy)
+    args = (type(policy).raw_moments, True, spec, 10)
+
+    def J(x):
+        return float(objective_and_grad(*args, jnp.asarray(x), policy.bounds, gp.mm_arrays(),
+                                        cost.arrays, m0, S0)[0])
+
+    x = flatten(policy.params, spec)
+    _, g = objective_and_grad(*args, jnp.asarray(x), policy.bounds, gp.mm_arrays(),
+                              cost.arrays, m0, S0)
+    fd = central_differences(J, x, h=1e-4)  # J is a sum of ~1e-12-accurate terms: not 1e-6
+    np.testing.assert_allclose(np.asarray(g), fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
+    assert np.abs(fd).max() > 1e-4  # the test point is not flat
+
+
+def test_evidence_gradient_matches_finite_differences():
+    rng = np.random.default_rng(1)
+    X, Y = random_gp_data(rng, 30, 4, 2)
+    lh = random_log_hyp(rng, 4, 2)
+    mask = np.ones(len(X))
+
+    def f(flat):
+        return float(neg_log_evidence(jnp.asarray(flat.reshape(lh.shape)), X, Y, mask))
+
+    import jax
+
+    g = jax.grad(lambda fl: neg_log_evidence(fl.reshape(lh.shape), X, Y, mask))(
+        jnp.asarray(lh.ravel()))
+    np.testing.assert_allclose(np.asarray(g), central_differences(f, lh.ravel()), rtol=1e-6,
+                               atol=1e-7)
+    # and the value is the textbook log marginal likelihood
+    gp = GP(X, Y, lh)
+    ref = 0.0
+    for e in range(2):
+        K = np.linalg.cholesky(gp_matrix(X, lh[:, e]))
+        a = np.linalg.solve(K.T, np.linalg.solve(K, Y[:, e]))
+        ref += 0.5 * Y[:, e] @ a + np.log(np.diag(K)).sum() + 0.5 * len(X) * np.log(2 * np.pi)
+    assert -gp.log_evidence() == pytest.approx(ref, rel=1e-12)
+
+
+def gp_matrix(X, lh):
+    D = X.shape[1]
+    d = (X[:, None] - X[None]) / np.exp(lh[:D])
+    return np.exp(2 * lh[D] - 0.5 * (d**2).sum(-1)) + np.exp(2 * lh[D + 1]) * np.eye(len(X))
+
+
+def test_fitc_evidence_gradient_matches_finite_differences():
+    import jax
+
+    rng = np.random.default_rng(2)
+    X, Y = random_gp_data(rng, 60, 3, 2)
+    lh = random_log_hyp(rng, 3, 2)
+    Z = X[:8] + 0.1
+    mask = np.ones(len(X))
+    flat = np.concatenate([lh.ravel(), Z.ravel()])
+
+    def nle(fl):
+        return fitc_neg_log_evidence(fl[:lh.size].reshape(lh.shape), fl[lh.size:].reshape(Z.shape),
+                                     X, Y, mask)
+
+    g = jax.grad(nle)(jnp.asarray(flat))
+    fd = central_differences(lambda fl: float(nle(jnp.asarray(fl))), flat)
+    np.testing.assert_allclose(np.asarray(g), fd, rtol=1e-5, atol=1e-6)
+    # FITC's evidence equals the dense Gaussian log density with Q_nn + Lambda
+    from learner.sparse import RIDGE
+    total = 0.0
+    for e in range(2):
+        D = 3
+        def k(A, B, lh_e=lh[:, e]):
+            d = (A[:, None] - B[None]) / np.exp(lh_e[:D])
+            return np.exp(2 * lh_e[D] - 0.5 * (d**2).sum(-1))
+        Kmm = k(Z, Z) + RIDGE * np.eye(len(Z))
+        Qnn = k(X, Z) @ np.linalg.solve(Kmm, k(Z, X))
+        C = Qnn + np.diag(np.diag(k(X, X) - Qnn) + np.exp(2 * lh[D + 1, e]))
+        _, logdet = np.linalg.slogdet(C)
+        total += 0.5 * Y[:, e] @ np.linalg.solve(C, Y[:, e]) + 0.5 * logdet \
+            + 0.5 * len(X) * np.log(2 * np.pi)
+    assert float(nle(jnp.asarray(flat))) == pytest.approx(total, rel=1e-9)
