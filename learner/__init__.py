@@ -4,7 +4,7 @@ beyond ``Learner.save``/``load``, no web, no robot. See ../shared/PILCO-CONVENTI
 """
 
 from ._jax import enable_compilation_cache
-from .cost import Cost, block_widths
+from .cost import Cost, block_widths, start_covariance
 from .gp import GP
 from .loop import Learner, LearnerConfig
 from .policies import LinearPolicy, Policy, RBFPolicy
@@ -13,7 +13,7 @@ from .sparse import SparseGP, fit_dynamics
 from .trajectory import expected_return, predict_costs, predict_trajectory
 
 __all__ = [
-    "GP", "SparseGP", "LinearPolicy", "RBFPolicy", "Policy", "Cost", "block_widths",
+    "GP", "SparseGP", "LinearPolicy", "RBFPolicy", "Policy", "Cost", "block_widths", "start_covariance",
     "predict_trajectory", "predict_costs", "expected_return", "optimize_policy",
     "PolicySearchResult", "fit_dynamics", "Learner", "LearnerConfig", "enable_compilation_cache",
 ]

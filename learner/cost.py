@@ -32,6 +32,13 @@ def block_widths(edge: float) -> np.ndarray:
     return edge * np.array([0.25, 0.5, 1.0, 2.0])
 
 
+def start_covariance(edge: float, dim: int = 3) -> np.ndarray:
+    """Sigma_0 of the paper: diagonal, its 95% interval (+-2 sigma) one block edge b wide, so
+    sigma_0 = b / 4 per axis (our reading of "the 95%-confidence bounds being the edge length
+    b"; RSS 2011, Sec. V)."""
+    return (edge / 4) ** 2 * np.eye(dim)
+
+
 def expected_cost(c: CostArrays, m, s):
     """E[c(x)] for x ~ N(m, s) (pure jax)."""
     D = m.shape[0]

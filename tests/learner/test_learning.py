@@ -1,0 +1,31 @@
+"""A real learning run (fixed seed) on the toy arm: 3-D state, 4 servo controls, ~1 cm noise."""
+
+import numpy as np
+
+from learner import Learner
+from learner.toy import ToyArm, learn_toy
+
+
+def test_learner_reaches_the_target_within_noise_in_ten_trials(tmp_path):
+    session = learn_toy(trials=10, seed=0)
+    d = np.array(session.final_distances)
+    noise = np.sqrt(3) * ToyArm().obs_noise  # ~1.2 cm: the size of one measurement's error
+    assert d[0] > 0.1  # the random trial ends far from the target
+    assert np.all(d[-3:] < noise * 2)  # the last three trials end (and stay) within noise
+    assert d.min() < noise
+    learner = session.learner
+    assert np.all(learner.model.noise_std >= 0.003)  # the noise floor held
+    assert len(learner.trials) == 10
+    # the prediction before the last trial put the block near the target
+    assert np.linalg.norm(session.predicted_final[-1] - learner.cost.target) < 2 * noise
+
+    # save, load, predict: identical results
+    path = tmp_path / "learner.npz"
+    learner.save(path)
+    loaded = Learner.load(path)
+    for a, b in zip(learner.predict(), loaded.predict()):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(learner.policy(learner.m0), loaded.policy(loaded.m0))
+    for a, b in zip(learner.training_data(), loaded.training_data()):
+        np.testing.assert_array_equal(a, b)
+    assert loaded.config == learner.config
