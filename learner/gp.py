@@ -84,6 +84,9 @@ class Curb:
     ls: float = 100.0  # length-scale in input standard deviations
 
 
+DEFAULT_CURB = Curb()
+
+
 def _curb_penalty(lh: jnp.ndarray, log_std_x: jnp.ndarray, curb: Curb) -> jnp.ndarray:
     D = log_std_x.shape[0]
     ls = jnp.sum(((lh[:D] - log_std_x[:, None]) / np.log(curb.ls)) ** CURB_POWER)
@@ -142,7 +145,7 @@ def noise_floor_array(Y: np.ndarray, noise_floor) -> np.ndarray:
     return np.broadcast_to(np.asarray(noise_floor, dtype=float), (E,)).copy()
 
 
-def fit_log_hyp(X, Y, *, init=None, noise_floor=None, curb: Curb = Curb(), maxiter: int = 300,
+def fit_log_hyp(X, Y, *, init=None, noise_floor=None, curb: Curb = DEFAULT_CURB, maxiter: int = 300,
                 bucket: int | None = DEFAULT_BUCKET) -> np.ndarray:
     """Evidence maximisation: L-BFGS-B from the original code's start (and ``init`` if given),
     keeping the start point with the best penalised evidence."""
@@ -206,8 +209,8 @@ class GP:
             self.beta[:, e] = sla.cho_solve((L, True), self.Y[:, e])
 
     @classmethod
-    def fit(cls, X, Y, *, init=None, noise_floor=None, curb: Curb = Curb(), maxiter: int = 300,
-            bucket: int | None = DEFAULT_BUCKET) -> GP:
+    def fit(cls, X, Y, *, init=None, noise_floor=None, curb: Curb = DEFAULT_CURB,
+            maxiter: int = 300, bucket: int | None = DEFAULT_BUCKET) -> GP:
         """Fit the hyperparameters by evidence maximisation and return the trained GP."""
         lh = fit_log_hyp(X, Y, init=init, noise_floor=noise_floor, curb=curb, maxiter=maxiter,
                          bucket=bucket)

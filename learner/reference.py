@@ -63,7 +63,8 @@ def gp_moments_from(centres, beta, iK, hyp, m, s):
             R = s @ np.diag(np.exp(-2 * hyp[:D, i]) + np.exp(-2 * hyp[:D, j])) + np.eye(D)
             t = 1 / np.sqrt(np.linalg.det(R))
             ij = inp / np.exp(2 * hyp[:D, j])
-            L = np.exp(k[:, i][:, None] + k[:, j][None, :] + _maha(ii, -ij, np.linalg.solve(R, s) / 2))
+            L = np.exp(k[:, i][:, None] + k[:, j][None, :]
+                       + _maha(ii, -ij, np.linalg.solve(R, s) / 2))
             if i == j:
                 S[i, i] = t * (beta[:, i] @ L @ beta[:, i] - np.sum(iK[i] * L))
             else:

@@ -66,7 +66,7 @@ def _run(f, x0: np.ndarray, maxiter: int, progress: Progress | None, restart: in
     def cb(intermediate_result):
         J = float(intermediate_result.fun)
         history.append(J)
-        if J < best["J"]:
+        if best["J"] > J:
             best.update(x=np.array(intermediate_result.x), J=J)
         if progress is not None and progress(restart, len(history) - 1, J):
             raise _Stop

@@ -21,6 +21,7 @@ import scipy.linalg as sla
 from . import _jax  # noqa: F401  (float64)
 from .gp import (
     DEFAULT_BUCKET,
+    DEFAULT_CURB,
     GP,
     Curb,
     _curb_penalty,
@@ -121,7 +122,7 @@ class SparseGP(GP):
 
     @classmethod
     def fit(cls, X, Y, *, n_inducing: int = 200, init=None, inducing=None, noise_floor=None,
-            curb: Curb = Curb(), maxiter: int = 300, seed: int = 0,
+            curb: Curb = DEFAULT_CURB, maxiter: int = 300, seed: int = 0,
             bucket: int | None = DEFAULT_BUCKET) -> SparseGP:
         """Hyperparameters from a full GP on a random subset (unless ``init`` is given), then
         hyperparameters and pseudo-inputs together on the FITC evidence (as the original

@@ -9,7 +9,7 @@ from learner.gp import neg_log_evidence
 from learner.sparse import fitc_neg_log_evidence
 from learner.trajectory import flatten, objective_and_grad, param_spec
 
-from .helpers import random_cov, random_gp_data, random_log_hyp
+from .helpers import random_gp_data, random_log_hyp
 
 
 def central_differences(f, x, h=1e-6):
@@ -107,8 +107,8 @@ def test_fitc_evidence_gradient_matches_finite_differences():
     # FITC's evidence equals the dense Gaussian log density with Q_nn + Lambda
     from learner.sparse import RIDGE
     total = 0.0
+    D = 3
     for e in range(2):
-        D = 3
         def k(A, B, lh_e=lh[:, e]):
             d = (A[:, None] - B[None]) / np.exp(lh_e[:D])
             return np.exp(2 * lh_e[D] - 0.5 * (d**2).sum(-1))
