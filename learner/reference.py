@@ -116,11 +116,12 @@ def loss_sat_mixture(target, widths, obstacles, m, s):
     return L
 
 
-def propagate(gp, A, b, max_u, m, s):
+def propagate(gp, A, b, max_u, m, s, u_center=0.0):
     """propagate.m without angles: p(x_{t-1}) -> p(x_t) for a linear sine-saturated policy;
     ``gp = (X, beta, iK, hyp)`` with beta and iK from ``gp0_factor``."""
     D = len(m)
     Mu, Su, Vu = conlin_gsat(A, b, max_u, m, s)
+    Mu = Mu + u_center
     q = s @ Vu
     mj = np.concatenate([m, Mu])
     Sj = np.block([[s, q], [q.T, Su]])
@@ -130,11 +131,11 @@ def propagate(gp, A, b, max_u, m, s):
     return m + Mf, (Sn + Sn.T) / 2
 
 
-def expected_return(X, Y, hyp, A, b, max_u, target, widths, obstacles, m0, S0, horizon):
-    """J = sum_{t=1..T} E[c(x_t)] for the linear sine-saturated policy with centre 0."""
-    gp = (X, *gp0_factor(X, Y, hyp), hyp)
+def expected_return(gp, A, b, max_u, target, widths, obstacles, m0, S0, horizon, u_center=0.0):
+    """J = sum_{t=1..T} E[c(x_t)] for ``u = u_center + max_u sat(A x + b)``, with
+    ``gp = (centres, beta, iK, hyp)`` (``gp0_factor`` for a full GP)."""
     m, s, J = m0, S0, 0.0
     for _ in range(horizon):
-        m, s = propagate(gp, A, b, max_u, m, s)
+        m, s = propagate(gp, A, b, max_u, m, s, u_center)
         J += loss_sat_mixture(target, widths, obstacles, m, s)
     return J

@@ -90,3 +90,33 @@ def test_fitc_with_inducing_at_the_data_is_the_full_gp():
     m, (s, _) = rng.standard_normal(3), random_cov(rng, 3)
     for a, b in zip(full.moments(m, s), sparse.moments(m, s)):
         np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-8)
+
+
+def test_trajectory_and_J_equal_the_propagate_transcription():
+    """Cascaded moment matching and J for the arm's shape (u = 1.5 + 0.75 sat(Ax + b)) against
+    the loop-for-loop numpy transcription of propagate.m and the cost."""
+    from learner import Cost, LinearPolicy, block_widths, expected_return, predict_trajectory
+
+    rng = np.random.default_rng(4)
+    n = 30
+    X = np.hstack([0.05 * rng.standard_normal((n, 3)), 1.5 + 0.3 * rng.standard_normal((n, 4))])
+    Y = 0.1 * np.tanh(X[:, 3:6] - 1.5) - 0.3 * X[:, :3] + 0.005 * rng.standard_normal((n, 3))
+    lh = np.vstack([np.log(np.std(X, 0))[:, None].repeat(3, 1), np.log(np.std(Y, 0))[None],
+                    np.log(np.std(Y, 0) / 10)[None]])
+    gp = GP(X, Y, lh)
+    A, b = rng.standard_normal((4, 3)), 0.3 * rng.standard_normal(4)
+    policy = LinearPolicy(A, b, 0.75 * np.ones(4), 2.25 * np.ones(4))
+    edge = 0.04
+    obstacles = [(np.array([0.02, 0.0, -0.03]), (0.75 * edge) ** 2 * np.eye(3), 1.0)]
+    cost = Cost([0.03, -0.02, 0.02], block_widths(edge), obstacles)
+    m0, S0 = np.zeros(3), 1e-4 * np.eye(3)
+    arrays = (X, *ref.gp0_factor(X, Y, lh), lh)
+    m, s = m0, S0
+    ms, Ss = predict_trajectory(gp, policy, m0, S0, 10)
+    for t in range(10):
+        m, s = ref.propagate(arrays, A, b, 0.75 * np.ones(4), m, s, u_center=1.5)
+        np.testing.assert_allclose(ms[t], m, rtol=1e-10, atol=1e-13)
+        np.testing.assert_allclose(Ss[t], s, rtol=1e-8, atol=1e-13)
+    J_ref = ref.expected_return(arrays, A, b, 0.75 * np.ones(4), cost.target, cost.widths,
+                                obstacles, m0, S0, 10, u_center=1.5)
+    assert expected_return(gp, policy, cost, m0, S0, 10) == pytest.approx(J_ref, rel=1e-10)
