@@ -41,8 +41,8 @@ def demo(trials: int, seed: int) -> int:
 
     session = learn_toy(trials, seed=seed, on_trial=report)
     model = session.learner.model
-    print(f"GP noise std (cm): {[round(100 * v, 2) for v in model.noise_std]}, "
-          f"signal-to-noise: {[round(v, 1) for v in model.snr]}")
+    print(f"GP noise std (cm): {[round(100 * float(v), 2) for v in model.noise_std]}, "
+          f"signal-to-noise: {[round(float(v), 1) for v in model.snr]}")
     out = DATA / "demo" / "learner.npz"
     out.parent.mkdir(parents=True, exist_ok=True)
     session.learner.save(out)

@@ -37,3 +37,13 @@ def mc_gp_moments(gp, m, F, rng, n=200_000):
     S = np.cov(mu.T, bias=True).reshape(len(M), len(M)) + np.diag(var.mean(0))
     C = (xs - xs.mean(0)).T @ (mu - M) / n
     return M, S, C
+
+
+def assert_moments_close(exact, mc, s, rel=0.01):
+    """Closed-form (M, S, C) against Monte Carlo, to ``rel`` of the output's std (and of the
+    input's std for the cross-covariance)."""
+    (M, S, C), (Mmc, Smc, Cmc) = exact, mc
+    scale = np.sqrt(np.max(np.diag(Smc)))
+    np.testing.assert_allclose(M, Mmc, atol=rel * scale)
+    np.testing.assert_allclose(S, Smc, atol=rel * scale**2)
+    np.testing.assert_allclose(C, Cmc, atol=rel * scale * max(np.sqrt(np.max(np.diag(s))), 1e-3))

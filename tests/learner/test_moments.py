@@ -6,7 +6,7 @@ import pytest
 from learner import GP, SparseGP
 from learner import reference as ref
 
-from .helpers import mc_gp_moments, random_cov, random_gp_data, random_log_hyp
+from .helpers import assert_moments_close, mc_gp_moments, random_cov, random_gp_data, random_log_hyp
 
 CASES = [  # (D, E, n, rank of s): full, singular and zero input covariances
     (1, 1, 15, 1),
@@ -31,10 +31,7 @@ def test_gp_moments_match_monte_carlo(D, E, n, rank):
     s, F = random_cov(rng, D, rank, scale=0.5)
     M, S, C = gp.moments(m, s)
     Mmc, Smc, Cmc = mc_gp_moments(gp, m, F, rng)
-    scale = np.sqrt(np.max(np.diag(Smc)))
-    np.testing.assert_allclose(M, Mmc, atol=0.01 * scale)
-    np.testing.assert_allclose(S, Smc, atol=0.01 * scale**2)
-    np.testing.assert_allclose(C, Cmc, atol=0.01 * scale * max(np.sqrt(np.max(np.diag(s))), 1e-3))
+    assert_moments_close((M, S, C), (Mmc, Smc, Cmc), s)
     assert np.allclose(S, S.T)
     assert np.all(np.linalg.eigvalsh(S) > -1e-12)
 
@@ -73,10 +70,7 @@ def test_fitc_moments_match_monte_carlo(rank):
     s, F = random_cov(rng, D, rank, scale=0.5)
     M, S, C = sgp.moments(m, s)
     Mmc, Smc, Cmc = mc_gp_moments(sgp, m, F, rng)
-    scale = np.sqrt(np.max(np.diag(Smc)))
-    np.testing.assert_allclose(M, Mmc, atol=0.01 * scale)
-    np.testing.assert_allclose(S, Smc, atol=0.01 * scale**2)
-    np.testing.assert_allclose(C, Cmc, atol=0.01 * scale * max(np.sqrt(np.max(np.diag(s))), 1e-3))
+    assert_moments_close((M, S, C), (Mmc, Smc, Cmc), s)
 
 
 def test_fitc_with_inducing_at_the_data_is_the_full_gp():

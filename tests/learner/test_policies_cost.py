@@ -6,7 +6,7 @@ import pytest
 from learner import Cost, LinearPolicy, RBFPolicy, block_widths
 from learner import reference as ref
 
-from .helpers import random_cov, sample
+from .helpers import assert_moments_close, random_cov, sample
 
 N_MC = 400_000
 
@@ -74,10 +74,7 @@ def test_rbf_policy_matches_monte_carlo(rank):
     s, F = random_cov(rng, D, rank, scale=0.4)
     M, S, C = policy.moments(m, s)
     Mmc, Smc, Cmc = _mc_policy(policy, m, F, rng)
-    scale = np.sqrt(np.max(np.diag(Smc)))
-    np.testing.assert_allclose(M, Mmc, atol=0.01 * scale)
-    np.testing.assert_allclose(S, Smc, atol=0.01 * scale**2)
-    np.testing.assert_allclose(C, Cmc, atol=0.01 * scale)
+    assert_moments_close((M, S, C), (Mmc, Smc, Cmc), s)
 
 
 def test_squashed_rbf_policy_saturates_the_gaussian_of_its_raw_output():
