@@ -39,17 +39,24 @@ def _sym(a: jnp.ndarray) -> jnp.ndarray:
 @jax.custom_vjp
 def _weighted_exp_sum(qa, qb, AQ, Bm, weights):
     """``sum_ij weights_pij exp(qa_pi + qb_pj + 2 AQ_pi . Bm_pj)`` per pair p: the O(n^2)
-    core of the second moments, with a hand-written adjoint (about half the cost of jax's)."""
+    core of the second moments, with a hand-written adjoint that recomputes rather than stores."""
     return _weighted_exp_sum_fwd(qa, qb, AQ, Bm, weights)[0]
 
 
+def _exp_matrix(qa, qb, AQ, Bm):
+    return jnp.exp(qa[:, :, None] + qb[:, None, :] + 2.0 * (AQ @ jnp.swapaxes(Bm, 1, 2)))
+
+
 def _weighted_exp_sum_fwd(qa, qb, AQ, Bm, weights):
-    L = jnp.exp(qa[:, :, None] + qb[:, None, :] + 2.0 * (AQ @ jnp.swapaxes(Bm, 1, 2)))
-    return jnp.sum(weights * L, axis=(1, 2)), (L, AQ, Bm, weights)
+    # The (P, n, n) exponentials are recomputed in the backward pass rather than stored for
+    # every time step: at n = 256 that is faster than the memory traffic of keeping them.
+    L = _exp_matrix(qa, qb, AQ, Bm)
+    return jnp.sum(weights * L, axis=(1, 2)), (qa, qb, AQ, Bm, weights)
 
 
 def _weighted_exp_sum_bwd(res, g):
-    L, AQ, Bm, weights = res
+    qa, qb, AQ, Bm, weights = res
+    L = _exp_matrix(qa, qb, AQ, Bm)
     G = g[:, None, None] * weights * L  # d out / d exponent
     return (jnp.sum(G, 2), jnp.sum(G, 1), 2.0 * G @ Bm, 2.0 * jnp.swapaxes(G, 1, 2) @ AQ,
             g[:, None, None] * L)
