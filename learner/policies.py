@@ -93,9 +93,8 @@ class Policy:
     def __call__(self, x) -> np.ndarray:
         """The control at state x (D,) or at a batch of states (N, D)."""
         x = np.asarray(x, float)
-        f = jax.vmap(_point_jit, in_axes=(None, None, None, None, 0))
-        xs = np.atleast_2d(x)
-        u = np.asarray(f(type(self).raw_point, self.squashed, self.jax_params(), self.bounds, xs))
+        u = np.asarray(_points_jit(type(self).raw_point, self.squashed, self.jax_params(),
+                                   self.bounds, np.atleast_2d(x)))
         return u[0] if x.ndim == 1 else u
 
     def jax_params(self) -> dict:
@@ -112,7 +111,8 @@ class Policy:
 
 
 _moments_jit = jax.jit(policy_moments, static_argnums=(0, 1))
-_point_jit = jax.jit(policy_point, static_argnums=(0, 1))
+_points_jit = jax.jit(jax.vmap(policy_point, in_axes=(None, None, None, None, 0)),
+                      static_argnums=(0, 1))
 
 
 class LinearPolicy(Policy):
@@ -205,7 +205,6 @@ def policy_from_dict(d: dict) -> Policy:
     """Inverse of ``Policy.to_dict``."""
     cls = POLICY_KINDS[str(d["kind"])]
     policy = object.__new__(cls)
-    u_min = None if d.get("u_min") is None else d["u_min"]
     Policy.__init__(policy, {k: d[k] for k in cls.param_names}, int(d["control_dim"]),
-                    u_min, d.get("u_max"))
+                    d.get("u_min"), d.get("u_max"))
     return policy
