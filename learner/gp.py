@@ -123,15 +123,20 @@ def _fit_objective(flat, X, Y, mask, log_std_x, curb: Curb):
     return jax.value_and_grad(f)(flat)
 
 
+def finite_or_penalty(value, grad) -> tuple[float, np.ndarray]:
+    """(value, grad) as numpy, or (1e10, 0) where either is not finite, so that L-BFGS-B's
+    line search backs off from a failed Cholesky instead of stopping on NaN."""
+    value, grad = float(value), np.asarray(grad, dtype=float)
+    if not np.isfinite(value) or not np.all(np.isfinite(grad)):
+        return 1e10, np.zeros_like(grad)
+    return value, grad
+
+
 def minimize_lbfgsb(fun_and_grad, x0: np.ndarray, bounds=None, maxiter: int = 300):
     """scipy L-BFGS-B on a jax (value, grad) function; non-finite values count as +1e10."""
 
     def f(x):
-        v, g = fun_and_grad(jnp.asarray(x))
-        v = float(v)
-        if not np.isfinite(v) or not np.all(np.isfinite(g)):
-            return 1e10, np.zeros_like(x)
-        return v, np.asarray(g, dtype=float)
+        return finite_or_penalty(*fun_and_grad(jnp.asarray(x)))
 
     return sopt.minimize(f, x0, jac=True, method="L-BFGS-B", bounds=bounds,
                          options={"maxiter": maxiter})

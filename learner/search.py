@@ -15,7 +15,7 @@ import numpy as np
 import scipy.optimize as sopt
 
 from .cost import Cost
-from .gp import GP
+from .gp import GP, finite_or_penalty
 from .policies import Policy
 from .trajectory import _check, flatten, objective_and_grad, param_spec
 
@@ -96,13 +96,9 @@ def optimize_policy(gp: GP, policy: Policy, cost: Cost, m0, S0, horizon: int, *,
     model, carr, m0j = gp.mm_arrays(), cost.arrays, jnp.asarray(m0)
 
     def f(x):
-        J, g = objective_and_grad(kind, squash, spec, int(horizon), jnp.asarray(x), bounds,
-                                  model, carr, m0j, S0)
-        J = float(J)
-        g = np.asarray(g, dtype=float)
-        if not np.isfinite(J) or not np.all(np.isfinite(g)):
-            return 1e10, np.zeros_like(g)
-        return J, g
+        return finite_or_penalty(*objective_and_grad(kind, squash, spec, int(horizon),
+                                                     jnp.asarray(x), bounds, model, carr, m0j,
+                                                     S0))
 
     rng = np.random.default_rng(seed)
     starts = [policy] + [policy.perturbed(rng, restart_scale) for _ in range(restarts)]

@@ -61,13 +61,13 @@ def _timed(f, repeat: int):
     return (time.perf_counter() - w) / repeat, (time.process_time() - c) / repeat
 
 
-def _compile_seconds(n: int) -> float:
+def _compile_seconds(n: int, problem=None) -> float:
     """Time to the first J + gradient of a fresh shape (compilation dominates)."""
     import jax.numpy as jnp
 
     from learner.trajectory import flatten, objective_and_grad, param_spec
 
-    _, _, gp, policy, cost, m0, S0, _ = _problem(n)
+    _, _, gp, policy, cost, m0, S0, _ = problem or _problem(n)
     spec = param_spec(policy)
     t0 = time.perf_counter()
     _, g = objective_and_grad(type(policy).raw_moments, True, spec, HORIZON,
@@ -93,8 +93,9 @@ def measure(n: int, cache: str, repeat: int = 20) -> dict:
     from learner import optimize_policy, reference
     from learner.trajectory import _objective, flatten, objective_and_grad, param_spec
 
-    X, Y, gp, policy, cost, m0, S0, _ = _problem(n)
-    cold = _compile_seconds(n)
+    problem = _problem(n)
+    X, Y, gp, policy, cost, m0, S0, _ = problem
+    cold = _compile_seconds(n, problem)
     cached = _cached_compile_seconds(n, cache)
     spec = param_spec(policy)
     args = (type(policy).raw_moments, True, spec, HORIZON)
