@@ -13,6 +13,7 @@ pseudo-inputs and ``beta``, ``iK`` the FITC equivalents (thesis p. 40). Padding 
 
 from __future__ import annotations
 
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -36,33 +37,47 @@ def _sym(a: jnp.ndarray) -> jnp.ndarray:
     return (a + jnp.swapaxes(a, -1, -2)) / 2
 
 
-@jax.custom_vjp
-def _weighted_exp_sum(qa, qb, AQ, Bm, weights):
-    """``sum_ij weights_pij exp(qa_pi + qb_pj + 2 AQ_pi . Bm_pj)`` per pair p: the O(n^2)
-    core of the second moments, with a hand-written adjoint that recomputes rather than stores."""
-    return _weighted_exp_sum_fwd(qa, qb, AQ, Bm, weights)[0]
+@partial(jax.custom_vjp, nondiff_argnums=(0,))
+def _pair_sums(diag, qa, qb, Q, Xa, Xb, ba, bb, iK):
+    """``sum_ij w_pij exp(qa_pi + qb_pj + 2 Xa_pi Q_p Xb_pj^T)`` per output pair p, with
+    ``w_p = ba_p bb_p^T`` minus ``iK_k`` for the k-th pair listed in the static tuple ``diag``.
+
+    The O(n^2) core of the second moments. The hand-written adjoint recomputes the exponentials
+    instead of storing them for every time step, and keeps only (P, n)-sized residuals besides
+    the model's own arrays. The cotangents of qa, qb, Q and Xa need one O(n^2 D) product
+    (G Xb); those of Xb, ba, bb and iK are formed only when something downstream uses them
+    (the RBF policy, whose centres and targets are the parameters).
+    """
+    return _pair_sums_fwd(diag, qa, qb, Q, Xa, Xb, ba, bb, iK)[0]
 
 
-def _exp_matrix(qa, qb, AQ, Bm):
-    return jnp.exp(qa[:, :, None] + qb[:, None, :] + 2.0 * (AQ @ jnp.swapaxes(Bm, 1, 2)))
+def _exp_matrix(qa, qb, Q, Xa, Xb):
+    return jnp.exp(qa[:, :, None] + qb[:, None, :] + 2.0 * ((Xa @ Q) @ jnp.swapaxes(Xb, 1, 2)))
 
 
-def _weighted_exp_sum_fwd(qa, qb, AQ, Bm, weights):
-    # The (P, n, n) exponentials are recomputed in the backward pass rather than stored for
-    # every time step: at n = 256 that is faster than the memory traffic of keeping them.
-    L = _exp_matrix(qa, qb, AQ, Bm)
-    return jnp.sum(weights * L, axis=(1, 2)), (qa, qb, AQ, Bm, weights)
+def _weights(diag, ba, bb, iK):
+    W = ba[:, :, None] * bb[:, None, :]
+    return W.at[np.array(diag)].add(-iK) if diag else W
 
 
-def _weighted_exp_sum_bwd(res, g):
-    qa, qb, AQ, Bm, weights = res
-    L = _exp_matrix(qa, qb, AQ, Bm)
-    G = g[:, None, None] * weights * L  # d out / d exponent
-    return (jnp.sum(G, 2), jnp.sum(G, 1), 2.0 * G @ Bm, 2.0 * jnp.swapaxes(G, 1, 2) @ AQ,
-            g[:, None, None] * L)
+def _pair_sums_fwd(diag, qa, qb, Q, Xa, Xb, ba, bb, iK):
+    L = _exp_matrix(qa, qb, Q, Xa, Xb)
+    return jnp.sum(_weights(diag, ba, bb, iK) * L, axis=(1, 2)), (qa, qb, Q, Xa, Xb, ba, bb, iK)
 
 
-_weighted_exp_sum.defvjp(_weighted_exp_sum_fwd, _weighted_exp_sum_bwd)
+def _pair_sums_bwd(diag, res, g):
+    qa, qb, Q, Xa, Xb, ba, bb, iK = res
+    L = _exp_matrix(qa, qb, Q, Xa, Xb)
+    gL = g[:, None, None] * L
+    G = _weights(diag, ba, bb, iK) * gL  # d out / d exponent
+    GXb = G @ Xb  # (P, n, D)
+    return (jnp.sum(G, 2), jnp.sum(G, 1), 2.0 * jnp.swapaxes(Xa, 1, 2) @ GXb,
+            2.0 * GXb @ jnp.swapaxes(Q, 1, 2), 2.0 * jnp.swapaxes(G, 1, 2) @ (Xa @ Q),
+            jnp.einsum("pij,pj->pi", gL, bb), jnp.einsum("pij,pi->pj", gL, ba),
+            -gL[np.array(diag)] if diag else jnp.zeros_like(iK))
+
+
+_pair_sums.defvjp(_pair_sums_fwd, _pair_sums_bwd)
 
 
 def gp_moments(model: MMArrays, m: jnp.ndarray, s: jnp.ndarray, model_variance: bool = True):
@@ -104,15 +119,26 @@ def gp_moments(model: MMArrays, m: jnp.ndarray, s: jnp.ndarray, model_variance: 
     W = s * sqp[:, None, :]  # s P^1/2
     Q = (s - W @ cho_solve((LZ, True), jnp.swapaxes(W, -1, -2))) / 2  # R^-1 s / 2
     t2 = 1.0 / jnp.prod(jnp.diagonal(LZ, axis1=-2, axis2=-1), -1)  # 1 / sqrt|R|, (P,)
+    # The cross term 2 A_i Q B_j^T with A = Lambda_a^-1 (x_i - m), B = Lambda_b^-1 (x_j - m) is
+    # split into 2 Xa_i Q Xb_j^T on inputs centred at a constant c (the centres' mean, so the
+    # split loses no precision) plus terms linear in i or j, folded into qa and qb.
     A, Bm = ii[ia], ii[ib]  # (P, n, D)
-    AQ = A @ Q
-    qa = k[ia] + jnp.sum(AQ * A, -1)  # (P, n)
-    qb = k[ib] + jnp.sum((Bm @ Q) * Bm, -1)
-    weights = beta.T[ia][:, :, None] * beta.T[ib][:, None, :]  # (P, n, n)
+    c = jax.lax.stop_gradient(jnp.mean(X, 0))  # any constant gives the same sum
+    Xc = (X - c)[None] * iell[:, None, :] ** 2  # (E, n, D): Lambda^-1 (x_i - c)
+    mc = (m - c)[None] * iell**2  # (E, D): Lambda^-1 (m - c)
+    Xa, Xb, ma, mb = Xc[ia], Xc[ib], mc[ia], mc[ib]
+    Qmb = jnp.einsum("pde,pe->pd", Q, mb)
+    maQ = jnp.einsum("pd,pde->pe", ma, Q)
+    qa = (k[ia] + jnp.einsum("pnd,pde,pne->pn", A, Q, A)
+          - 2.0 * jnp.einsum("pnd,pd->pn", Xa, Qmb) + 2.0 * jnp.sum(maQ * mb, -1)[:, None])
+    qb = (k[ib] + jnp.einsum("pnd,pde,pne->pn", Bm, Q, Bm)
+          - 2.0 * jnp.einsum("pnd,pd->pn", Xb, maQ))
     diag = np.flatnonzero(ia == ib)  # the pairs (a, a), in output order
     if model_variance:
-        weights = weights.at[diag].add(-iK)
-    pair = _weighted_exp_sum(qa, qb, AQ, Bm, weights) * t2  # (P,)
+        core = (tuple(int(p) for p in diag), iK)
+    else:  # gp2: the mean function only
+        core = ((), jnp.zeros((0,) + iK.shape[1:]))
+    pair = _pair_sums(core[0], qa, qb, Q, Xa, Xb, beta.T[ia], beta.T[ib], core[1]) * t2  # (P,)
     if model_variance:
         pair = pair.at[diag].add(jnp.exp(lsf2))
     S = jnp.zeros((E, E)).at[ia, ib].set(pair).at[ib, ia].set(pair)
