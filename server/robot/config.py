@@ -1,0 +1,116 @@
+"""Typed, documented settings of the robot side (pydantic), snapshotted into every session.
+
+Lengths in metres, pulse widths in milliseconds, times in seconds, angles in degrees. The
+defaults describe the paper's setup: a Lynxmotion AL5D-like arm on a table, a foam-block tower
+in front of it and a Kinect-like camera about 1.2 m away.
+"""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, ConfigDict, Field
+
+
+class _Settings(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class ServoLimits(_Settings):
+    """What every driver clamps a command to."""
+
+    u_min: float = Field(0.75, description="smallest pulse width (ms)")
+    u_max: float = Field(2.25, description="largest pulse width (ms)")
+    max_step: float = Field(0.3, description="largest change of a pulse width per command (ms)")
+    min_duration: float = Field(0.02, description="shortest duration of a command (s)")
+    max_duration: float = Field(5.0, description="longest duration of a command (s)")
+
+
+class ArmGeometry(_Settings):
+    """The AL5D-like kinematic chain (defaults: the paper's arm)."""
+
+    base_height: float = Field(0.068, description="table to shoulder axis (m)")
+    upper_arm: float = Field(0.146, description="shoulder to elbow (m)")
+    forearm: float = Field(0.187, description="elbow to wrist (m)")
+    wrist_to_block: float = Field(0.090, description="wrist axis to the held block's centre (m)")
+
+
+class ServoModel(_Settings):
+    """Hobby servos (HS-485/645 class): position servos with play, a speed limit and jerk."""
+
+    centre: float = Field(1.5, description="pulse width at the joint's zero angle (ms)")
+    us_per_degree: float = Field(10.0, description="pulse width per degree (microseconds)")
+    speed: float = Field(200.0, description="speed limit under load (degrees per second)")
+    deadband: float = Field(0.4, description="setpoint changes smaller than this are ignored (deg)")
+    backlash: float = Field(1.2, description="gear play: the output lags the motor by up to "
+                                             "half of this, depending on direction (deg)")
+    jerk: float = Field(0.7, description="std of the random error of each move (deg); "
+                                         "shoulder and elbow get twice this (vertical noise)")
+    stiffness: float = Field(6.0, description="servo loop stiffness (N m / rad)")
+    damping: float = Field(0.06, description="servo loop damping (N m s / rad)")
+    sway: float = Field(0.015, description="std of random torque pulses that make the plastic "
+                                           "arm swing (N m), applied every 0.1 s")
+
+
+class BlockSettings(_Settings):
+    edge: float = Field(0.04, description="foam block edge length (m)")
+    mass: float = Field(0.01, description="foam block mass (kg)")
+    rgba: tuple[float, float, float, float] = Field((0.95, 0.45, 0.05, 1.0),
+                                                     description="uniform block colour")
+
+
+class TowerSettings(_Settings):
+    position: tuple[float, float] = Field((0.20, 0.05), description="tower axis on the table, "
+                                                                    "in the arm's frame (m)")
+    rgba: tuple[float, float, float, float] = Field((0.15, 0.35, 0.85, 1.0),
+                                                     description="colour of the tower blocks")
+
+
+class CameraSettings(_Settings):
+    """A Kinect-like RGB-D camera (640 x 480, about 525 px focal length)."""
+
+    width: int = 640
+    height: int = 480
+    focal: float = Field(525.0, description="focal length (px)")
+    position: tuple[float, float, float] = Field((1.05, -0.55, 0.55),
+                                                 description="camera centre in the arm's frame")
+    look_at: tuple[float, float, float] = Field((0.18, 0.03, 0.12),
+                                                description="point on the optical axis")
+    rate: float = Field(30.0, description="frame rate (Hz)")
+    delay: float = Field(0.045, description="capture-to-delivery latency (s)")
+    jitter: float = Field(0.004, description="std of the capture time around its tick (s)")
+    baseline: float = Field(0.075, description="projector-camera baseline (m): quantisation")
+    subpixel: float = Field(0.125, description="disparity resolution (px): depth steps of "
+                                               "z^2 subpixel / (focal baseline), 1 cm at 2 m")
+    depth_noise: float = Field(1.425e-3, description="depth noise std per z^2 (1/m): "
+                                                     "sigma_z = k z^2 (Khoshelham & Elberink)")
+    noise_patch: int = Field(8, description="depth noise is correlated over patches of this "
+                                            "many pixels (block matching)")
+    dropout: float = Field(0.02, description="fraction of pixels with no depth")
+    rgb_noise: float = Field(3.0, description="std of the colour noise (8-bit levels)")
+    min_depth: float = Field(0.5, description="nearest measurable depth (m)")
+    max_depth: float = Field(5.0, description="farthest measurable depth (m)")
+
+
+class SimSettings(_Settings):
+    """The MuJoCo simulation of the whole setup."""
+
+    arm: ArmGeometry = ArmGeometry()
+    servo: ServoModel = ServoModel()
+    limits: ServoLimits = ServoLimits()
+    block: BlockSettings = BlockSettings()
+    tower: TowerSettings = TowerSettings()
+    camera: CameraSettings = CameraSettings()
+    timestep: float = Field(0.002, description="physics time step (s)")
+    realtime: bool = Field(False, description="pace the simulation to the wall clock "
+                                              "(a live demo); otherwise as fast as it runs")
+
+
+class EpisodeSettings(_Settings):
+    """One trial: the paper's 2 Hz control for T = 5 s, then the gripper opens."""
+
+    rate: float = Field(2.0, description="control rate (Hz)")
+    horizon: int = Field(10, description="control steps per trial (T = horizon / rate)")
+    ramp: float = Field(1.5, description="time to ramp to the start pose (s)")
+    observe: float = Field(0.5, description="wait at the start pose before x_0 (s)")
+    settle: float = Field(1.5, description="wait after opening the gripper (s)")
+    random_step: float = Field(0.12, description="random trial: std of the pulse-width random "
+                                                 "walk per step (ms)")

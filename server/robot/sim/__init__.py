@@ -1,0 +1,92 @@
+"""The MuJoCo simulation of the paper's setup: ``SimRobot`` bundles the world, its arm driver
+and its camera, and knows the ground truth the learner never sees."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..base import Arm, Clock
+from ..config import SimSettings
+from .camera import SimCamera
+from .world import SimWorld, tower_top
+
+
+class SimClock(Clock):
+    """The simulation's clock: sleeping advances the physics."""
+
+    def __init__(self, world: SimWorld):
+        self.world = world
+
+    def now(self) -> float:
+        return self.world.time
+
+    def sleep_until(self, t: float) -> None:
+        self.world.advance_to(t)
+
+
+class SimArm(Arm):
+    def __init__(self, world: SimWorld):
+        super().__init__(world.settings.limits)
+        self.world = world
+        self.clock = SimClock(world)
+
+    def _connect(self) -> None:
+        self.last_command = None
+
+    def _disconnect(self) -> None:
+        self.world.hold()
+
+    def _send(self, pulses: np.ndarray, duration: float) -> None:
+        self.world.command(pulses, duration)
+
+    def _gripper(self, open_: bool) -> None:
+        if open_:
+            self.world.release()
+        else:  # the operator puts the block between the fingers
+            self.world.grip()
+
+    def _hold(self) -> np.ndarray:
+        return np.clip(self.world.hold(), self.limits.u_min, self.limits.u_max)
+
+
+class SimRobot:
+    """World, arm, camera and clock of one simulated task (a tower of ``n_tower`` blocks)."""
+
+    def __init__(self, settings: SimSettings | None = None, n_tower: int = 1, seed: int = 0):
+        self.world = SimWorld(settings, n_tower, seed)
+        self.settings = self.world.settings
+        self.arm = SimArm(self.world)
+        self.camera = SimCamera(self.world)
+        self.clock = self.arm.clock
+
+    def __enter__(self) -> SimRobot:
+        self.arm.connect()
+        self.camera.connect()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.camera.disconnect()
+        self.arm.disconnect()
+
+    # -- ground truth (the learner never sees it) ----------------------------------------------
+    def true_state(self) -> np.ndarray:
+        """The block's true centre in the camera frame (the learner's state space)."""
+        return self.world.to_camera(self.world.block_centre())
+
+    def target_state(self) -> np.ndarray:
+        """Where the block's centre sits when it rests on the tower top, camera frame."""
+        tx, ty = self.settings.tower.position
+        z = tower_top(self.settings, self.world.n_tower) + self.settings.block.edge / 2
+        return self.world.to_camera([tx, ty, z])
+
+    def collisions_since(self, t: float) -> int:
+        """Physics steps since ``t`` with the arm or held block touching the tower."""
+        return sum(1 for c in self.world.collisions if c >= t)
+
+    def deposit_success(self) -> bool:
+        return self.world.deposit_success()
+
+    def block_pixel(self) -> tuple[int, int]:
+        """Where the block's centre projects in the image (as if the operator clicked it)."""
+        u, v = self.camera.intrinsics.project(self.true_state())
+        return int(round(u)), int(round(v))

@@ -1,0 +1,53 @@
+"""Forward and inverse kinematics of the AL5D-like chain and the servo angle convention.
+
+Joint zero (1.5 ms on every servo) is upper arm up, forearm level, wrist down. A joint angle is
+``(pulse - centre) * 1000 / us_per_degree`` degrees. Positions are the held block's centre in
+the arm's frame (x forward, z up, origin on the table under the base axis).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..config import ArmGeometry, ServoModel
+
+
+def pulses_to_degrees(u, servo: ServoModel) -> np.ndarray:
+    return (np.asarray(u, float) - servo.centre) * 1000.0 / servo.us_per_degree
+
+
+def degrees_to_pulses(q, servo: ServoModel) -> np.ndarray:
+    return servo.centre + np.asarray(q, float) * servo.us_per_degree / 1000.0
+
+
+def forward(q_deg, arm: ArmGeometry) -> np.ndarray:
+    """Block centre (..., 3) for joint angles (..., 4) in degrees."""
+    q = np.deg2rad(np.asarray(q_deg, float))
+    a1 = q[..., 1]
+    a2 = a1 + q[..., 2] + np.pi / 2
+    a3 = a2 + q[..., 3] + np.pi / 2
+    r = arm.upper_arm * np.sin(a1) + arm.forearm * np.sin(a2) + arm.wrist_to_block * np.sin(a3)
+    z = (arm.base_height + arm.upper_arm * np.cos(a1) + arm.forearm * np.cos(a2)
+         + arm.wrist_to_block * np.cos(a3))
+    return np.stack([r * np.cos(q[..., 0]), r * np.sin(q[..., 0]), z], -1)
+
+
+def inverse(p, arm: ArmGeometry) -> np.ndarray:
+    """Joint angles (degrees) that put the block centre at ``p`` with the wrist pointing
+    straight down, elbow up. Raises ValueError when ``p`` is out of reach."""
+    x, y, z = np.asarray(p, float)
+    yaw = np.arctan2(y, x)
+    r = np.hypot(x, y)
+    dz = z + arm.wrist_to_block - arm.base_height  # the wrist axis above the shoulder axis
+    d2 = r**2 + dz**2
+    l1, l2 = arm.upper_arm, arm.forearm
+    c = (d2 - l1**2 - l2**2) / (2 * l1 * l2)
+    if not -1.0 <= c <= 1.0:
+        raise ValueError(f"block position {np.round(p, 3).tolist()} is out of the arm's reach")
+    elbow = np.arccos(c)  # the angle between the upper arm and the forearm's extension
+    # The upper arm's angle from the vertical, elbow up: the forearm bends down from it.
+    phi = np.arctan2(r, dz)  # direction of the wrist from the vertical
+    a1 = phi - np.arctan2(l2 * np.sin(elbow), l1 + l2 * np.cos(elbow))
+    a2 = a1 + elbow
+    q = np.array([yaw, a1, a2 - a1 - np.pi / 2, np.pi / 2 - a2])
+    return np.rad2deg(q)

@@ -1,0 +1,296 @@
+"""The MuJoCo world: the AL5D-like arm with hobby servos, the held foam block, the tower,
+the table and the camera's capture schedule, advanced on a simulated clock.
+
+The servo model (per joint, updated every ``SERVO_DT``): the controller board interpolates the
+pulse width linearly over a command's duration (as the SSC-32 does with ``T``); the servo's
+motor follows with a speed limit and a deadband; each move lands with a random error (jerk),
+twice as large on shoulder and elbow; the output shaft lags the motor by half the gear play in
+the direction of the last motion (backlash); a soft position loop (``stiffness``, ``damping``)
+lets gravity and random torque pulses swing the plastic arm, mostly vertically.
+
+Ground truth the learner never sees: the block's true centre, contacts of the arm or the held
+block with the tower, and whether a released block came to rest on the tower.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from importlib import resources
+from string import Template
+
+import mujoco
+import numpy as np
+
+from ..config import SimSettings
+from . import kinematics
+
+SERVO_DT = 0.01  # s between servo-model updates
+SWAY_DT = 0.1  # s between random torque pulses
+JOINTS = ("base_yaw", "shoulder", "elbow", "wrist")
+JERK_GAIN = np.array([0.5, 2.0, 2.0, 1.0])  # per joint, times ServoModel.jerk
+SWAY_GAIN = np.array([0.3, 1.0, 1.0, 0.3])  # per joint, times ServoModel.sway
+
+
+def _look_at(pos, target) -> str:
+    """MuJoCo ``xyaxes`` of a camera at ``pos`` looking at ``target`` (z up in the image)."""
+    f = np.asarray(target, float) - np.asarray(pos, float)
+    f /= np.linalg.norm(f)
+    x = np.cross(f, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    y = np.cross(x, f)
+    return " ".join(f"{v:.6f}" for v in (*x, *y))
+
+
+def _fmt(v) -> str:
+    return " ".join(f"{float(a):.6g}" for a in np.atleast_1d(v))
+
+
+def tower_top(settings: SimSettings, n_blocks: int) -> float:
+    return n_blocks * settings.block.edge
+
+
+def build_xml(settings: SimSettings, n_tower: int) -> str:
+    """The MJCF of the world with ``n_tower`` blocks in the tower (B1..Bn)."""
+    a, b, cam = settings.arm, settings.block, settings.camera
+    e = b.edge / 2
+    tx, ty = settings.tower.position
+    tower = "\n".join(
+        f'    <geom name="tower{j + 1}" class="world" type="box" pos="{_fmt((tx, ty, (j + .5) * b.edge))}"'
+        f' size="{_fmt((e, e, e))}" rgba="{_fmt(settings.tower.rgba)}"/>' for j in range(n_tower))
+    hand = 0.025
+    grip = a.wrist_to_block
+    block_pos = (a.forearm, 0.0, a.base_height + a.upper_arm - grip)  # held, at joint zero
+    fovy = float(np.rad2deg(2 * np.arctan(cam.height / 2 / cam.focal)))
+    text = resources.files(__package__).joinpath("al5d.xml").read_text()
+    return Template(text).substitute(
+        timestep=settings.timestep, width=cam.width, height=cam.height, fovy=f"{fovy:.6f}",
+        tower=tower, cam_pos=_fmt(cam.position), cam_xyaxes=_look_at(cam.position, cam.look_at),
+        half_base=a.base_height / 2, base=a.base_height, upper=a.upper_arm, fore=a.forearm,
+        hand_mid=hand, hand_half=hand, finger_y=e + 0.004, grip=grip, finger_half=e,
+        block_pos=_fmt(block_pos), half_edge=e, block_mass=b.mass, block_rgba=_fmt(b.rgba),
+        kp=settings.servo.stiffness, kv=settings.servo.damping)
+
+
+@dataclass
+class ServoState:
+    """The four servos: board interpolation, motor, output (degrees)."""
+
+    board_from: np.ndarray
+    board_to: np.ndarray
+    t_start: float = 0.0
+    duration: float = 1e-9
+    motor: np.ndarray = field(default_factory=lambda: np.zeros(4))
+    error: np.ndarray = field(default_factory=lambda: np.zeros(4))  # this move's landing error
+    direction: np.ndarray = field(default_factory=lambda: np.ones(4))  # last motor motion sign
+
+    def board(self, t: float) -> np.ndarray:
+        s = np.clip((t - self.t_start) / self.duration, 0.0, 1.0)
+        return self.board_from + (self.board_to - self.board_from) * s
+
+
+@dataclass
+class Capture:
+    """A camera exposure: when it was taken, when it is delivered, the world state then."""
+
+    index: int
+    time: float
+    delivered: float
+    qpos: np.ndarray
+
+
+class SimWorld:
+    """The whole simulated setup for one task: a tower of ``n_tower`` blocks."""
+
+    def __init__(self, settings: SimSettings | None = None, n_tower: int = 1, seed: int = 0):
+        self.settings = settings or SimSettings()
+        self.n_tower = n_tower
+        self.model = mujoco.MjModel.from_xml_string(build_xml(self.settings, n_tower))
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self._qadr = np.array([m.jnt_qposadr[m.joint(j).id] for j in JOINTS])
+        self._dofadr = np.array([m.jnt_dofadr[m.joint(j).id] for j in JOINTS])
+        self._block_q = m.jnt_qposadr[m.joint("block").id]
+        self._block_v = m.jnt_dofadr[m.joint("block").id]
+        self._hold = m.equality("hold").id
+        self._block_body = m.body("block").id
+        self._wrist_body = m.body("wrist").id
+        self._cam = m.camera("kinect").id
+        tower_ids = {m.geom(f"tower{j + 1}").id for j in range(n_tower)}
+        arm_bodies = {m.body(n).id for n in ("turret", "upper", "fore", "wrist", "block")}
+        self._tower_geoms = tower_ids
+        self._arm_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] in arm_bodies}
+        mujoco.mj_forward(m, self.data)
+        self._rel = self._relative_block_pose()
+        self.reset(seed)
+
+    # -- state ---------------------------------------------------------------------------------
+    def reset(self, seed: int) -> None:
+        """Arm at rest (1.5 ms everywhere), block in the gripper, clock at zero."""
+        self.rng = np.random.default_rng(seed)
+        mujoco.mj_resetData(self.model, self.data)
+        zero = np.zeros(4)
+        self.servo = ServoState(zero.copy(), zero.copy(), motor=zero.copy())
+        self.data.ctrl[:] = 0.0
+        self._steps = 0
+        self._next_sway = 0.0
+        self._sway = np.zeros(4)
+        self.collisions: list[float] = []  # times of arm/held-block contacts with the tower
+        self.captures: list[Capture] = []
+        self._next_capture = 0
+        self.grip()
+        mujoco.mj_forward(self.model, self.data)
+        self._schedule_capture()
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    @property
+    def held(self) -> bool:
+        return bool(self.data.eq_active[self._hold])
+
+    def joint_degrees(self) -> np.ndarray:
+        return np.rad2deg(self.data.qpos[self._qadr])
+
+    def block_centre(self) -> np.ndarray:
+        """The block's true centre in the arm's (world) frame."""
+        return self.data.xpos[self._block_body].copy()
+
+    def block_velocity(self) -> np.ndarray:
+        return self.data.qvel[self._block_v:self._block_v + 6].copy()
+
+    # -- servos --------------------------------------------------------------------------------
+    def command(self, pulses, duration: float) -> None:
+        """A group move: every servo to ``pulses`` (ms) over ``duration`` (s)."""
+        sv = self.settings.servo
+        target = kinematics.pulses_to_degrees(pulses, sv)
+        now = self.time
+        self.servo.board_from = self.servo.board(now)
+        self.servo.board_to = target
+        self.servo.t_start, self.servo.duration = now, max(duration, 1e-6)
+        self.servo.error = self.rng.normal(0.0, sv.jerk, 4) * JERK_GAIN
+
+    def hold(self) -> np.ndarray:
+        """Stop every servo where its motor is now; returns that pose in pulse widths."""
+        here = self.servo.motor.copy()
+        self.servo.board_from = self.servo.board_to = here
+        self.servo.error = np.zeros(4)
+        return kinematics.degrees_to_pulses(here, self.settings.servo)
+
+    def _update_servos(self, dt: float) -> None:
+        sv, s = self.settings.servo, self.servo
+        goal = s.board(self.time) + s.error
+        gap = goal - s.motor
+        move = np.where(np.abs(gap) > sv.deadband / 2, np.clip(gap, -sv.speed * dt, sv.speed * dt),
+                        0.0)
+        s.direction = np.where(move != 0, np.sign(move), s.direction)
+        s.motor = s.motor + move
+        output = s.motor - s.direction * sv.backlash / 2
+        self.data.ctrl[:] = np.deg2rad(output)
+
+    # -- gripper -------------------------------------------------------------------------------
+    def _relative_block_pose(self):
+        d = self.data
+        wq, bq = d.xquat[self._wrist_body], d.xquat[self._block_body]
+        iw = np.zeros(4)
+        mujoco.mju_negQuat(iw, wq)
+        rel_q = np.zeros(4)
+        mujoco.mju_mulQuat(rel_q, iw, bq)
+        rel_p = d.xmat[self._wrist_body].reshape(3, 3).T @ (d.xpos[self._block_body]
+                                                             - d.xpos[self._wrist_body])
+        return rel_p, rel_q
+
+    def grip(self) -> None:
+        """Put the block into the gripper (the operator's hand in the real setup)."""
+        mujoco.mj_kinematics(self.model, self.data)
+        d, (rel_p, rel_q) = self.data, self._rel
+        pos = d.xpos[self._wrist_body] + d.xmat[self._wrist_body].reshape(3, 3) @ rel_p
+        quat = np.zeros(4)
+        mujoco.mju_mulQuat(quat, d.xquat[self._wrist_body], rel_q)
+        d.qpos[self._block_q:self._block_q + 3] = pos
+        d.qpos[self._block_q + 3:self._block_q + 7] = quat
+        d.qvel[self._block_v:self._block_v + 6] = 0.0
+        d.eq_active[self._hold] = 1
+
+    def release(self) -> None:
+        self.data.eq_active[self._hold] = 0
+
+    # -- time ----------------------------------------------------------------------------------
+    def advance_to(self, t: float) -> None:
+        """Run the physics (servos, sway, contacts, camera exposures) until time ``t``."""
+        m, d, st = self.model, self.data, self.settings
+        wall0, sim0 = time.monotonic(), self.time
+        servo_every = max(1, int(round(SERVO_DT / st.timestep)))
+        while self.time < t - 1e-9:
+            if self._steps % servo_every == 0:
+                self._update_servos(servo_every * st.timestep)
+            if self.time >= self._next_sway - 1e-9:
+                self._sway = self.rng.normal(0.0, st.servo.sway, 4) * SWAY_GAIN
+                self._next_sway += SWAY_DT
+                d.qfrc_applied[self._dofadr] = self._sway
+            mujoco.mj_step(m, d)
+            self._steps += 1
+            self._check_contacts()
+            while self.time >= self._pending_capture - 1e-9:
+                self._capture()
+            if st.realtime and self._steps % servo_every == 0:
+                time.sleep(max(0.0, (self.time - sim0) - (time.monotonic() - wall0)))
+
+    def _check_contacts(self) -> None:
+        d = self.data
+        for i in range(d.ncon):
+            g1, g2 = d.contact[i].geom1, d.contact[i].geom2
+            if ((g1 in self._tower_geoms and g2 in self._arm_geoms)
+                    or (g2 in self._tower_geoms and g1 in self._arm_geoms)):
+                if self.held:
+                    self.collisions.append(self.time)
+                return
+
+    # -- camera schedule -----------------------------------------------------------------------
+    def _schedule_capture(self) -> None:
+        cam = self.settings.camera
+        k = self._next_capture
+        self._pending_capture = max(self.time, k / cam.rate + self.rng.normal(0.0, cam.jitter))
+
+    def _capture(self) -> None:
+        cam = self.settings.camera
+        delay = cam.delay + abs(self.rng.normal(0.0, cam.jitter))
+        self.captures.append(Capture(self._next_capture, self.time, self.time + delay,
+                                     self.data.qpos.copy()))
+        del self.captures[:-8]  # a few frames in flight are all a camera holds
+        self._next_capture += 1
+        self._schedule_capture()
+
+    def latest_capture(self) -> Capture | None:
+        """The newest exposure delivered by now."""
+        done = [c for c in self.captures if c.delivered <= self.time]
+        return done[-1] if done else None
+
+    # -- the camera frame ----------------------------------------------------------------------
+    def camera_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """(R, c): camera centre c and the rotation R whose columns are the camera's x right,
+        y down, z forward axes (OpenCV convention) in the world frame."""
+        R = self.data.cam_xmat[self._cam].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
+        return R, self.data.cam_xpos[self._cam].copy()
+
+    def to_camera(self, p_world) -> np.ndarray:
+        R, c = self.camera_pose()
+        return (np.asarray(p_world, float) - c) @ R
+
+    def to_world(self, p_cam) -> np.ndarray:
+        R, c = self.camera_pose()
+        return np.asarray(p_cam, float) @ R.T + c
+
+    # -- outcomes ------------------------------------------------------------------------------
+    def deposit_success(self) -> bool:
+        """The released block rests on the tower's top: centred within half an edge, at the
+        right height within 1 cm, and (nearly) still."""
+        edge = self.settings.block.edge
+        p = self.block_centre()
+        tx, ty = self.settings.tower.position
+        top = tower_top(self.settings, self.n_tower)
+        centred = np.hypot(p[0] - tx, p[1] - ty) <= edge / 2
+        on_top = abs(p[2] - (top + edge / 2)) <= 0.01
+        still = np.linalg.norm(self.block_velocity()[:3]) < 0.02
+        return bool(not self.held and centred and on_top and still)
