@@ -58,7 +58,7 @@ class BlockSettings(_Settings):
 
 
 class TowerSettings(_Settings):
-    position: tuple[float, float] = Field((0.20, 0.05), description="tower axis on the table, "
+    position: tuple[float, float] = Field((0.15, 0.03), description="tower axis on the table, "
                                                                     "in the arm's frame (m)")
     rgba: tuple[float, float, float, float] = Field((0.15, 0.35, 0.85, 1.0),
                                                      description="colour of the tower blocks")
@@ -72,7 +72,7 @@ class CameraSettings(_Settings):
     focal: float = Field(525.0, description="focal length (px)")
     position: tuple[float, float, float] = Field((1.05, -0.55, 0.55),
                                                  description="camera centre in the arm's frame")
-    look_at: tuple[float, float, float] = Field((0.18, 0.03, 0.12),
+    look_at: tuple[float, float, float] = Field((0.14, 0.02, 0.12),
                                                 description="point on the optical axis")
     rate: float = Field(30.0, description="frame rate (Hz)")
     delay: float = Field(0.045, description="capture-to-delivery latency (s)")
@@ -114,3 +114,26 @@ class EpisodeSettings(_Settings):
     settle: float = Field(1.5, description="wait after opening the gripper (s)")
     random_step: float = Field(0.12, description="random trial: std of the pulse-width random "
                                                  "walk per step (ms)")
+
+
+class TrackerSettings(_Settings):
+    """Click-seeded colour tracking of the block (server/robot/tracker.py)."""
+
+    hue_tolerance: int = Field(6, description="seed region growing: hue difference from the "
+                                              "clicked pixel (OpenCV hue, 0-180)")
+    saturation_tolerance: int = Field(70, description="... and saturation difference (0-255)")
+    value_tolerance: int = Field(110, description="... and brightness difference (0-255)")
+    hue_margin: float = Field(4.0, description="tracking: hue margin around the seed region's "
+                                               "2nd-98th percentile hues")
+    search: float = Field(3.0, description="search window half-size in block sizes")
+    min_pixels: int = Field(12, description="fewest matching pixels that are still the block")
+    min_depth_pixels: int = Field(8, description="fewest valid depth pixels on the block")
+    max_size: float = Field(3.0, description="a region larger than this many block faces is "
+                                             "background, not the block")
+    min_visible: float = Field(0.4, description="a region smaller than this fraction of a "
+                                                "block face is a hidden block: lost")
+    max_speed: float = Field(1.0, description="fastest plausible block motion (m/s); a "
+                                              "bigger jump counts as lost")
+    surface_offset: float = Field(0.65, description="block centre behind the visible surface's "
+                                                    "centroid along the viewing ray, in half "
+                                                    "edges (a cube seen from ~20 deg above)")

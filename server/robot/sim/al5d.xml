@@ -7,7 +7,7 @@
   <option timestep="$timestep" integrator="implicitfast"/>
   <visual>
     <global offwidth="$width" offheight="$height" fovy="$fovy"/>
-    <quality shadowsize="0"/>
+    <quality shadowsize="0" offsamples="0"/>
     <map znear="0.05" zfar="40"/>
   </visual>
   <default>
