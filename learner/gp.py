@@ -152,8 +152,8 @@ def noise_floor_array(Y: np.ndarray, noise_floor) -> np.ndarray:
 
 def fit_log_hyp(X, Y, *, init=None, noise_floor=None, curb: Curb = DEFAULT_CURB, maxiter: int = 300,
                 bucket: int | None = DEFAULT_BUCKET) -> np.ndarray:
-    """Evidence maximisation: L-BFGS-B from the original code's start (and ``init`` if given),
-    keeping the start point with the best penalised evidence."""
+    """Evidence maximisation: L-BFGS-B from the original code's start, from a noise-dominated
+    start and from ``init`` if given, keeping the result with the best penalised evidence."""
     X, Y = np.asarray(X, float), np.asarray(Y, float)
     n, D = X.shape
     E = Y.shape[1]
@@ -167,7 +167,12 @@ def fit_log_hyp(X, Y, *, init=None, noise_floor=None, curb: Curb = DEFAULT_CURB,
     def objective(flat):
         return _fit_objective(flat, Xp, Yp, mask, log_std_x, curb)
 
-    starts = [initial_log_hyp(X, Y)] + ([np.asarray(init, float)] if init is not None else [])
+    # The original start (sn = sf / 10) can end in a short-length-scale optimum that fits the
+    # noise; a noise-dominated start (sn = sf / 2) often finds a better one. The best wins.
+    noisy = initial_log_hyp(X, Y)
+    noisy[D + 1] = noisy[D] - np.log(2.0)
+    starts = [initial_log_hyp(X, Y), noisy] + ([np.asarray(init, float)] if init is not None
+                                               else [])
     best, best_f = None, np.inf
     for lh0 in starts:
         lh0 = lh0.copy()

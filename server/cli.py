@@ -5,7 +5,11 @@
 - ``pilco-lab demo``: PILCO on the toy arm (learner.toy): one random trial, then learning
   iterations, printing the distance to the target after each trial; the learner's whole state
   is saved to ``data/demo/learner.npz``.
-- ``pilco-lab bench learner``: the learner benchmark table (``data/bench/learner.json``).
+- ``pilco-lab run --block B2 --setup 1 --iterations 10 --seed 0 [--json]``: the paper's
+  Algorithm 1 on the MuJoCo simulation (server/headless.py): one line per trial (or one JSON
+  object per trial with ``--json``), a progress bar on stderr; trials and the learner state go
+  to ``data/runs/<block>-setup<k>-seed<s>-<time>/``.
+- ``pilco-lab bench learner|robot``: benchmark tables (``data/bench/<what>.json``).
 """
 
 from __future__ import annotations
@@ -50,14 +54,62 @@ def demo(trials: int, seed: int) -> int:
     return 0
 
 
+def _block(text: str) -> int:
+    k = int(text.upper().removeprefix("B"))
+    if not 2 <= k <= 6:
+        raise argparse.ArgumentTypeError(f"{text}: the blocks to learn are B2..B6")
+    return k
+
+
+def _bar(done: int, total: int, width: int = 24) -> str:
+    filled = round(width * done / max(total, 1))
+    return f"[{'#' * filled}{'.' * (width - filled)}] {done}/{total}"
+
+
+def run(args) -> int:
+    _setup_numerics()
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import json
+
+    from server.headless import next_trial, save_run, start_run
+    from server.robot.config import SimSettings
+    from server.robot.tasks import Task
+
+    task = Task(args.block, args.setup)
+    settings = SimSettings(realtime=args.realtime)
+    started = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+    out = DATA / "runs" / f"B{task.block}-setup{task.setup}-seed{args.seed}-{started}"
+    if not args.json:
+        print(f"PILCO on the simulated arm: {task.name}, {args.iterations} trials "
+              f"(1 random + {args.iterations - 1} learning iterations), seed {args.seed}")
+    session = start_run(task, args.seed, settings=settings, obstacles=args.obstacles)
+    for i in range(args.iterations):
+        print(f"\r{_bar(i, args.iterations)} trial {i}...", end="", file=sys.stderr, flush=True)
+        report = next_trial(session)
+        print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
+        print(json.dumps(vars(report)) if args.json else report.line(), flush=True)
+    print(f"\r{_bar(args.iterations, args.iterations)}", file=sys.stderr)
+    save_run(session, out)
+    session.robot.__exit__(None, None, None)
+    if not args.json:
+        model = session.learner.model
+        print(f"GP noise std (cm): {[round(100 * float(v), 2) for v in model.noise_std]}, "
+              f"signal-to-noise: {[round(float(v), 1) for v in model.snr]}")
+        print(f"trials and learner saved to {out}")
+    return 0
+
+
 def bench(what: str, cpu: int | None) -> int:
     _setup_numerics()
-    if what != "learner":
-        print(f"unknown benchmark {what!r}", file=sys.stderr)
-        return 2
-    from server.bench import run
+    if what == "robot":
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        from server.bench_robot import run as run_robot
 
-    run(DATA / "bench", cpu=cpu)
+        run_robot(DATA / "bench", cpu=cpu)
+        return 0
+    from server.bench import run as run_learner
+
+    run_learner(DATA / "bench", cpu=cpu)
     return 0
 
 
@@ -69,12 +121,25 @@ def main(argv: list[str] | None = None) -> int:
         p = sub.add_parser(name, help=help_)
         p.add_argument("--trials", type=int, default=10)
         p.add_argument("--seed", type=int, default=0)
-    b = sub.add_parser("bench", help="benchmarks: learner")
-    b.add_argument("what", choices=["learner"])
+    r = sub.add_parser("run", help="a headless PILCO session on the simulated arm")
+    r.add_argument("--block", type=_block, default=2, help="B2..B6 (default B2)")
+    r.add_argument("--setup", type=int, choices=[1, 2], default=1,
+                   help="1: start above the tower's top; 2: below it")
+    r.add_argument("--iterations", type=int, default=10,
+                   help="trials in all, the random one included (default 10)")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--json", action="store_true", help="one JSON object per trial")
+    r.add_argument("--obstacles", action=argparse.BooleanOptionalAction, default=None,
+                   help="plan with the tower as Gaussian obstacles (default: setup 2 only)")
+    r.add_argument("--realtime", action="store_true", help="pace the simulation to real time")
+    b = sub.add_parser("bench", help="benchmarks: learner, robot")
+    b.add_argument("what", choices=["learner", "robot"])
     b.add_argument("--cpu", type=int, default=None, help="pin to this CPU")
     args = parser.parse_args(argv)
     if args.command in ("serve", "demo"):
         return demo(args.trials, args.seed)
+    if args.command == "run":
+        return run(args)
     return bench(args.what, args.cpu)
 
 

@@ -42,11 +42,11 @@ class ServoModel(_Settings):
     deadband: float = Field(0.4, description="setpoint changes smaller than this are ignored (deg)")
     backlash: float = Field(1.2, description="gear play: the output lags the motor by up to "
                                              "half of this, depending on direction (deg)")
-    jerk: float = Field(0.7, description="std of the random error of each move (deg); "
+    jerk: float = Field(1.4, description="std of the random error of each move (deg); "
                                          "shoulder and elbow get twice this (vertical noise)")
     stiffness: float = Field(6.0, description="servo loop stiffness (N m / rad)")
     damping: float = Field(0.06, description="servo loop damping (N m s / rad)")
-    sway: float = Field(0.015, description="std of random torque pulses that make the plastic "
+    sway: float = Field(0.04, description="std of random torque pulses that make the plastic "
                                            "arm swing (N m), applied every 0.1 s")
 
 
@@ -109,6 +109,10 @@ class EpisodeSettings(_Settings):
 
     rate: float = Field(2.0, description="control rate (Hz)")
     horizon: int = Field(10, description="control steps per trial (T = horizon / rate)")
+    command_duration: float = Field(0.35, description="duration of each command (s; the "
+                                                       "SSC-32's T): shorter than the control "
+                                                       "period, so the arm arrives before the "
+                                                       "next observation")
     ramp: float = Field(1.5, description="time to ramp to the start pose (s)")
     observe: float = Field(0.5, description="wait at the start pose before x_0 (s)")
     settle: float = Field(1.5, description="wait after opening the gripper (s)")
@@ -123,6 +127,8 @@ class TrackerSettings(_Settings):
                                               "clicked pixel (OpenCV hue, 0-180)")
     saturation_tolerance: int = Field(70, description="... and saturation difference (0-255)")
     value_tolerance: int = Field(110, description="... and brightness difference (0-255)")
+    min_value: float = Field(40.0, description="darkest brightness (0-255) still matched: "
+                                                "the hue of near-black pixels is noise")
     hue_margin: float = Field(4.0, description="tracking: hue margin around the seed region's "
                                                "2nd-98th percentile hues")
     search: float = Field(3.0, description="search window half-size in block sizes")

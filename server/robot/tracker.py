@@ -10,12 +10,15 @@ symmetric about the centre's image, and the gripper's thin fingers do not move i
 ``surface_offset * edge / 2`` beyond the distance of the visible surface's centroid: for a
 cube, that centroid (pixel-weighted) lies ``edge / 2 / sum_i cos(theta_i)`` in front of the
 centre (the sum over the visible faces of the cosines between their normals and the ray;
-about 1.55 seen from 20 degrees above). The state is that centre in the camera frame (x right, y down, z forward; metres).
+about 1.55 seen from 20 degrees above). The state is that centre in the camera frame (x right,
+y down, z forward; metres).
 
 Tracking: the seed region's colour range (HSV percentiles plus margins) is matched in a window
-around the last position; the connected component nearest the prediction is the block. Too few
-pixels (a mostly hidden block: its position would be biased), no depth, a region far larger than a block or an implausible jump all return a lost
-observation with the reason: never a silently wrong position.
+around the last position; matches are grouped across the gaps the fingers leave, and the group
+scored best by size and closeness to the last position is the block. Too few pixels (a mostly
+hidden block, whose position would be biased), no depth, a region far larger than a block or
+an implausible jump all return a lost observation with the reason: never a silently wrong
+position.
 """
 
 from __future__ import annotations
@@ -79,18 +82,21 @@ class Tracker:
         touches = region[0].any() or region[-1].any() or region[:, 0].any() or region[:, -1].any()
         depth = frame.depth[y0:y1, x0:x1][region]
         valid = depth[depth > 0]
-        if touches or n > self._max_pixels(np.median(valid) if len(valid) else 0.7):
+        z = float(np.median(valid)) if len(valid) else 1.2
+        face = self._block_pixels(z, frame.intrinsics.fx) ** 2
+        if touches or n > s.max_size * face:
             raise TrackerError(f"pixel ({u}, {v}) is on the background: its colour region is "
                                "far larger than a block")
+        if n < s.min_visible * face:
+            raise TrackerError(f"pixel ({u}, {v}) is not on a block: its colour region has "
+                               f"{n} pixels, a block about {face:.0f}")
         if len(valid) < s.min_depth_pixels:
             raise TrackerError(f"pixel ({u}, {v}) has no depth: only {len(valid)} of the "
                                f"{n} pixels of its region have a depth measurement")
-        if n < s.min_pixels:
-            raise TrackerError(f"pixel ({u}, {v}): a region of {n} pixels is too small "
-                               "for the block")
         colours = lab[region].astype(float)
         margin = np.array([s.hue_margin, s.saturation_tolerance, s.value_tolerance])
         self.lo = np.clip(np.percentile(colours, 2, axis=0) - margin, 0, 255)
+        self.lo[2] = max(self.lo[2], s.min_value)  # near-black pixels have no reliable hue
         self.hi = np.clip(np.percentile(colours, 98, axis=0) + margin, 0, 255)
         self.seed_pixel = (u, v)
         self.last = None
@@ -111,11 +117,11 @@ class Tracker:
             near = self.last.pixel if self.last is not None and self.last.ok else self.seed_pixel
         z = self.last.position[2] if self.last is not None and self.last.ok else 1.2
         window = self._window(frame, *near, z, s.search)
-        found = self._find(frame, window, near)
+        found = self._find(frame, window, near, z)
         if found is None:  # not near the last position: look in the whole image
             H, W = frame.depth.shape
             window = (0, 0, W, H)
-            found = self._find(frame, window, near)
+            found = self._find(frame, window, near, z)
         if found is None:
             return self._lost(frame, "no region of the block's colour in the image")
         obs = self._measure(frame, found, window[0], window[1])
@@ -128,17 +134,27 @@ class Tracker:
         self.last = obs
         return obs
 
-    def _find(self, frame: Frame, window, near) -> np.ndarray | None:
-        """The mask of the block-coloured component nearest ``near`` in ``window``."""
+    def _find(self, frame: Frame, window, near, z: float) -> np.ndarray | None:
+        """The block-coloured region in ``window``: colour matches are grouped across gaps
+        narrower than a third of a block (the gripper's fingers split the block's image),
+        and the group scored by its size and closeness to ``near`` wins."""
         x0, y0, x1, y1 = window
         mask = cv2.inRange(_hsv(frame.rgb[y0:y1, x0:x1]), self.lo, self.hi)
-        count, labels, stats, centroids = cv2.connectedComponentsWithStats(mask, connectivity=8)
-        big = [i for i in range(1, count)
-               if stats[i, cv2.CC_STAT_AREA] >= self.settings.min_pixels]
-        if not big:
-            return None
-        d = [np.hypot(*(centroids[i] + (x0, y0) - np.asarray(near))) for i in big]
-        return labels == big[int(np.argmin(d))]
+        size = self._block_pixels(z, frame.intrinsics.fx)
+        k = max(3, int(size / 3) | 1)
+        groups = cv2.dilate(mask, np.ones((k, k), np.uint8))
+        count, labels, stats, centroids = cv2.connectedComponentsWithStats(groups, connectivity=8)
+        best, best_score = None, 0.0
+        for i in range(1, count):
+            region = (labels == i) & (mask > 0)
+            area = int(region.sum())
+            if area < self.settings.min_pixels:
+                continue
+            d = np.hypot(*(centroids[i] + (x0, y0) - np.asarray(near)))
+            score = area * np.exp(-d / (2 * size))
+            if score > best_score:
+                best, best_score = region, score
+        return best
 
     def forget(self) -> None:
         """Drop the last position (a new trial): the next ``track`` searches at the seed."""
@@ -152,9 +168,6 @@ class Tracker:
 
     def _block_pixels(self, z: float, f: float = 525.0) -> float:
         return f * self.edge / max(z, 0.3)
-
-    def _max_pixels(self, z: float) -> float:
-        return self.settings.max_size * self._block_pixels(z) ** 2
 
     def _window(self, frame: Frame, u, v, z, blocks):
         H, W = frame.depth.shape

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..base import Arm, Clock
+from ..base import Arm, Clock, Frame
 from ..config import SimSettings
 from .camera import SimCamera
 from .world import SimWorld, tower_top
@@ -69,9 +69,13 @@ class SimRobot:
         self.arm.disconnect()
 
     # -- ground truth (the learner never sees it) ----------------------------------------------
-    def true_state(self) -> np.ndarray:
-        """The block's true centre in the camera frame (the learner's state space)."""
-        return self.world.to_camera(self.world.block_centre())
+    def true_state(self, frame: Frame | None = None) -> np.ndarray:
+        """The block's true centre in the camera frame (the learner's state space), now or
+        when ``frame`` was captured."""
+        cap = self.world.capture(frame.index) if frame is not None else None
+        if frame is not None and cap is None:
+            raise KeyError(f"frame {frame.index} is no longer in the simulation's memory")
+        return self.world.to_camera(cap.block if cap is not None else self.world.block_centre())
 
     def target_state(self) -> np.ndarray:
         """Where the block's centre sits when it rests on the tower top, camera frame."""
@@ -80,7 +84,7 @@ class SimRobot:
         return self.world.to_camera([tx, ty, z])
 
     def collisions_since(self, t: float) -> int:
-        """Physics steps since ``t`` with the arm or held block touching the tower."""
+        """Collisions (contact onsets) of the arm or the held block with the tower since ``t``."""
         return sum(1 for c in self.world.collisions if c >= t)
 
     def deposit_success(self) -> bool:

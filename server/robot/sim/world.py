@@ -27,6 +27,7 @@ from . import kinematics
 
 SERVO_DT = 0.01  # s between servo-model updates
 SWAY_DT = 0.1  # s between random torque pulses
+COLLISION_GAP = 0.25  # s without contact that separate two collisions
 JOINTS = ("base_yaw", "shoulder", "elbow", "wrist")
 JERK_GAIN = np.array([0.5, 2.0, 2.0, 1.0])  # per joint, times ServoModel.jerk
 SWAY_GAIN = np.array([0.3, 1.0, 1.0, 0.3])  # per joint, times ServoModel.sway
@@ -56,8 +57,9 @@ def build_xml(settings: SimSettings, n_tower: int) -> str:
     e = b.edge / 2
     tx, ty = settings.tower.position
     tower = "\n".join(
-        f'    <geom name="tower{j + 1}" class="world" type="box" pos="{_fmt((tx, ty, (j + .5) * b.edge))}"'
-        f' size="{_fmt((e, e, e))}" rgba="{_fmt(settings.tower.rgba)}"/>' for j in range(n_tower))
+        f'    <geom name="tower{j + 1}" class="world" type="box"'
+        f' pos="{_fmt((tx, ty, (j + .5) * b.edge))}" size="{_fmt((e, e, e))}"'
+        f' rgba="{_fmt(settings.tower.rgba)}"/>' for j in range(n_tower))
     hand = 0.025
     grip = a.wrist_to_block
     block_pos = (a.forearm, 0.0, a.base_height + a.upper_arm - grip)  # held, at joint zero
@@ -97,6 +99,7 @@ class Capture:
     time: float
     delivered: float
     qpos: np.ndarray
+    block: np.ndarray  # the block's true centre then (world frame)
 
 
 class SimWorld:
@@ -114,6 +117,7 @@ class SimWorld:
         self._block_v = m.jnt_dofadr[m.joint("block").id]
         self._hold = m.equality("hold").id
         self._block_body = m.body("block").id
+        self._block_geom = m.geom("block").id
         self._wrist_body = m.body("wrist").id
         self._cam = m.camera("kinect").id
         tower_ids = {m.geom(f"tower{j + 1}").id for j in range(n_tower)}
@@ -135,7 +139,8 @@ class SimWorld:
         self._steps = 0
         self._next_sway = 0.0
         self._sway = np.zeros(4)
-        self.collisions: list[float] = []  # times of arm/held-block contacts with the tower
+        self.collisions: list[float] = []  # onsets of arm/held-block contacts with the tower
+        self._last_touch = -np.inf
         self.captures: list[Capture] = []
         self._next_capture = 0
         self.grip()
@@ -216,6 +221,15 @@ class SimWorld:
     def release(self) -> None:
         self.data.eq_active[self._hold] = 0
 
+    def place_block(self, position) -> None:
+        """Put the (released) block at ``position`` (world frame), upright and at rest."""
+        self.release()
+        d = self.data
+        d.qpos[self._block_q:self._block_q + 3] = position
+        d.qpos[self._block_q + 3:self._block_q + 7] = (1.0, 0.0, 0.0, 0.0)
+        d.qvel[self._block_v:self._block_v + 6] = 0.0
+        mujoco.mj_forward(self.model, d)
+
     # -- time ----------------------------------------------------------------------------------
     def advance_to(self, t: float) -> None:
         """Run the physics (servos, sway, contacts, camera exposures) until time ``t``."""
@@ -238,14 +252,26 @@ class SimWorld:
                 time.sleep(max(0.0, (self.time - sim0) - (time.monotonic() - wall0)))
 
     def _check_contacts(self) -> None:
-        d = self.data
-        for i in range(d.ncon):
-            g1, g2 = d.contact[i].geom1, d.contact[i].geom2
-            if ((g1 in self._tower_geoms and g2 in self._arm_geoms)
-                    or (g2 in self._tower_geoms and g1 in self._arm_geoms)):
-                if self.held:
-                    self.collisions.append(self.time)
-                return
+        """A collision is the arm touching the tower, or the held block touching it anywhere
+        but from above (resting the block on the top at the target is not one). Counted as
+        onsets: contact that stops for less than ``COLLISION_GAP`` is the same collision."""
+        d, top = self.data, tower_top(self.settings, self.n_tower)
+        touching = False
+        if self.held:
+            for i in range(d.ncon):
+                c = d.contact[i]
+                g1, g2 = c.geom1, c.geom2
+                if g1 in self._tower_geoms:
+                    g1, g2 = g2, g1
+                if g2 not in self._tower_geoms or g1 not in self._arm_geoms:
+                    continue
+                if g1 != self._block_geom or c.pos[2] < top - 0.003:
+                    touching = True
+                    break
+        if touching:
+            if self.time - self._last_touch > COLLISION_GAP:
+                self.collisions.append(self.time)
+            self._last_touch = self.time
 
     # -- camera schedule -----------------------------------------------------------------------
     def _schedule_capture(self) -> None:
@@ -257,10 +283,13 @@ class SimWorld:
         cam = self.settings.camera
         delay = cam.delay + abs(self.rng.normal(0.0, cam.jitter))
         self.captures.append(Capture(self._next_capture, self.time, self.time + delay,
-                                     self.data.qpos.copy()))
+                                     self.data.qpos.copy(), self.block_centre()))
         del self.captures[:-8]  # a few frames in flight are all a camera holds
         self._next_capture += 1
         self._schedule_capture()
+
+    def capture(self, index: int) -> Capture | None:
+        return next((c for c in self.captures if c.index == index), None)
 
     def latest_capture(self) -> Capture | None:
         """The newest exposure delivered by now."""

@@ -1,0 +1,117 @@
+"""One trial on any driver: move to the start pose, observe, then at the control rate track
+the block, apply the policy to the tracked state and command the arm; open the gripper at T,
+let the block settle, and return everything that happened, with the times it really happened.
+
+A random trial (the paper's first) applies a random walk of pulse widths from the start pose,
+within the servo limits. When the tracker loses the block the arm holds its last command (the
+policy has no state to act on) and the step's state is NaN; the learner drops such steps. A
+stop request (a ``threading.Event``) ends the trial within one control period with the arm
+holding its pose and the state at that moment recorded; the trial is then marked incomplete
+but kept.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .base import Arm, Camera, Clock
+from .config import EpisodeSettings
+from .tracker import Tracker
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass
+class TrialRecord:
+    kind: str  # "random", "policy" or "test"
+    states: np.ndarray  # (T+1, 3) tracked block centre, camera frame (m); NaN where lost
+    controls: np.ndarray  # (T, 4) pulse widths as sent (ms)
+    state_times: np.ndarray  # (T+1,) capture times of the frames the states came from (s)
+    control_times: np.ndarray  # (T,) when each command was sent (s)
+    start_time: float
+    end_time: float
+    complete: bool  # False when stopped early
+    lost: list[str] = field(default_factory=list)  # "step k: reason" for every lost step
+    true_states: np.ndarray | None = None  # (T+1, 3) the truth at those frames (simulation)
+    collisions: int | None = None  # arm or held block hitting the tower (simulation)
+    deposit: bool | None = None  # the released block rests on the tower (simulation)
+
+    @property
+    def horizon(self) -> int:
+        return len(self.controls)
+
+
+def random_walk(start, rng: np.random.Generator, step: float, lo: float, hi: float) -> Policy:
+    u = np.array(start, float)
+
+    def policy(_x):
+        nonlocal u
+        u = np.clip(u + rng.normal(0.0, step, len(u)), lo, hi)
+        return u
+
+    return policy
+
+
+def run_trial(arm: Arm, camera: Camera, clock: Clock, tracker: Tracker, start_pulses,
+              settings: EpisodeSettings, policy: Policy | None = None, *, kind: str | None = None,
+              rng: np.random.Generator | None = None, stop: threading.Event | None = None,
+              truth=None) -> TrialRecord:
+    """Run one trial. ``policy=None`` is a random trial. ``truth`` (optional) is a simulation
+    that knows ``true_state(frame)``, ``collisions_since(t)`` and ``deposit_success()``."""
+    kind = kind or ("random" if policy is None else "policy")
+    if policy is None:
+        rng = rng or np.random.default_rng()
+        lim = arm.limits
+        policy = random_walk(start_pulses, rng, settings.random_step, lim.u_min, lim.u_max)
+    stop = stop or threading.Event()
+    dt = 1.0 / settings.rate
+    T = settings.horizon
+    t_begin = clock.now()
+    arm.close_gripper()
+    arm.move_to(start_pulses, settings.ramp)
+    clock.sleep_until(clock.now() + settings.observe)
+    tracker.forget()
+    states, s_times, trues, controls, c_times, lost = [], [], [], [], [], []
+    t0 = clock.now()
+    complete = True
+    last_index = None
+    for k in range(T + 1):
+        clock.sleep_until(t0 + k * dt)
+        if stop.is_set():  # hold, and record where the last command left the block
+            complete = False
+            arm.stop()
+        frame = camera.latest()
+        if frame.index == last_index:
+            lost.append(f"step {k}: no new camera frame since the last step")
+        last_index = frame.index
+        obs = tracker.track(frame)
+        states.append(obs.position if obs.ok else np.full(3, np.nan))
+        s_times.append(frame.timestamp)
+        if truth is not None:
+            trues.append(truth.true_state(frame))
+        if not obs.ok:
+            lost.append(f"step {k}: {obs.reason}")
+        if k == T or not complete:
+            break
+        if obs.ok:
+            u = arm.send(policy(obs.position), settings.command_duration)
+        else:  # hold: there is no state to act on
+            u = arm.send(arm.last_command, settings.command_duration)
+        controls.append(u)
+        c_times.append(clock.now())
+    if complete:
+        arm.open_gripper()
+        clock.sleep_until(clock.now() + settings.settle)
+    n = min(len(controls), len(states) - 1)  # a stopped trial ends on its last state
+    return TrialRecord(
+        kind=kind, states=np.array(states).reshape(-1, 3)[:n + 1],
+        controls=np.array(controls).reshape(-1, 4)[:n], state_times=np.array(s_times)[:n + 1],
+        control_times=np.array(c_times)[:n], start_time=t_begin, end_time=clock.now(),
+        complete=complete, lost=lost,
+        true_states=np.array(trues).reshape(-1, 3)[:n + 1] if truth is not None else None,
+        collisions=truth.collisions_since(t0) if truth is not None else None,
+        deposit=truth.deposit_success() if truth is not None and complete else None)

@@ -1,0 +1,82 @@
+"""One trial on the simulated arm: shapes, limits, honest times, stop within a period."""
+
+import threading
+
+import numpy as np
+import pytest
+
+from server.robot.config import EpisodeSettings
+from server.robot.episode import run_trial
+from server.robot.tasks import Task
+from server.robot.tracker import Tracker
+
+
+@pytest.fixture
+def seeded(sim):
+    task = Task(2, 1)
+    start = task.start_pulses(sim.settings)
+    sim.arm.move_to(start, 1.0)
+    sim.clock.sleep_until(sim.clock.now() + 0.5)
+    tracker = Tracker(sim.settings.block.edge)
+    tracker.seed(sim.camera.latest(), *sim.block_pixel())
+    return sim, tracker, start
+
+
+def test_random_trial(seeded):
+    sim, tracker, start = seeded
+    ep = EpisodeSettings()
+    rec = run_trial(sim.arm, sim.camera, sim.clock, tracker, start, ep, None,
+                    rng=np.random.default_rng(0), truth=sim)
+    T = ep.horizon
+    assert rec.kind == "random" and rec.complete
+    assert rec.states.shape == (T + 1, 3) and rec.controls.shape == (T, 4)
+    lim = sim.arm.limits
+    assert np.all(rec.controls >= lim.u_min) and np.all(rec.controls <= lim.u_max)
+    steps = np.abs(np.diff(np.vstack([start, rec.controls]), axis=0))
+    assert steps.max() <= lim.max_step + 1e-12 and steps.max() > 0.01  # random, and moving
+    # honest times: commands every control period; each state from a frame taken before the
+    # command that acts on it
+    assert np.allclose(np.diff(rec.control_times), 1 / ep.rate, atol=0.011)
+    assert np.all(rec.state_times[:-1] <= rec.control_times)
+    assert np.all(np.diff(rec.state_times) > 0)
+    assert not sim.world.held  # the gripper opened at T
+    assert rec.deposit is not None and rec.collisions is not None
+    assert rec.true_states.shape == rec.states.shape
+
+
+def test_policy_acts_on_the_tracked_state(seeded):
+    sim, tracker, start = seeded
+    seen = []
+
+    def policy(x):
+        seen.append(np.array(x))
+        return start + 0.05
+
+    rec = run_trial(sim.arm, sim.camera, sim.clock, tracker, start, EpisodeSettings(), policy,
+                    truth=sim)
+    assert rec.kind == "policy"
+    ok = np.all(np.isfinite(rec.states[:-1]), 1)
+    np.testing.assert_allclose(np.array(seen), rec.states[:-1][ok])
+    np.testing.assert_allclose(rec.controls[-1], start + 0.05)
+
+
+def test_stop_ends_the_trial_within_one_control_period(seeded):
+    sim, tracker, start = seeded
+    stop = threading.Event()
+    calls = []
+
+    def policy(x):
+        calls.append(sim.clock.now())
+        if len(calls) == 4:
+            stop.set()  # as if the operator pressed stop now
+        return start
+
+    ep = EpisodeSettings()
+    rec = run_trial(sim.arm, sim.camera, sim.clock, tracker, start, ep, policy, stop=stop,
+                    truth=sim)
+    assert not rec.complete and len(rec.controls) == 4 and len(rec.states) == 5
+    assert rec.end_time - calls[-1] <= 1 / ep.rate + 1e-9
+    assert sim.world.held  # the arm holds the block where it is; nothing is dropped
+    held = sim.world.block_centre()
+    sim.clock.sleep_until(sim.clock.now() + 1.0)
+    assert np.linalg.norm(sim.world.block_centre() - held) < 0.02

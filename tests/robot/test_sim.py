@@ -1,0 +1,170 @@
+"""The MuJoCo world against its own ground truth and the closed forms it should follow."""
+
+import time
+
+import numpy as np
+import pytest
+
+from server.robot.config import CameraSettings, ServoModel, SimSettings
+from server.robot.sim import SimRobot, kinematics
+from server.robot.sim.camera import degrade_depth
+from server.robot.tasks import Task
+
+QUIET = SimSettings(servo=ServoModel(jerk=0.0, sway=0.0, backlash=0.0, deadband=0.0))
+
+
+def test_kinematics_inverse_is_forward_inverse():
+    arm = SimSettings().arm
+    for p in [(0.15, 0.03, 0.06), (0.12, -0.03, 0.28), (0.09, -0.03, 0.032)]:
+        assert np.allclose(kinematics.forward(kinematics.inverse(p, arm), arm), p, atol=1e-9)
+    with pytest.raises(ValueError, match="reach"):
+        kinematics.inverse((0.5, 0.0, 0.3), arm)
+
+
+def test_noise_free_arm_follows_the_kinematics():
+    """With the servo imperfections off, the block sits where the chain puts it (up to the
+    sag of the soft servo loops under gravity, up to about 1 cm at the end)."""
+    with SimRobot(QUIET, seed=0) as robot:
+        for u in ([1.5, 1.5, 1.5, 1.5], [1.7, 1.4, 1.7, 1.4], [1.3, 1.6, 1.3, 1.6]):
+            robot.arm.move_to(u, 1.0)
+            robot.clock.sleep_until(robot.clock.now() + 1.0)
+            q = kinematics.pulses_to_degrees(u, robot.settings.servo)
+            want = kinematics.forward(q, robot.settings.arm)
+            err = robot.world.block_centre() - want
+            assert np.linalg.norm(err[:2]) < 0.005 and -0.012 < err[2] < 0.002  # sags down
+
+
+def test_arm_noise_is_about_a_centimetre_and_mostly_vertical():
+    """Repeating the same two moves: the block's spread is of the order of 1 cm, larger
+    vertically than sideways (the paper: the arm is noisy, most of all when moving up and
+    down)."""
+    a = np.array([1.36, 1.244, 1.724, 1.532])
+    b = a + [0.1, 0.1, -0.1, 0.05]
+    with SimRobot(seed=3) as robot:
+        robot.arm.move_to(a, 1.0)
+        ends = []
+        for _ in range(30):
+            for u in (a, b):
+                robot.arm.send(u, 0.35)
+                robot.clock.sleep_until(robot.clock.now() + 0.5)
+            ends.append(robot.world.block_centre())
+    spread = np.std(ends, axis=0)
+    assert 0.003 < np.linalg.norm(spread) < 0.03
+    assert spread[2] > spread[1]  # vertical vs sideways (the tangent of the base yaw here)
+
+
+def test_same_seed_same_trial():
+    from server.headless import start_run
+    from server.robot.episode import run_trial
+
+    def one(seed):
+        run = start_run(Task(2, 1), seed)
+        r = run.robot
+        rec = run_trial(r.arm, r.camera, r.clock, run.tracker, run.task.start_pulses(r.settings),
+                        run.episode, None, rng=run.rng, truth=r)
+        r.__exit__(None, None, None)
+        return rec
+
+    a, b, c = one(5), one(5), one(6)
+    for key in ("states", "controls", "true_states", "state_times", "control_times"):
+        np.testing.assert_array_equal(getattr(a, key), getattr(b, key))
+    assert a.collisions == b.collisions and a.deposit == b.deposit
+    assert not np.allclose(a.true_states, c.true_states)
+
+
+def test_deposit_success_is_the_truth_of_where_the_block_rests():
+    task = Task(3, 1)
+    with SimRobot(n_tower=task.n_tower, seed=0) as robot:
+        target = task.target_position(robot.settings)
+        robot.world.place_block(target + [0.003, -0.004, 0.01])  # dropped from 1 cm, centred
+        robot.clock.sleep_until(robot.clock.now() + 1.5)
+        assert robot.deposit_success()
+        robot.world.place_block(target + [0.035, 0.0, 0.01])  # mostly off the edge: falls
+        robot.clock.sleep_until(robot.clock.now() + 1.5)
+        assert not robot.deposit_success()
+        assert robot.world.block_centre()[2] < target[2] - 0.02
+
+
+def test_pushing_into_the_tower_is_a_collision_and_resting_on_top_is_not():
+    task = Task(3, 1)
+    settings = SimSettings()
+    with SimRobot(settings, n_tower=task.n_tower, seed=0) as robot:
+        above = task.target_position(settings) + [-0.06, 0.0, 0.0]  # beside the top block
+        beside = above + [0.0, 0.0, -0.04]  # level with the top block, 6 cm off its centre
+        u_above = kinematics.degrees_to_pulses(kinematics.inverse(above, settings.arm),
+                                               settings.servo)
+        u_beside = kinematics.degrees_to_pulses(kinematics.inverse(beside, settings.arm),
+                                                settings.servo)
+        robot.arm.move_to(u_above, 1.0)
+        t0 = robot.clock.now()
+        assert robot.collisions_since(t0) == 0
+        robot.arm.move_to(u_beside, 1.0)  # held block level with the tower: in the way
+        toward = kinematics.degrees_to_pulses(
+            kinematics.inverse(beside + [0.05, 0.0, 0.0], settings.arm), settings.servo)
+        robot.arm.move_to(toward, 1.0)
+        assert robot.collisions_since(t0) >= 1
+
+
+def test_depth_noise_grows_with_distance_and_is_quantised():
+    cam = CameraSettings()
+    rng = np.random.default_rng(0)
+    stds, steps = [], []
+    for z in (0.8, 1.6):
+        plane = np.full((480, 640), z, np.float32)
+        d = degrade_depth(plane, cam, rng)
+        valid = d[d > 0]
+        assert abs(1 - valid.size / d.size - cam.dropout) < 0.01
+        stds.append(valid.std())
+        steps.append(np.min(np.diff(np.unique(valid))))
+    assert stds[1] > 2.5 * stds[0]  # sigma ~ z^2: 4x for twice the distance
+    assert np.isclose(stds[1], cam.depth_noise * 1.6**2, rtol=0.4)
+    # disparity steps: z^2 s / (f b), about 4 mm at 1.6 m (1 cm at 2 m)
+    assert np.isclose(steps[1], 1.6**2 * cam.subpixel / (cam.focal * cam.baseline), rtol=0.1)
+
+
+def test_camera_sees_the_block_where_the_truth_says():
+    with SimRobot(seed=0) as robot:
+        robot.arm.move_to(Task(2, 1).start_pulses(robot.settings), 1.0)
+        robot.clock.sleep_until(robot.clock.now() + 0.5)
+        frame = robot.camera.latest()
+        u, v = robot.block_pixel()
+        truth = robot.true_state(frame)
+        z = frame.depth[v - 2:v + 3, u - 2:u + 3]
+        # the visible surface is between the block's front (centre - edge/2) and its centre
+        assert np.all((z == 0) | ((z > truth[2] - 0.035) & (z < truth[2] + 0.01)))
+        assert 0.7 <= np.linalg.norm(truth) <= 2.0  # the paper's 0.7-2 m
+
+
+def test_frames_arrive_late_and_jittered():
+    with SimRobot(seed=0) as robot:
+        seen = []
+        for _ in range(150):
+            robot.clock.sleep_until(robot.clock.now() + 0.01)
+            f = robot.camera.latest()
+            seen.append((f.index, f.timestamp, robot.clock.now()))
+    age = np.array([now - ts for _, ts, now in seen])
+    cam = robot.settings.camera
+    assert age.min() >= cam.delay - 1e-9
+    times = np.array(sorted({ts for _, ts, _ in seen}))
+    periods = np.diff(times)
+    assert periods.std() > 0  # jitter
+    assert np.isclose(np.median(periods), 1 / cam.rate, atol=0.01)
+
+
+def test_realtime_pacing():
+    with SimRobot(SimSettings(realtime=True), seed=0) as robot:
+        t0, w0 = robot.clock.now(), time.monotonic()
+        robot.clock.sleep_until(t0 + 0.3)
+        assert time.monotonic() - w0 >= 0.27
+
+
+@pytest.mark.parametrize("block", range(2, 7))
+def test_start_poses_of_both_setups(block):
+    settings = SimSettings()
+    for setup, above in ((1, True), (2, False)):
+        task = Task(block, setup)
+        u = task.start_pulses(settings)  # reachable within the servo limits
+        q = kinematics.pulses_to_degrees(u, settings.servo)
+        p = kinematics.forward(q, settings.arm)
+        top = task.n_tower * settings.block.edge
+        assert (p[2] - settings.block.edge / 2 > top) == above
