@@ -9,9 +9,26 @@ STAMP  := $(VENV)/.installed
 export OPENBLAS_NUM_THREADS := 1
 export MUJOCO_GL := egl
 
-.PHONY: serve test bench lint clean
+.PHONY: serve test bench lint clean system-deps
 
-$(STAMP): pyproject.toml
+# System libraries the project needs beyond Python packages: EGL/Mesa for MuJoCo's offscreen
+# rendering (osmesa as the fallback). Installed with apt-get where they are missing.
+SYSTEM_LIBS := libEGL.so.1 libGL.so.1 libOSMesa.so
+APT_PACKAGES := libegl1 libgl1 libgl1-mesa-dri libosmesa6
+SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo -n)
+
+system-deps:
+	@missing=""; for lib in $(SYSTEM_LIBS); do \
+	  ldconfig -p | grep -q "$$lib" || missing="$$missing $$lib"; done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing system libraries for$$missing"; \
+	  if command -v apt-get >/dev/null; then \
+	    $(SUDO) apt-get update -qq && \
+	    DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq $(APT_PACKAGES); \
+	  else echo "no apt-get: install EGL/Mesa (or OSMesa) libraries by hand" >&2; exit 1; fi; \
+	fi
+
+$(STAMP): pyproject.toml | system-deps
 	$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "pilco-lab needs Python >= 3.11"'
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip

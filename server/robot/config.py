@@ -42,11 +42,11 @@ class ServoModel(_Settings):
     deadband: float = Field(0.4, description="setpoint changes smaller than this are ignored (deg)")
     backlash: float = Field(1.2, description="gear play: the output lags the motor by up to "
                                              "half of this, depending on direction (deg)")
-    jerk: float = Field(1.4, description="std of the random error of each move (deg); "
+    jerk: float = Field(1.8, description="std of the random error of each move (deg); "
                                          "shoulder and elbow get twice this (vertical noise)")
     stiffness: float = Field(6.0, description="servo loop stiffness (N m / rad)")
     damping: float = Field(0.06, description="servo loop damping (N m s / rad)")
-    sway: float = Field(0.04, description="std of random torque pulses that make the plastic "
+    sway: float = Field(0.05, description="std of random torque pulses that make the plastic "
                                            "arm swing (N m), applied every 0.1 s")
 
 

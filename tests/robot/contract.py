@@ -26,7 +26,7 @@ class Rig:
 
 
 class DriverContract:
-    hold_tolerance = 0.03  # ms: how far a holding servo may drift (gravity, play)
+    hold_tolerance = 0.05  # ms (5 deg): sway and play of a held pose; a limp arm falls far more
 
     def test_commands_are_clamped_and_returned(self, rig: Rig):
         lim = rig.arm.limits

@@ -3,12 +3,16 @@ and its camera, and knows the ground truth the learner never sees."""
 
 from __future__ import annotations
 
-import numpy as np
+import os
 
-from ..base import Arm, Clock, Frame
-from ..config import SimSettings
-from .camera import SimCamera
-from .world import SimWorld, tower_top
+os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported; osmesa is the fallback
+
+import numpy as np  # noqa: E402
+
+from ..base import Arm, Clock, Frame  # noqa: E402
+from ..config import SimSettings  # noqa: E402
+from .camera import SimCamera  # noqa: E402
+from .world import SimWorld, tower_top  # noqa: E402
 
 
 class SimClock(Clock):

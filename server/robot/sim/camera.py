@@ -4,12 +4,15 @@ MUJOCO_GL says so) plus the sensor's imperfections.
 Depth: z-depth in metres with noise ``sigma_z = k z^2`` that is correlated over patches of
 pixels (structured light matches blocks of pixels), quantised in disparity (steps of
 ``z^2 subpixel / (focal baseline)``: about 1 cm at 2 m), invalid (0) outside the measurable
-range, at random pixels and in the shadows of depth discontinuities. Colour: sensor noise.
+range, at random pixels and in the shadows of depth discontinuities. Colour: sensor noise
+(uniform, ``rgb_noise`` std).
 Timing: exposures on a jittered 30 Hz schedule, delivered after a latency (SimWorld keeps the
 schedule); ``latest`` renders the newest delivered exposure once and never waits.
 """
 
 from __future__ import annotations
+
+import os
 
 import cv2
 import mujoco
@@ -46,8 +49,11 @@ def degrade_depth(z: np.ndarray, cam: CameraSettings, rng: np.random.Generator) 
 
 
 def degrade_rgb(rgb: np.ndarray, cam: CameraSettings, rng: np.random.Generator) -> np.ndarray:
-    noise = rng.normal(0.0, cam.rgb_noise, rgb.shape).astype(np.float32)
-    return np.clip(rgb.astype(np.float32) + noise, 0, 255).astype(np.uint8)
+    """Colour noise: uniform integers with the std ``rgb_noise`` (drawing 1e6 Gaussians per
+    frame would cost more than rendering it)."""
+    k = max(1, int(round((np.sqrt(1 + 12 * cam.rgb_noise**2) - 1) / 2)))  # k(k+1)/3 = std^2
+    noise = rng.integers(-k, k + 1, rgb.shape, dtype=np.int16)
+    return np.clip(rgb.astype(np.int16) + noise, 0, 255).astype(np.uint8)
 
 
 class SimCamera(Camera):
@@ -68,8 +74,13 @@ class SimCamera(Camera):
     def _connect(self) -> None:
         m, cam = self.world.model, self.settings
         self._scratch = mujoco.MjData(m)
-        self._rgb = mujoco.Renderer(m, cam.height, cam.width)
-        self._depth = mujoco.Renderer(m, cam.height, cam.width)
+        try:
+            self._rgb = mujoco.Renderer(m, cam.height, cam.width)
+            self._depth = mujoco.Renderer(m, cam.height, cam.width)
+        except Exception as e:  # no GL context: say what to do
+            raise DriverError(f"offscreen rendering failed with MUJOCO_GL="
+                              f"{os.environ.get('MUJOCO_GL')!r} ({e}); install EGL/Mesa "
+                              "(make system-deps) or set MUJOCO_GL=osmesa") from e
         self._depth.enable_depth_rendering()
         for r in (self._rgb, self._depth):
             for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
