@@ -1,7 +1,8 @@
 """The ``pilco-lab`` command line.
 
-- ``pilco-lab serve``: until the web service exists (issue 4) this runs the headless learner
-  demo below, so the README's first command already shows the learner at work.
+- ``pilco-lab serve [--host H] [--port P] [--db PATH] [--viser-port Q]``: the web service
+  (uvicorn + FastAPI, server/api/app.py) with the simulated arm and SQLite under ``data/``;
+  the settings come from ServiceSettings (``PILCO_*`` variables), the flags override them.
 - ``pilco-lab demo``: PILCO on the toy arm (learner.toy): one random trial, then learning
   iterations, printing the distance to the target after each trial; the learner's whole state
   is saved to ``data/demo/learner.npz``.
@@ -51,6 +52,25 @@ def demo(trials: int, seed: int) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     session.learner.save(out)
     print(f"learner saved to {out}")
+    return 0
+
+
+def serve(args) -> int:
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import uvicorn
+
+    from server.api.app import create_app
+    from server.settings import ServiceSettings
+
+    flags = {k: v for k, v in (("host", args.host), ("port", args.port), ("db", args.db),
+                               ("viser_port", args.viser_port), ("token", args.token))
+             if v is not None}
+    settings = ServiceSettings(**flags)
+    print(f"pilco-lab: http://{settings.host}:{settings.port} (API docs at /docs), "
+          f"database {settings.db_path}", flush=True)
+    uvicorn.run(create_app(settings), host=settings.host, port=settings.port,
+                log_level="warning")
     return 0
 
 
@@ -116,11 +136,15 @@ def bench(what: str, cpu: int | None) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="pilco-lab", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
-    for name, help_ in (("serve", "run pilco-lab (for now: the headless learner demo)"),
-                        ("demo", "the headless learner demo on the toy arm")):
-        p = sub.add_parser(name, help=help_)
-        p.add_argument("--trials", type=int, default=10)
-        p.add_argument("--seed", type=int, default=0)
+    s = sub.add_parser("serve", help="the web service (API, dashboard) on the simulated arm")
+    s.add_argument("--host", help="bind address (default 127.0.0.1)")
+    s.add_argument("--port", type=int, help="API and dashboard port (default 8000)")
+    s.add_argument("--db", type=Path, help="SQLite file (default data/pilco.db)")
+    s.add_argument("--viser-port", type=int, help="3-D view port (default 8080)")
+    s.add_argument("--token", help="bearer token (required off loopback; generated if absent)")
+    p = sub.add_parser("demo", help="the headless learner demo on the toy arm")
+    p.add_argument("--trials", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0)
     r = sub.add_parser("run", help="a headless PILCO session on the simulated arm")
     r.add_argument("--block", type=_block, default=2, help="B2..B6 (default B2)")
     r.add_argument("--setup", type=int, choices=[1, 2], default=1,
@@ -136,7 +160,9 @@ def main(argv: list[str] | None = None) -> int:
     b.add_argument("what", choices=["learner", "robot"])
     b.add_argument("--cpu", type=int, default=None, help="pin to this CPU")
     args = parser.parse_args(argv)
-    if args.command in ("serve", "demo"):
+    if args.command == "serve":
+        return serve(args)
+    if args.command == "demo":
         return demo(args.trials, args.seed)
     if args.command == "run":
         return run(args)

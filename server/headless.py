@@ -88,6 +88,21 @@ def _observe(robot: SimRobot, seconds: float):
     return robot.camera.latest()
 
 
+def make_learner(task: Task, settings: SimSettings, x0, target, obstacle_centres, seed: int,
+                 episode: EpisodeSettings, config: LearnerConfig | None = None) -> Learner:
+    """The learner of a task: the holding policy, the saturating cost around ``target`` with a
+    Gaussian penalty of covariance (3/4 edge)^2 I per obstacle centre (the paper's tower
+    blocks), p(x_0) = N(x0, (edge/4)^2 I)."""
+    edge = settings.block.edge
+    obstacles = [(np.asarray(c, float), (0.75 * edge) ** 2 * np.eye(3), 1.0)
+                 for c in obstacle_centres]
+    lim = settings.limits
+    policy = holding_policy(task.start_pulses(settings), 3, [lim.u_min] * 4, [lim.u_max] * 4)
+    config = config or LearnerConfig(horizon=episode.horizon, noise_floor=NOISE_FLOOR, seed=seed)
+    return Learner(policy, Cost(target, block_widths(edge), obstacles), x0,
+                   start_covariance(edge), config)
+
+
 def capture_start_and_target(robot: SimRobot, task: Task, tracker: Tracker,
                              episode: EpisodeSettings) -> tuple[np.ndarray, np.ndarray]:
     """Seed the tracker at the start pose (x_0), then measure the target with the block
@@ -112,15 +127,9 @@ def start_run(task: Task, seed: int = 0, settings: SimSettings | None = None,
     robot = SimRobot(settings, task.n_tower, seed).__enter__()
     tracker = Tracker(settings.block.edge, TrackerSettings())
     x0, target = capture_start_and_target(robot, task, tracker, episode)
-    edge = settings.block.edge
     use_obstacles = task.setup == 2 if obstacles is None else obstacles
-    obs = [(robot.world.to_camera(c), (0.75 * edge) ** 2 * np.eye(3), 1.0)
-           for c in task.obstacles(settings)] if use_obstacles else []
-    lim = settings.limits
-    policy = holding_policy(task.start_pulses(settings), 3, [lim.u_min] * 4, [lim.u_max] * 4)
-    config = config or LearnerConfig(horizon=episode.horizon, noise_floor=NOISE_FLOOR, seed=seed)
-    learner = Learner(policy, Cost(target, block_widths(edge), obs), x0, start_covariance(edge),
-                      config)
+    centres = [robot.world.to_camera(c) for c in task.obstacles(settings)] if use_obstacles else []
+    learner = make_learner(task, settings, x0, target, centres, seed, episode, config)
     run = HeadlessRun(task, learner, robot, target, robot.target_state())
     run.tracker, run.episode, run.rng = tracker, episode, np.random.default_rng(seed)
     return run

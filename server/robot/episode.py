@@ -59,9 +59,11 @@ def random_walk(start, rng: np.random.Generator, step: float, lo: float, hi: flo
 def run_trial(arm: Arm, camera: Camera, clock: Clock, tracker: Tracker, start_pulses,
               settings: EpisodeSettings, policy: Policy | None = None, *, kind: str | None = None,
               rng: np.random.Generator | None = None, stop: threading.Event | None = None,
-              truth=None) -> TrialRecord:
+              truth=None, on_step: Callable | None = None) -> TrialRecord:
     """Run one trial. ``policy=None`` is a random trial. ``truth`` (optional) is a simulation
-    that knows ``true_state(frame)``, ``collisions_since(t)`` and ``deposit_success()``."""
+    that knows ``true_state(frame)``, ``collisions_since(t)`` and ``deposit_success()``.
+    ``stop`` is anything with ``is_set()`` (a threading or multiprocessing Event);
+    ``on_step(k, frame, observation)`` is called after each observation (live views)."""
     kind = kind or ("random" if policy is None else "policy")
     if policy is None:
         rng = rng or np.random.default_rng()
@@ -89,6 +91,8 @@ def run_trial(arm: Arm, camera: Camera, clock: Clock, tracker: Tracker, start_pu
             lost.append(f"step {k}: no new camera frame since the last step")
         last_index = frame.index
         obs = tracker.track(frame)
+        if on_step is not None:
+            on_step(k, frame, obs)
         states.append(obs.position if obs.ok else np.full(3, np.nan))
         s_times.append(frame.timestamp)
         if truth is not None:

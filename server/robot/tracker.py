@@ -58,6 +58,7 @@ class Tracker:
         self.hi: np.ndarray | None = None
         self.seed_pixel: tuple[int, int] | None = None
         self.last: Observation | None = None
+        self.last_region: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def seeded(self) -> bool:
@@ -182,6 +183,7 @@ class Tracker:
         if n < s.min_pixels:
             return self._lost(frame, f"the block's region has only {n} pixels")
         xs, ys = xs + x0, ys + y0
+        self.last_region = (xs, ys)  # image pixels of the block's region (outlines, overlays)
         z = frame.depth[ys, xs]
         ok = z > 0
         if ok.sum() < s.min_depth_pixels:

@@ -1,0 +1,414 @@
+"""The FastAPI application: the REST API under /api (OpenAPI at /docs), the dashboard's
+static files at /. Every operator action is a route; handlers are plain ``def`` (FastAPI runs
+them in its thread pool), so a worker busy optimising never blocks the event loop."""
+
+from __future__ import annotations
+
+import secrets
+import subprocess
+from contextlib import asynccontextmanager, suppress
+from pathlib import Path
+
+from fastapi import Depends, FastAPI, HTTPException, Request, Response, status
+from fastapi.responses import FileResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
+from sqlmodel import Session, select
+
+from ..db import (
+    EventRow,
+    JobRow,
+    ModelSnapshotRow,
+    PolicySnapshotRow,
+    PredictionRow,
+    SessionRow,
+    TrialRow,
+    add_event,
+    make_engine,
+)
+from ..manager import Manager, WorkerGone
+from ..settings import ServiceSettings
+from . import schemas
+
+ACTIVE = ("queued", "running")
+
+
+def code_version() -> str:
+    try:
+        return subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True,
+                              text=True, timeout=5, cwd=Path(__file__).parent).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+
+
+def create_app(settings: ServiceSettings | None = None) -> FastAPI:
+    settings = settings or ServiceSettings()
+    engine = make_engine(settings.db_path)
+    manager = Manager(engine, str(settings.db_path), str(settings.data))
+    token = settings.token or (secrets.token_urlsafe(24) if settings.needs_token else None)
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        n = manager.mark_interrupted(None, "the service stopped while it ran")
+        if n:
+            print(f"pilco-lab: {n} job(s) from before the restart marked interrupted")
+        if token is not None:
+            print(f"pilco-lab: bound to {settings.host}: the API requires "
+                  f"'Authorization: Bearer {token}'", flush=True)
+        yield
+        manager.close()
+
+    app = FastAPI(title="pilco-lab", version="0.1.0", lifespan=lifespan,
+                  description="PILCO learning sessions on a low-cost arm (RSS 2011).")
+    app.state.settings, app.state.engine, app.state.manager = settings, engine, manager
+
+    def auth(request: Request) -> None:
+        if token is not None and request.headers.get("authorization") != f"Bearer {token}":
+            raise HTTPException(status.HTTP_401_UNAUTHORIZED, "a bearer token is required",
+                                headers={"WWW-Authenticate": "Bearer"})
+
+    def db():
+        with Session(engine) as s:
+            yield s
+
+    def session_row(session_id: int, d: Session = Depends(db)) -> SessionRow:
+        row = d.get(SessionRow, session_id)
+        if row is None:
+            raise HTTPException(404, f"no session {session_id}")
+        return row
+
+    def active_job(d: Session, session_id: int) -> JobRow | None:
+        return d.exec(select(JobRow).where(JobRow.session_id == session_id,
+                                           JobRow.status.in_(ACTIVE))).first()
+
+    def ask(session_id: int, kind: str, args: dict | None = None, timeout: float = 60.0):
+        try:
+            reply = manager.worker(session_id).request(kind, args, timeout)
+        except WorkerGone as e:
+            raise HTTPException(503, str(e)) from e
+        except TimeoutError as e:
+            raise HTTPException(503, str(e)) from e
+        if not reply.ok:
+            raise HTTPException(reply.status, reply.data.get("detail", "failed"))
+        return reply.data
+
+    def public_session(d: Session, row: SessionRow) -> schemas.SessionPublic:
+        job = active_job(d, row.id)
+        n = len(d.exec(select(TrialRow.id).where(TrialRow.session_id == row.id)).all())
+        return schemas.SessionPublic(
+            id=row.id, created=row.created, name=row.name, driver=row.driver,
+            task={"block": f"B{row.block}", "setup": row.setup}, seed=row.seed,
+            code_version=row.code_version, parent_id=row.parent_id,
+            tracker_seeded=row.seed_pixel is not None, start_state=row.start_state,
+            target=row.target, obstacles=row.obstacles, estop=row.estop, trials=n,
+            job=None if job is None else {"id": job.id, "kind": job.kind, "status": job.status},
+            worker=manager.running(row.id) is not None,
+            worker_pid=None if manager.running(row.id) is None
+            else manager.running(row.id).process.pid)
+
+    deps = [Depends(auth)]
+
+    @app.get("/api/health", tags=["service"])
+    def health():
+        manager.reap()
+        return {"status": "ok", "version": app.version, "workers": len(manager.handles)}
+
+    # -- sessions ------------------------------------------------------------------------------
+    @app.post("/api/sessions", status_code=201, response_model=schemas.SessionPublic,
+              tags=["sessions"], dependencies=deps)
+    def create_session(body: schemas.SessionCreate, d: Session = Depends(db)):
+        from ..robot.config import EpisodeSettings, SimSettings, TrackerSettings
+
+        episode = EpisodeSettings(horizon=body.episode.horizon, rate=body.episode.rate)
+        config = {"sim": SimSettings().model_dump(mode="json"),
+                  "episode": episode.model_dump(mode="json"),
+                  "tracker": TrackerSettings().model_dump(mode="json")}
+        row = SessionRow(name=body.name, driver=body.driver, block=body.task.block,
+                         setup=body.task.setup, seed=body.seed, config=config,
+                         code_version=code_version())
+        d.add(row)
+        d.commit()
+        d.refresh(row)
+        add_event(d, row.id, "session", created=True)
+        d.commit()
+        return public_session(d, row)
+
+    @app.get("/api/sessions", response_model=list[schemas.SessionPublic], tags=["sessions"],
+             dependencies=deps)
+    def list_sessions(d: Session = Depends(db)):
+        return [public_session(d, r) for r in d.exec(select(SessionRow).order_by(SessionRow.id))]
+
+    @app.get("/api/sessions/{session_id}", response_model=schemas.SessionPublic, tags=["sessions"],
+             dependencies=deps)
+    def get_session(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
+        return public_session(d, row)
+
+    @app.delete("/api/sessions/{session_id}", status_code=204, tags=["sessions"],
+                dependencies=deps)
+    def delete_session(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
+        if active_job(d, row.id) is not None:
+            raise HTTPException(409, "a job is queued or running: cancel it first")
+        manager.close(row.id)
+        for table in (EventRow, JobRow, PredictionRow, ModelSnapshotRow, PolicySnapshotRow,
+                      TrialRow):
+            for r in d.exec(select(table).where(table.session_id == row.id)):
+                d.delete(r)
+        d.delete(d.get(SessionRow, row.id))
+        d.commit()
+        return Response(status_code=204)
+
+    # -- tracker, capture, arm -------------------------------------------------------------------
+    @app.post("/api/sessions/{session_id}/tracker/seed", response_model=schemas.SeedPublic,
+              tags=["tracker"], dependencies=deps)
+    def seed_tracker(body: schemas.PixelIn, row: SessionRow = Depends(session_row)):
+        cam = row.config["sim"]["camera"]
+        if not (0 <= body.u < cam["width"] and 0 <= body.v < cam["height"]):
+            raise HTTPException(422, f"pixel ({body.u}, {body.v}) is outside the "
+                                     f"{cam['width']} x {cam['height']} image")
+        return ask(row.id, "seed", body.model_dump())
+
+    @app.get("/api/sessions/{session_id}/tracker/suggest", tags=["tracker"], dependencies=deps)
+    def suggest_pixel(row: SessionRow = Depends(session_row)):
+        """The block's pixel in the current frame, where the driver knows it (simulation)."""
+        if row.driver != "sim":
+            raise HTTPException(409, "only the simulation knows where the block is")
+        return ask(row.id, "suggest")
+
+    @app.post("/api/sessions/{session_id}/capture", response_model=schemas.CapturePublic,
+              tags=["tracker"], dependencies=deps)
+    def capture(body: schemas.CaptureIn | None = None, row: SessionRow = Depends(session_row),
+                d: Session = Depends(db)):
+        body = body or schemas.CaptureIn()
+        if row.estop:
+            raise HTTPException(409, "e-stop is active: clear it first")
+        if row.seed_pixel is None:
+            raise HTTPException(409, "the tracker is not seeded: seed it on the block first")
+        if active_job(d, row.id) is not None:
+            raise HTTPException(409, "a job is queued or running")
+        return ask(row.id, "capture", body.model_dump(), timeout=120)
+
+    @app.post("/api/sessions/{session_id}/stop", tags=["arm"], dependencies=deps)
+    def stop(row: SessionRow = Depends(session_row)):
+        manager.stop(row.id)
+        return {"stopping": True}
+
+    @app.post("/api/sessions/{session_id}/estop", tags=["arm"], dependencies=deps)
+    def estop(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
+        r = d.get(SessionRow, row.id)
+        r.estop = True
+        d.add(r)
+        add_event(d, row.id, "estop", active=True)
+        d.commit()
+        manager.stop(row.id)
+        h = manager.running(row.id)
+        if h is not None:  # else the worker holds the arm when it sees the flag (a period)
+            with suppress(WorkerGone, TimeoutError):
+                h.request("estop", {}, timeout=5)
+        return {"estop": True}
+
+    @app.post("/api/sessions/{session_id}/estop/clear", tags=["arm"], dependencies=deps)
+    def clear_estop(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
+        if active_job(d, row.id) is not None:
+            raise HTTPException(409, "a job is still winding down")
+        r = d.get(SessionRow, row.id)
+        r.estop = False
+        d.add(r)
+        add_event(d, row.id, "estop", active=False)
+        d.commit()
+        if manager.running(row.id) is not None:
+            ask(row.id, "clear")
+        return {"estop": False}
+
+    @app.post("/api/sessions/{session_id}/arm/move", tags=["arm"], dependencies=deps)
+    def move_arm(body: schemas.MoveIn, row: SessionRow = Depends(session_row),
+                 d: Session = Depends(db)):
+        """Ramp the arm to the given pulse widths (jogging between jobs)."""
+        if row.estop:
+            raise HTTPException(409, "e-stop is active: clear it first")
+        if active_job(d, row.id) is not None:
+            raise HTTPException(409, "a job is queued or running")
+        return ask(row.id, "move", body.model_dump())
+
+    @app.post("/api/sessions/{session_id}/resume", status_code=201,
+              response_model=schemas.JobPublic, tags=["jobs"], dependencies=deps)
+    def resume(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
+        """Continue the last interrupted job from the last committed trial: a learn job gets
+        the iterations it had left, a trial job runs again if its trial was not committed."""
+        manager.reap()
+        if active_job(d, row.id) is not None:
+            raise HTTPException(409, "a job is queued or running")
+        last = d.exec(select(JobRow).where(JobRow.session_id == row.id)
+                      .order_by(JobRow.id.desc())).first()
+        if last is None or last.status != "interrupted":
+            raise HTTPException(409, "the last job was not interrupted: nothing to resume")
+        done = len(d.exec(select(TrialRow.id).where(TrialRow.job_id == last.id)).all())
+        params = dict(last.params)
+        params.pop("cancel", None)
+        if last.kind == "learn":
+            params["iterations"] = int(params.get("iterations", 1)) - done
+        elif last.kind == "test":
+            params["runs"] = int(params.get("runs", 1)) - done
+        elif done:
+            raise HTTPException(409, "the interrupted trial was committed: nothing to resume")
+        if min(params.get("iterations", 1), params.get("runs", 1)) < 1:
+            raise HTTPException(409, "the interrupted job had finished its trials")
+        job = JobRow(session_id=row.id, kind=last.kind,
+                     params={**params, "resumes": last.id})
+        d.add(job)
+        add_event(d, row.id, "job", status="queued", job=last.kind, resumes=last.id)
+        d.commit()
+        d.refresh(job)
+        try:
+            manager.worker(row.id)
+        except WorkerGone as e:
+            raise HTTPException(503, str(e)) from e
+        return job
+
+    # -- camera --------------------------------------------------------------------------------
+    @app.get("/api/sessions/{session_id}/camera/latest.jpg", tags=["camera"],
+             dependencies=deps, response_class=FileResponse)
+    def latest_jpeg(row: SessionRow = Depends(session_row)):
+        path = settings.data / "sessions" / str(row.id) / "latest.jpg"
+        h = manager.running(row.id)
+        if h is None or not path.exists():
+            ask(row.id, "frame")
+        return FileResponse(path, media_type="image/jpeg",
+                            headers={"Cache-Control": "no-store"})
+
+    # -- jobs ----------------------------------------------------------------------------------
+    @app.post("/api/sessions/{session_id}/jobs", status_code=201, response_model=schemas.JobPublic,
+              tags=["jobs"], dependencies=deps)
+    def create_job(body: schemas.JobCreate, row: SessionRow = Depends(session_row),
+                   d: Session = Depends(db)):
+        if row.estop:
+            raise HTTPException(409, "e-stop is active: clear it first")
+        job = active_job(d, row.id)
+        if job is not None:
+            raise HTTPException(409, f"job {job.id} ({job.kind}) is {job.status}")
+        if row.seed_pixel is None:
+            raise HTTPException(409, "the tracker is not seeded: seed it on the block first")
+        if row.start_state is None or row.target is None:
+            raise HTTPException(409, "capture the start state and the target first")
+        if body.kind in ("learn", "test") and not d.exec(select(TrialRow.id).where(
+                TrialRow.session_id == row.id)).first():
+            raise HTTPException(409, "run the random trial first")
+        params = {"iterations": body.iterations} if body.kind == "learn" else (
+            {"runs": body.runs} if body.kind == "test" else {})
+        job = JobRow(session_id=row.id, kind=body.kind, params=params)
+        d.add(job)
+        add_event(d, row.id, "job", status="queued", job=body.kind)
+        d.commit()
+        d.refresh(job)
+        try:
+            manager.worker(row.id)  # starts it if needed; it claims the job itself
+        except WorkerGone as e:
+            raise HTTPException(503, str(e)) from e
+        return job
+
+    @app.get("/api/sessions/{session_id}/jobs", response_model=list[schemas.JobPublic],
+             tags=["jobs"], dependencies=deps)
+    def list_jobs(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
+        return d.exec(select(JobRow).where(JobRow.session_id == row.id).order_by(JobRow.id)).all()
+
+    def job_row(job_id: int, d: Session = Depends(db)) -> JobRow:
+        manager.reap()
+        job = d.get(JobRow, job_id)
+        if job is None:
+            raise HTTPException(404, f"no job {job_id}")
+        return job
+
+    @app.get("/api/jobs/{job_id}",
+             response_model=schemas.JobPublic, tags=["jobs"], dependencies=deps)
+    def get_job(job: JobRow = Depends(job_row)):
+        return job
+
+    @app.post("/api/jobs/{job_id}/cancel", response_model=schemas.JobPublic, tags=["jobs"],
+              dependencies=deps)
+    def cancel_job(job: JobRow = Depends(job_row), d: Session = Depends(db)):
+        if job.status not in ACTIVE:
+            raise HTTPException(409, f"job {job.id} is already {job.status}")
+        if job.status == "queued":
+            job.status = "cancelled"
+        job.params = {**job.params, "cancel": True}
+        d.add(job)
+        d.commit()
+        d.refresh(job)
+        manager.stop(job.session_id)
+        return job
+
+    # -- trials and snapshots ------------------------------------------------------------------
+    def summary(t: TrialRow) -> dict:
+        return dict(index=t.index, kind=t.kind, started=t.started, finished=t.finished,
+                    complete=t.complete, excluded=t.excluded, cost=t.cost,
+                    predicted_cost=t.predicted_cost, distance_cm=t.distance_cm,
+                    collisions=t.collisions, deposit=t.deposit, lost_steps=len(t.lost))
+
+    def trial_row(d: Session, session_id: int, index: int) -> TrialRow:
+        t = d.exec(select(TrialRow).where(TrialRow.session_id == session_id,
+                                          TrialRow.index == index)).first()
+        if t is None:
+            raise HTTPException(404, f"session {session_id} has no trial {index}")
+        return t
+
+    @app.get("/api/sessions/{session_id}/trials", response_model=list[schemas.TrialSummary],
+             tags=["trials"], dependencies=deps)
+    def list_trials(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
+        rows = d.exec(select(TrialRow).where(TrialRow.session_id == row.id)
+                      .order_by(TrialRow.index))
+        return [summary(t) for t in rows]
+
+    @app.get("/api/sessions/{session_id}/trials/{index}", response_model=schemas.TrialPublic,
+             tags=["trials"], dependencies=deps)
+    def get_trial(index: int, row: SessionRow = Depends(session_row), d: Session = Depends(db)):
+        t = trial_row(d, row.id, index)
+        return {**summary(t), "states": t.states, "controls": t.controls,
+                "state_times": t.state_times, "control_times": t.control_times,
+                "true_states": t.true_states, "lost": t.lost}
+
+    @app.patch("/api/sessions/{session_id}/trials/{index}", response_model=schemas.TrialSummary,
+               tags=["trials"], dependencies=deps)
+    def patch_trial(index: int, body: schemas.TrialPatch, row: SessionRow = Depends(session_row),
+                    d: Session = Depends(db)):
+        """Exclude a trial from training (or include it again); trials are never deleted."""
+        if active_job(d, row.id) is not None:
+            raise HTTPException(409, "a job is queued or running")
+        t = trial_row(d, row.id, index)
+        t.excluded = body.excluded
+        d.add(t)
+        d.commit()
+        d.refresh(t)
+        manager.close(row.id)  # the learner is rebuilt from the database with the change
+        return summary(t)
+
+    @app.get("/api/sessions/{session_id}/predictions",
+             response_model=list[schemas.PredictionPublic],
+             tags=["trials"], dependencies=deps)
+    def predictions(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
+        return d.exec(select(PredictionRow).where(PredictionRow.session_id == row.id)
+                      .order_by(PredictionRow.trial_index)).all()
+
+    @app.get("/api/sessions/{session_id}/models", response_model=list[schemas.ModelSnapshotPublic],
+             tags=["trials"], dependencies=deps)
+    def models(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
+        return d.exec(select(ModelSnapshotRow).where(ModelSnapshotRow.session_id == row.id)
+                      .order_by(ModelSnapshotRow.trial_index)).all()
+
+    @app.get("/api/sessions/{session_id}/policies",
+             response_model=list[schemas.PolicySnapshotPublic],
+             tags=["trials"], dependencies=deps)
+    def policies(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
+        return d.exec(select(PolicySnapshotRow).where(PolicySnapshotRow.session_id == row.id)
+                      .order_by(PolicySnapshotRow.trial_index)).all()
+
+    @app.get("/api/sessions/{session_id}/events", response_model=list[schemas.EventPublic],
+             tags=["sessions"], dependencies=deps)
+    def events(after: int = 0, row: SessionRow = Depends(session_row), d: Session = Depends(db)):
+        return d.exec(select(EventRow).where(EventRow.session_id == row.id, EventRow.id > after)
+                      .order_by(EventRow.id).limit(500)).all()
+
+    @app.exception_handler(ValueError)
+    def value_error(_request: Request, exc: ValueError):
+        return JSONResponse({"detail": str(exc)}, status_code=422)
+
+    if settings.web.is_dir():
+        app.mount("/", StaticFiles(directory=settings.web, html=True), name="web")
+    return app

@@ -1,0 +1,176 @@
+"""API models (Create / Public), separate from the table models in server/db.py."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+
+
+class _In(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+class TaskIn(_In):
+    block: int | str = Field("B2", description="the block to stack: B2..B6")
+    setup: Literal[1, 2] = Field(1, description="1: start above the tower's top; 2: below it")
+
+    @field_validator("block")
+    @classmethod
+    def _block(cls, v):
+        k = int(str(v).upper().removeprefix("B")) if str(v).upper().removeprefix("B").isdigit() \
+            else -1
+        if not 2 <= k <= 6:
+            raise ValueError("the block is one of B2..B6")
+        return k
+
+
+class EpisodeIn(_In):
+    horizon: int = Field(10, ge=1, le=100, description="control steps per trial")
+    rate: float = Field(2.0, gt=0, le=50, description="control rate (Hz)")
+
+
+class SessionCreate(_In):
+    driver: Literal["sim"] = Field("sim", description="the robot driver (the real arm: later)")
+    task: TaskIn = TaskIn()
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    name: str = Field("", max_length=200)
+    episode: EpisodeIn = EpisodeIn()
+
+
+class SessionPublic(BaseModel):
+    id: int
+    created: datetime
+    name: str
+    driver: str
+    task: dict
+    seed: int
+    code_version: str
+    parent_id: int | None
+    tracker_seeded: bool
+    start_state: list[float] | None
+    target: list[float] | None
+    obstacles: list[list[float]] | None
+    estop: bool
+    trials: int
+    job: dict | None  # the queued or running job, if any
+    worker: bool  # a worker process is running
+    worker_pid: int | None
+
+
+class PixelIn(_In):
+    u: int = Field(description="image column (pixels)")
+    v: int = Field(description="image row (pixels)")
+
+
+class SeedPublic(BaseModel):
+    position: list[float]
+    pixel: list[float]
+    pixels: int
+    outline: list[list[int]]
+
+
+class CaptureIn(_In):
+    target: list[float] | None = Field(None, min_length=3, max_length=3,
+                                       description="the target (camera frame, m); default: "
+                                                   "track the block placed on the tower's top")
+    obstacles: bool | list[list[float]] | None = Field(
+        None, description="true: the tower's blocks; a list of centres (camera frame, m); "
+                          "default: the tower for setup 2, none for setup 1")
+
+
+class CapturePublic(BaseModel):
+    start_state: list[float]
+    target: list[float]
+    obstacles: list[list[float]]
+
+
+class JobCreate(_In):
+    kind: Literal["random_trial", "learn", "test"]
+    iterations: int = Field(1, ge=1, le=100, description="learn: learning iterations")
+    runs: int = Field(1, ge=1, le=100, description="test: trials with the current policy")
+
+
+class JobPublic(BaseModel):
+    id: int
+    session_id: int
+    kind: str
+    params: dict
+    status: str
+    progress: dict
+    error: str | None
+    created: datetime
+    started: datetime | None
+    finished: datetime | None
+
+
+class MoveIn(_In):
+    pulses: list[float] = Field(min_length=4, max_length=4,
+                                description="four servo pulse widths (ms)")
+    duration: float = Field(1.0, gt=0, le=10, description="ramp duration (s)")
+
+    @field_validator("pulses")
+    @classmethod
+    def _range(cls, v):
+        if any(not 0.75 <= p <= 2.25 for p in v):
+            raise ValueError("pulse widths are between 0.75 and 2.25 ms")
+        return v
+
+
+class TrialSummary(BaseModel):
+    index: int
+    kind: str
+    started: datetime
+    finished: datetime
+    complete: bool
+    excluded: bool
+    cost: float | None
+    predicted_cost: float | None
+    distance_cm: float | None
+    collisions: int | None
+    deposit: bool | None
+    lost_steps: int
+
+
+class TrialPublic(TrialSummary):
+    states: list[list[float | None]]
+    controls: list[list[float]]
+    state_times: list[float]
+    control_times: list[float]
+    true_states: list[list[float]] | None
+    lost: list[str]
+
+
+class TrialPatch(_In):
+    excluded: bool
+
+
+class PredictionPublic(BaseModel):
+    trial_index: int
+    means: list[list[float]]
+    covs: list[list[list[float]]]
+    costs: list[float]
+
+
+class ModelSnapshotPublic(BaseModel):
+    trial_index: int
+    kind: str
+    n: int
+    log_hyp: list[list[float]]
+    noise_std: list[float]
+    snr: list[float]
+
+
+class PolicySnapshotPublic(BaseModel):
+    trial_index: int
+    kind: str
+    params: dict
+    history: list[float]
+
+
+class EventPublic(BaseModel):
+    id: int
+    time: datetime
+    kind: str
+    payload: dict

@@ -1,0 +1,41 @@
+"""Service settings (pydantic-settings): defaults, then ``PILCO_*`` environment variables, then
+the ``pilco-lab serve`` flags. Snapshotted into the start-up log."""
+
+from __future__ import annotations
+
+import ipaddress
+from pathlib import Path
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class ServiceSettings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="PILCO_", extra="ignore")
+
+    host: str = Field("127.0.0.1", description="address the API binds to")
+    port: int = Field(8000, description="API and dashboard port")
+    viser_port: int = Field(8080, description="port of the 3-D view (viser)")
+    data: Path = Field(Path("data"), description="where the service keeps its files")
+    db: Path | None = Field(None, description="SQLite database (default: <data>/pilco.db)")
+    driver: str = Field("sim", description="default driver of new sessions")
+    token: str | None = Field(None, description="bearer token; required when not on loopback")
+    web: Path = Field(Path(__file__).resolve().parent.parent / "web",
+                      description="the dashboard's static files")
+
+    @property
+    def db_path(self) -> Path:
+        return self.db if self.db is not None else self.data / "pilco.db"
+
+    @property
+    def loopback(self) -> bool:
+        if self.host == "localhost":
+            return True
+        try:
+            return ipaddress.ip_address(self.host).is_loopback
+        except ValueError:
+            return False
+
+    @property
+    def needs_token(self) -> bool:
+        return not self.loopback

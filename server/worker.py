@@ -1,0 +1,481 @@
+"""The session worker: one OS process per active session that owns the robot driver, the
+tracker and the learner, and runs the session's jobs one at a time.
+
+The web process talks to it in two ways. Jobs are rows in the database: the worker claims the
+oldest queued job of its session, runs it, and commits every finished trial (with its
+prediction and the model and policy snapshots it was run with) in one transaction. Quick
+requests (tracker seeding, the block's pixel, capture of start and target, a camera frame) go
+over a pipe and are answered at once when idle and between control steps or L-BFGS iterations
+when a job runs. ``stop`` (a multiprocessing Event) ends the current trial within one control
+period; e-stop and cancel are flags in the database that the worker checks at the same points.
+The latest camera frame is written as JPEG to ``<data>/sessions/<id>/latest.jpg`` (replaced
+atomically), so slow viewers never hold anything up.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import traceback
+from contextlib import suppress
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+DONE_STATES = ("done", "failed", "cancelled", "interrupted")
+
+
+class JobCancelled(Exception):
+    pass
+
+
+@dataclass
+class Reply:
+    ok: bool
+    data: dict
+    status: int = 200
+
+
+def _error(status: int, message: str) -> Reply:
+    return Reply(False, {"detail": message}, status)
+
+
+class Worker:
+    def __init__(self, session_id: int, db_path: str, data_dir: str, conn, stop):
+        os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+        os.environ.setdefault("MUJOCO_GL", "egl")
+        from learner import enable_compilation_cache
+
+        from .db import SessionRow, make_engine
+
+        enable_compilation_cache(Path(data_dir) / "jax-cache")
+        self.session_id, self.conn, self.stop = session_id, conn, stop
+        self.engine = make_engine(Path(db_path))
+        self.dir = Path(data_dir) / "sessions" / str(session_id)
+        self.dir.mkdir(parents=True, exist_ok=True)
+        self.job_id: int | None = None
+        from sqlmodel import Session
+
+        with Session(self.engine) as db:
+            row = db.get(SessionRow, session_id)
+            self._open(row)
+
+    # -- set-up ------------------------------------------------------------------------------
+    def _open(self, row) -> None:
+        from .robot.config import EpisodeSettings, SimSettings, TrackerSettings
+        from .robot.sim import SimRobot
+        from .robot.tasks import Task
+        from .robot.tracker import Tracker
+
+        self.task = Task(row.block, row.setup)
+        cfg = row.config
+        self.settings = SimSettings.model_validate(cfg.get("sim", {}))
+        self.episode = EpisodeSettings.model_validate(cfg.get("episode", {}))
+        self.robot = SimRobot(self.settings, self.task.n_tower, row.seed).__enter__()
+        self.tracker = Tracker(self.settings.block.edge,
+                               TrackerSettings.model_validate(cfg.get("tracker", {})))
+        self.rng = np.random.default_rng(row.seed + 1000 * self._trial_count())
+        self.robot.arm.close_gripper()
+        self.robot.arm.move_to(self.task.start_pulses(self.settings), self.episode.ramp)
+        self.learner = None
+        if row.seed_pixel is not None:  # a restarted worker: seed again where it was clicked
+            with suppress(ValueError):
+                self.tracker.seed(self.robot.camera.latest(), *self.robot.block_pixel())
+        if row.start_state is not None and row.target is not None:
+            self.learner = self._rebuild_learner(row)
+        self._write_jpeg(self.robot.camera.latest())
+
+    def _trial_count(self) -> int:
+        from sqlmodel import Session, select
+
+        from .db import TrialRow
+
+        with Session(self.engine) as db:
+            return len(db.exec(select(TrialRow.id).where(
+                TrialRow.session_id == self.session_id)).all())
+
+    def _rebuild_learner(self, row):
+        """The learner from the database: committed trials, the latest policy snapshot."""
+        from sqlmodel import Session, select
+
+        from learner.policies import policy_from_dict
+
+        from .db import PolicySnapshotRow, TrialRow, unarr
+        from .headless import make_learner
+
+        learner = make_learner(self.task, self.settings, row.start_state, row.target,
+                               row.obstacles or [], row.seed, self.episode)
+        with Session(self.engine) as db:
+            trials = db.exec(select(TrialRow).where(TrialRow.session_id == row.id)
+                             .order_by(TrialRow.index)).all()
+            snap = db.exec(select(PolicySnapshotRow).where(PolicySnapshotRow.session_id == row.id)
+                           .order_by(PolicySnapshotRow.trial_index.desc())).first()
+        for t in trials:
+            learner.add_trial(unarr(t.states), unarr(t.controls), t.excluded)
+        if snap is not None:
+            learner.policy = policy_from_dict({k: (np.asarray(v) if isinstance(v, list) else v)
+                                               for k, v in snap.params.items()})
+        return learner
+
+    # -- the loop ----------------------------------------------------------------------------
+    def run(self) -> None:
+        while True:
+            if self.conn.poll(0.05):
+                rid, kind, args = self.conn.recv()
+                if kind == "quit":
+                    break
+                self.conn.send((rid, self.handle(kind, args)))
+            job = self._claim()
+            if job is not None:
+                self._run_job(job)
+        self.robot.__exit__(None, None, None)
+
+    def service(self) -> None:
+        """Answer pending quick requests while a job runs (between steps)."""
+        while self.conn.poll():
+            rid, kind, args = self.conn.recv()
+            if kind == "quit":
+                raise SystemExit(0)
+            self.conn.send((rid, self.handle(kind, args)))
+
+    # -- quick requests ----------------------------------------------------------------------
+    def handle(self, kind: str, args: dict) -> Reply:
+        try:
+            if kind == "frame":
+                self._write_jpeg(self.robot.camera.latest())
+                return Reply(True, {})
+            if kind == "suggest":
+                u, v = self.robot.block_pixel()
+                return Reply(True, {"u": u, "v": v})
+            if self.job_id is not None:
+                return _error(409, f"job {self.job_id} is running; wait for it or cancel it")
+            if kind == "seed":
+                return self._seed(int(args["u"]), int(args["v"]))
+            if kind == "capture":
+                return self._capture(args)
+            if kind == "move":
+                if self.robot.arm.estopped:
+                    return _error(409, "e-stop is active")
+                sent = self.robot.arm.move_to(args["pulses"], float(args["duration"]))
+                return Reply(True, {"sent": sent.tolist()})
+            if kind == "estop":
+                self.robot.arm.estop()
+                return Reply(True, {})
+            if kind == "clear":
+                self.robot.arm.reset_estop()
+                return Reply(True, {})
+            return _error(400, f"unknown request {kind!r}")
+        except Exception as e:  # a reply, never a dead worker
+            return _error(500, f"{type(e).__name__}: {e}")
+
+    def _seed(self, u: int, v: int) -> Reply:
+        import cv2
+
+        from .robot.tracker import TrackerError
+
+        frame = self.robot.camera.latest()
+        try:
+            obs = self.tracker.seed(frame, u, v)
+        except TrackerError as e:
+            return _error(422, str(e))
+        mask = np.zeros(frame.depth.shape, np.uint8)
+        xs, ys = self.tracker.last_region
+        mask[ys, xs] = 1
+        contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        outline = max(contours, key=len).reshape(-1, 2).tolist() if contours else []
+        self._update_session(seed_pixel=[u, v])
+        self._event("tracker", seeded=True, position=obs.position.tolist(), pixels=obs.pixels)
+        return Reply(True, {"position": obs.position.tolist(), "pixel": list(obs.pixel),
+                            "pixels": obs.pixels, "outline": outline})
+
+    def _capture(self, args: dict) -> Reply:
+        """x_0 from the tracker at the start pose; the target by tracking the block placed on
+        the tower's top (simulation) or given in ``args['target']``; obstacles from the tower
+        layout unless given."""
+        from .headless import make_learner
+        from .robot.tracker import Tracker, TrackerError
+
+        if not self.tracker.seeded:
+            return _error(409, "the tracker is not seeded: seed it on the block first")
+        r, arm = self.robot, self.robot.arm
+        arm.close_gripper()
+        arm.move_to(self.task.start_pulses(self.settings), self.episode.ramp)
+        r.clock.sleep_until(r.clock.now() + self.episode.observe)
+        self.tracker.forget()
+        obs = self.tracker.track(r.camera.latest())
+        if not obs.ok:
+            return _error(409, f"cannot see the block at the start pose: {obs.reason}")
+        x0 = obs.position
+        if args.get("target") is not None:
+            target = np.asarray(args["target"], float)
+        else:
+            r.world.place_block(self.task.target_position(self.settings))
+            r.clock.sleep_until(r.clock.now() + 0.3)
+            try:
+                target = Tracker(self.settings.block.edge, self.tracker.settings).seed(
+                    r.camera.latest(), *r.block_pixel()).position
+            except TrackerError as e:
+                return _error(409, f"cannot see the block on the tower: {e}")
+            finally:
+                arm.close_gripper()
+        with_obstacles = args.get("obstacles")
+        if with_obstacles is None:
+            with_obstacles = self.task.setup == 2
+        if isinstance(with_obstacles, list):
+            centres = [list(map(float, c)) for c in with_obstacles]
+        else:
+            centres = ([r.world.to_camera(c).tolist() for c in self.task.obstacles(self.settings)]
+                       if with_obstacles else [])
+        self._update_session(start_state=x0.tolist(), target=target.tolist(), obstacles=centres)
+        row = self._session()
+        self.learner = make_learner(self.task, self.settings, x0, target, centres, row.seed,
+                                    self.episode)
+        for t in self._rebuild_learner(row).trials:  # trials from before a new capture
+            self.learner.trials.append(t)
+        self._event("capture", start_state=x0.tolist(), target=target.tolist())
+        return Reply(True, {"start_state": x0.tolist(), "target": target.tolist(),
+                            "obstacles": centres})
+
+    # -- jobs --------------------------------------------------------------------------------
+    def _claim(self):
+        from sqlmodel import Session, select
+
+        from .db import JobRow, utcnow
+
+        with Session(self.engine) as db:
+            job = db.exec(select(JobRow).where(JobRow.session_id == self.session_id,
+                                               JobRow.status == "queued")
+                          .order_by(JobRow.id)).first()
+            if job is None:
+                return None
+            job.status, job.started = "running", utcnow()
+            db.add(job)
+            db.commit()
+            db.refresh(job)
+            return job
+
+    def _run_job(self, job) -> None:
+        self.job_id = job.id
+        self.stop.clear()
+        status, error = "done", None
+        try:
+            if self._session().estop:
+                raise RuntimeError("e-stop is active")
+            if job.kind == "random_trial":
+                self._trial(job, None, "random")
+            elif job.kind == "learn":
+                for i in range(int(job.params.get("iterations", 1))):
+                    self._progress(job, iteration=i, phase="model")
+                    self._learn_iteration(job)
+            elif job.kind == "test":
+                for _ in range(int(job.params.get("runs", 1))):
+                    self._trial(job, self.learner.policy, "test")
+            else:
+                raise ValueError(f"unknown job kind {job.kind!r}")
+        except JobCancelled:
+            status = "cancelled"
+        except Exception as e:
+            status, error = "failed", f"{type(e).__name__}: {e}"
+            traceback.print_exc()
+        finally:
+            self.job_id = None
+        self._finish(job.id, status, error)
+        if self._session().estop:
+            self.robot.arm.estop()
+
+    def _check(self, job) -> None:
+        from sqlmodel import Session
+
+        from .db import JobRow
+
+        self.service()
+        with Session(self.engine) as db:
+            row = db.get(JobRow, job.id)
+            if row.params.get("cancel") or self._session().estop:
+                raise JobCancelled()
+
+    def _learn_iteration(self, job) -> None:
+        learner = self.learner
+        learner.fit_model()
+        self._progress(job, phase="policy")
+
+        def progress(restart, iteration, J):
+            self._progress(job, phase="policy", optimisation_iteration=iteration, J=J)
+            try:
+                self._check(job)
+            except JobCancelled:
+                self._cancelled_in_search = True
+                return True
+            return False
+
+        self._cancelled_in_search = False
+        learner.improve_policy(progress)
+        if self._cancelled_in_search:
+            raise JobCancelled()
+        self._trial(job, learner.policy, "policy", prediction=learner.predict())
+
+    def _trial(self, job, policy, kind: str, prediction=None) -> None:
+        from .robot.episode import run_trial
+
+        if self.learner is None:
+            raise RuntimeError("capture the start state and target first")
+        if not self.tracker.seeded:
+            raise RuntimeError("the tracker is not seeded")
+        self._check(job)
+        r = self.robot
+        t_start = time.time()
+
+        def on_step(k, frame, obs):
+            self._write_jpeg(frame)
+            self._progress(job, phase="trial", step=k)
+            self.service()
+
+        start = self.task.start_pulses(self.settings)
+        record = run_trial(r.arm, r.camera, r.clock, self.tracker, start, self.episode,
+                           None if policy is None else (lambda x: policy(x)), kind=kind,
+                           rng=self.rng, stop=self.stop, truth=r, on_step=on_step)
+        if self._session().estop:
+            r.arm.estop()
+        self._commit_trial(job, record, t_start, prediction)
+        if not record.complete:
+            raise JobCancelled()
+
+    def _commit_trial(self, job, record, t_start: float, prediction) -> None:
+        """The trial, its prediction, the model and policy it ran with: one transaction."""
+        from datetime import UTC, datetime
+
+        from sqlmodel import Session
+
+        from .db import (
+            ModelSnapshotRow,
+            PolicySnapshotRow,
+            PredictionRow,
+            TrialRow,
+            add_event,
+            arr,
+            next_trial_index,
+        )
+
+        learner = self.learner
+        seen = record.states[1:][np.all(np.isfinite(record.states[1:]), 1)]
+        cost = float(np.sum(learner.cost(seen))) if len(seen) else None
+        true_target = self.robot.target_state()
+        distance = 100 * float(np.linalg.norm(record.true_states[-1] - true_target))
+        with Session(self.engine) as db:
+            index = next_trial_index(db, self.session_id)
+            predicted = None if prediction is None else float(np.sum(prediction[2]))
+            db.add(TrialRow(
+                session_id=self.session_id, index=index, kind=record.kind, job_id=job.id,
+                started=datetime.fromtimestamp(t_start, UTC), finished=datetime.now(UTC),
+                complete=record.complete, states=arr(record.states), controls=arr(record.controls),
+                state_times=arr(record.state_times), control_times=arr(record.control_times),
+                true_states=arr(record.true_states), lost=record.lost, cost=cost,
+                predicted_cost=predicted, distance_cm=distance, collisions=record.collisions,
+                deposit=record.deposit))
+            if prediction is not None:
+                db.add(PredictionRow(session_id=self.session_id, trial_index=index,
+                                     means=arr(prediction[0]), covs=arr(prediction[1]),
+                                     costs=arr(prediction[2])))
+            if learner.model is not None and record.kind == "policy":
+                m = learner.model
+                db.add(ModelSnapshotRow(session_id=self.session_id, trial_index=index,
+                                        kind=type(m).__name__, n=len(m.X), log_hyp=arr(m.log_hyp),
+                                        noise_std=arr(m.noise_std), snr=arr(m.snr)))
+            if record.kind == "policy":
+                history = learner.last_search.history if learner.last_search else []
+                db.add(PolicySnapshotRow(session_id=self.session_id, trial_index=index,
+                                         kind=learner.policy.kind,
+                                         params=_jsonable(learner.policy.to_dict()),
+                                         history=[float(h) for h in history]))
+            add_event(db, self.session_id, "trial", index=index, trial_kind=record.kind,
+                      distance_cm=distance, collisions=record.collisions, deposit=record.deposit)
+            db.commit()
+        if record.kind != "test":
+            learner.add_trial(record.states, record.controls)
+
+    # -- database helpers ----------------------------------------------------------------------
+    def _session(self):
+        from sqlmodel import Session
+
+        from .db import SessionRow
+
+        with Session(self.engine) as db:
+            return db.get(SessionRow, self.session_id)
+
+    def _update_session(self, **values) -> None:
+        from sqlmodel import Session
+
+        from .db import SessionRow
+
+        with Session(self.engine) as db:
+            row = db.get(SessionRow, self.session_id)
+            for k, v in values.items():
+                setattr(row, k, v)
+            db.add(row)
+            db.commit()
+
+    def _progress(self, job, **progress) -> None:
+        from sqlmodel import Session
+
+        from .db import JobRow
+
+        with Session(self.engine) as db:
+            row = db.get(JobRow, job.id)
+            row.progress = {**row.progress, **_jsonable(progress)}
+            db.add(row)
+            db.commit()
+
+    def _finish(self, job_id: int, status: str, error: str | None) -> None:
+        from sqlmodel import Session
+
+        from .db import JobRow, add_event, utcnow
+
+        with Session(self.engine) as db:
+            row = db.get(JobRow, job_id)
+            row.status, row.error, row.finished = status, error, utcnow()
+            db.add(row)
+            add_event(db, self.session_id, "job", id=job_id, status=status, error=error)
+            db.commit()
+
+    def _event(self, kind: str, **payload) -> None:
+        from sqlmodel import Session
+
+        from .db import add_event
+
+        with Session(self.engine) as db:
+            add_event(db, self.session_id, kind, **payload)
+            db.commit()
+
+    def _write_jpeg(self, frame) -> None:
+        import cv2
+
+        ok, buf = cv2.imencode(".jpg", frame.rgb[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, 80])
+        if ok:
+            tmp = self.dir / "latest.jpg.tmp"
+            tmp.write_bytes(buf.tobytes())
+            os.replace(tmp, self.dir / "latest.jpg")
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
+
+def main(session_id: int, db_path: str, data_dir: str, conn, stop) -> None:
+    """The worker process's entry point."""
+    try:
+        worker = Worker(session_id, db_path, data_dir, conn, stop)
+    except Exception as e:
+        conn.send((0, Reply(False, {"detail": f"worker failed to start: {type(e).__name__}: "
+                                              f"{e}"}, 500)))
+        raise
+    conn.send((0, Reply(True, {"ready": True})))
+    worker.run()
