@@ -49,7 +49,8 @@ class Worker:
 
         from .db import SessionRow, make_engine
 
-        enable_compilation_cache(Path(data_dir) / "jax-cache")
+        enable_compilation_cache(os.environ.get("PILCO_JAX_CACHE")
+                                 or Path(data_dir) / "jax-cache")
         self.session_id, self.conn, self.stop = session_id, conn, stop
         self.engine = make_engine(Path(db_path))
         self.dir = Path(data_dir) / "sessions" / str(session_id)

@@ -10,6 +10,7 @@ from contextlib import asynccontextmanager, suppress
 from pathlib import Path
 
 from fastapi import Depends, FastAPI, HTTPException, Request, Response, status
+from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
 from sqlmodel import Session, select
@@ -404,6 +405,14 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     def events(after: int = 0, row: SessionRow = Depends(session_row), d: Session = Depends(db)):
         return d.exec(select(EventRow).where(EventRow.session_id == row.id, EventRow.id > after)
                       .order_by(EventRow.id).limit(500)).all()
+
+    @app.exception_handler(RequestValidationError)
+    def invalid(_request: Request, exc: RequestValidationError):
+        """422 with one readable message (the offending input is not echoed: it may be NaN,
+        which JSON cannot carry)."""
+        parts = [f"{'.'.join(str(p) for p in e['loc'] if p != 'body')}: {e['msg']}"
+                 for e in exc.errors()]
+        return JSONResponse({"detail": "; ".join(parts)}, status_code=422)
 
     @app.exception_handler(ValueError)
     def value_error(_request: Request, exc: ValueError):

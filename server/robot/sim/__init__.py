@@ -94,7 +94,9 @@ class SimRobot:
     def deposit_success(self) -> bool:
         return self.world.deposit_success()
 
-    def block_pixel(self) -> tuple[int, int]:
-        """Where the block's centre projects in the image (as if the operator clicked it)."""
-        u, v = self.camera.intrinsics.project(self.true_state())
+    def block_pixel(self, frame: Frame | None = None) -> tuple[int, int]:
+        """Where the block's centre is in ``frame`` (default: the latest frame), as if the
+        operator clicked it there."""
+        frame = frame if frame is not None else self.camera.latest()
+        u, v = self.camera.intrinsics.project(self.true_state(frame))
         return int(round(u)), int(round(v))

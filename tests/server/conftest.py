@@ -1,0 +1,87 @@
+"""A real service: ``pilco-lab serve`` in its own process on a free port, with a real SQLite
+file in a temporary directory, driven over HTTP."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Service:
+    def __init__(self, root: Path, extra_args=(), env=None):
+        self.root = root
+        self.port = free_port()
+        self.db = root / "pilco.db"
+        self.url = f"http://127.0.0.1:{self.port}"
+        env = {**os.environ, "PILCO_DATA": str(root),
+               "PILCO_JAX_CACHE": str(REPO / "data" / "jax-cache"), **(env or {})}
+        self.log = open(root / "service.log", "w")  # noqa: SIM115
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port), "--db",
+             str(self.db), *extra_args], cwd=REPO, env=env, stdout=self.log,
+            stderr=subprocess.STDOUT)
+        self.client = httpx.Client(base_url=self.url, timeout=300)
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                if self.client.get("/api/health").status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            if time.monotonic() > deadline or self.proc.poll() is not None:
+                raise RuntimeError("the service did not start: "
+                                   + (root / "service.log").read_text())
+            time.sleep(0.2)
+
+    def wait_job(self, job_id: int, timeout: float = 300, until=("done", "failed", "cancelled",
+                                                                    "interrupted")) -> dict:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            job = self.client.get(f"/api/jobs/{job_id}").json()
+            if job["status"] in until:
+                return job
+            time.sleep(0.1)
+        raise TimeoutError(f"job {job_id} still {job['status']}")
+
+    def ready_session(self, block="B2", setup=1, seed=0) -> int:
+        """A session with the tracker seeded and start and target captured."""
+        c = self.client
+        sid = c.post("/api/sessions", json={"driver": "sim", "task": {"block": block,
+                                                                      "setup": setup},
+                                            "seed": seed}).json()["id"]
+        pixel = c.get(f"/api/sessions/{sid}/tracker/suggest").json()
+        assert c.post(f"/api/sessions/{sid}/tracker/seed", json=pixel).status_code == 200
+        assert c.post(f"/api/sessions/{sid}/capture", json={}).status_code == 200
+        return sid
+
+    def close(self) -> None:
+        self.client.close()
+        self.proc.terminate()
+        try:
+            self.proc.wait(20)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self.log.close()
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory):
+    s = Service(tmp_path_factory.mktemp("service"))
+    yield s
+    s.close()

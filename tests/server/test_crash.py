@@ -1,0 +1,61 @@
+"""Kill the worker (SIGKILL) in the middle of a trial and of a policy optimisation: the job is
+marked interrupted, every committed trial is kept, and resume continues from the last committed
+trial with the same learner state."""
+
+import os
+import signal
+import time
+
+import pytest
+
+
+def _wait_progress(service, job_id, ok, timeout=300):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        job = service.client.get(f"/api/jobs/{job_id}").json()
+        if ok(job["progress"]):
+            return job
+        assert job["status"] in ("queued", "running"), job
+        time.sleep(0.02)
+    raise TimeoutError(job)
+
+
+def _kill_worker(service, sid):
+    pid = service.client.get(f"/api/sessions/{sid}").json()["worker_pid"]
+    assert pid
+    os.kill(pid, signal.SIGKILL)
+
+
+@pytest.mark.parametrize("where", ["trial", "policy"])
+def test_killed_worker_loses_nothing_and_resumes(service, where):
+    c = service.client
+    sid = service.ready_session(seed=3)
+    first = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "random_trial"}).json()
+    assert service.wait_job(first["id"])["status"] == "done"
+    job = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "learn", "iterations": 3}).json()
+    # let one learning iteration commit its trial, then kill in the second iteration
+    _wait_progress(service, job["id"], lambda p: p.get("iteration") == 1)
+    if where == "trial":
+        _wait_progress(service, job["id"], lambda p: p.get("phase") == "trial"
+                       and p.get("step", 0) >= 3 and p.get("iteration") == 1)
+    else:
+        _wait_progress(service, job["id"], lambda p: p.get("phase") == "policy"
+                       and p.get("optimisation_iteration", 0) >= 2)
+    before = c.get(f"/api/sessions/{sid}/trials").json()
+    _kill_worker(service, sid)
+    dead = service.wait_job(job["id"], timeout=30)
+    assert dead["status"] == "interrupted"
+    after = c.get(f"/api/sessions/{sid}/trials").json()
+    assert [t["index"] for t in after] == [0, 1] and after[:2] == before[:2]
+    assert all(t["complete"] for t in after)
+
+    resumed = c.post(f"/api/sessions/{sid}/resume")
+    assert resumed.status_code == 201, resumed.text
+    assert resumed.json()["params"]["iterations"] == 2
+    done = service.wait_job(resumed.json()["id"])
+    assert done["status"] == "done", done["error"]
+    trials = c.get(f"/api/sessions/{sid}/trials").json()
+    assert [t["index"] for t in trials] == [0, 1, 2, 3]
+    models = c.get(f"/api/sessions/{sid}/models").json()
+    assert [m["n"] for m in models] == [10, 20, 30]  # the resumed learner had every trial
+    assert c.post(f"/api/sessions/{sid}/resume").status_code == 409
