@@ -97,23 +97,30 @@ class Worker:
                 TrialRow.session_id == self.session_id)).all())
 
     def _rebuild_learner(self, row):
-        """The learner from the database: committed trials, the latest policy snapshot."""
+        """The learner from the database: the committed trials of this session's ancestors
+        (transfer) and its own, and the latest policy snapshot of the lineage."""
         from sqlmodel import Session, select
 
         from learner.policies import policy_from_dict
 
-        from .db import PolicySnapshotRow, TrialRow, unarr
+        from .db import PolicySnapshotRow, SessionRow, TrialRow, unarr
         from .headless import make_learner
 
         learner = make_learner(self.task, self.settings, row.start_state, row.target,
                                row.obstacles or [], row.seed, self.episode)
         with Session(self.engine) as db:
-            trials = db.exec(select(TrialRow).where(TrialRow.session_id == row.id)
-                             .order_by(TrialRow.index)).all()
-            snap = db.exec(select(PolicySnapshotRow).where(PolicySnapshotRow.session_id == row.id)
-                           .order_by(PolicySnapshotRow.trial_index.desc())).first()
-        for t in trials:
-            learner.add_trial(unarr(t.states), unarr(t.controls), t.excluded)
+            lineage = [row]
+            while lineage[-1].parent_id is not None:
+                lineage.append(db.get(SessionRow, lineage[-1].parent_id))
+            snap = None
+            for r in reversed(lineage):  # the oldest ancestor's trials first
+                for t in db.exec(select(TrialRow).where(TrialRow.session_id == r.id)
+                                 .order_by(TrialRow.index)):
+                    if t.kind != "test":
+                        learner.add_trial(unarr(t.states), unarr(t.controls), t.excluded)
+                snap = db.exec(select(PolicySnapshotRow)
+                               .where(PolicySnapshotRow.session_id == r.id)
+                               .order_by(PolicySnapshotRow.trial_index.desc())).first() or snap
         if snap is not None:
             learner.policy = policy_from_dict({k: (np.asarray(v) if isinstance(v, list) else v)
                                                for k, v in snap.params.items()})
@@ -194,7 +201,6 @@ class Worker:
         """x_0 from the tracker at the start pose; the target by tracking the block placed on
         the tower's top (simulation) or given in ``args['target']``; obstacles from the tower
         layout unless given."""
-        from .headless import make_learner
         from .robot.tracker import Tracker, TrackerError
 
         if not self.tracker.seeded:
@@ -229,11 +235,7 @@ class Worker:
             centres = ([r.world.to_camera(c).tolist() for c in self.task.obstacles(self.settings)]
                        if with_obstacles else [])
         self._update_session(start_state=x0.tolist(), target=target.tolist(), obstacles=centres)
-        row = self._session()
-        self.learner = make_learner(self.task, self.settings, x0, target, centres, row.seed,
-                                    self.episode)
-        for t in self._rebuild_learner(row).trials:  # trials from before a new capture
-            self.learner.trials.append(t)
+        self.learner = self._rebuild_learner(self._session())
         self._event("capture", start_state=x0.tolist(), target=target.tolist())
         return Reply(True, {"start_state": x0.tolist(), "target": target.tolist(),
                             "obstacles": centres})

@@ -4,14 +4,24 @@ them in its thread pool), so a worker busy optimising never blocks the event loo
 
 from __future__ import annotations
 
+import asyncio
 import secrets
 import subprocess
 from contextlib import asynccontextmanager, suppress
 from pathlib import Path
 
-from fastapi import Depends, FastAPI, HTTPException, Request, Response, status
+from fastapi import (
+    Depends,
+    FastAPI,
+    HTTPException,
+    Request,
+    Response,
+    WebSocket,
+    WebSocketDisconnect,
+    status,
+)
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
 from fastapi.staticfiles import StaticFiles
 from sqlmodel import Session, select
 
@@ -31,6 +41,7 @@ from ..settings import ServiceSettings
 from . import schemas
 
 ACTIVE = ("queued", "running")
+ARCHIVE_FORMAT = "pilco-lab-session"
 
 
 def code_version() -> str:
@@ -80,6 +91,14 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     def active_job(d: Session, session_id: int) -> JobRow | None:
         return d.exec(select(JobRow).where(JobRow.session_id == session_id,
                                            JobRow.status.in_(ACTIVE))).first()
+
+    def has_data(d: Session, row: SessionRow) -> bool:
+        """Trials of this session or of the one it was transferred from."""
+        while row is not None:
+            if d.exec(select(TrialRow.id).where(TrialRow.session_id == row.id)).first():
+                return True
+            row = d.get(SessionRow, row.parent_id) if row.parent_id is not None else None
+        return False
 
     def ask(session_id: int, kind: str, args: dict | None = None, timeout: float = 60.0):
         try:
@@ -156,6 +175,72 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         d.delete(d.get(SessionRow, row.id))
         d.commit()
         return Response(status_code=204)
+
+    @app.post("/api/sessions/{session_id}/transfer", status_code=201,
+              response_model=schemas.SessionPublic, tags=["sessions"], dependencies=deps)
+    def transfer(body: schemas.TransferIn, row: SessionRow = Depends(session_row),
+                 d: Session = Depends(db)):
+        """The session for the next block, starting from this one's data, model and policy
+        (the paper's sequential controllers). Seed its tracker and capture it as usual."""
+        if active_job(d, row.id) is not None:
+            raise HTTPException(409, "a job is queued or running")
+        if not has_data(d, row):
+            raise HTTPException(409, "nothing to transfer: the session has no trials")
+        block = body.block if body.block is not None else row.block + 1
+        if not 2 <= block <= 6:
+            raise HTTPException(409, f"B{row.block} is the top of the tower: no next block")
+        new = SessionRow(name=body.name or f"{row.name or 'session ' + str(row.id)} -> B{block}",
+                         driver=row.driver, block=block, setup=body.setup or row.setup,
+                         seed=row.seed if body.seed is None else body.seed,
+                         config=row.config, code_version=code_version(), parent_id=row.id)
+        d.add(new)
+        d.commit()
+        d.refresh(new)
+        add_event(d, new.id, "session", created=True, transferred_from=row.id)
+        d.commit()
+        return public_session(d, new)
+
+    @app.get("/api/sessions/{session_id}/export", tags=["sessions"], dependencies=deps)
+    def export(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
+        """The whole session as one JSON document (config, trials with their arrays,
+        predictions, model and policy snapshots, jobs, events); ``POST /api/sessions/import``
+        reads it back."""
+        def rows(table):
+            q = select(table).where(table.session_id == row.id).order_by(table.id)
+            return [r.model_dump(mode="json", exclude={"id", "session_id"}) for r in d.exec(q)]
+
+        doc = {"format": ARCHIVE_FORMAT, "version": 1,
+               "session": row.model_dump(mode="json", exclude={"id", "parent_id"}),
+               "trials": rows(TrialRow), "predictions": rows(PredictionRow),
+               "models": rows(ModelSnapshotRow), "policies": rows(PolicySnapshotRow),
+               "jobs": rows(JobRow), "events": rows(EventRow)}
+        return JSONResponse(doc, headers={
+            "Content-Disposition": f'attachment; filename="pilco-session-{row.id}.json"'})
+
+    @app.post("/api/sessions/import", status_code=201, response_model=schemas.SessionPublic,
+              tags=["sessions"], dependencies=deps)
+    def import_session(body: schemas.SessionArchive, d: Session = Depends(db)):
+        try:
+            new = SessionRow.model_validate({**body.session, "estop": False})
+            d.add(new)
+            d.flush()
+            for table, items in ((TrialRow, body.trials), (PredictionRow, body.predictions),
+                                 (ModelSnapshotRow, body.models),
+                                 (PolicySnapshotRow, body.policies), (EventRow, body.events)):
+                for item in items:
+                    d.add(table.model_validate({**item, "session_id": new.id}))
+            for item in body.jobs:  # history only: nothing is left to run
+                job = JobRow.model_validate({**item, "session_id": new.id})
+                if job.status in ACTIVE:
+                    job.status = "interrupted"
+                d.add(job)
+            add_event(d, new.id, "session", imported=True)
+            d.commit()
+        except (ValueError, TypeError) as e:
+            d.rollback()
+            raise HTTPException(422, f"not a pilco-lab session archive: {e}") from e
+        d.refresh(new)
+        return public_session(d, new)
 
     # -- tracker, capture, arm -------------------------------------------------------------------
     @app.post("/api/sessions/{session_id}/tracker/seed", response_model=schemas.SeedPublic,
@@ -275,6 +360,65 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         return FileResponse(path, media_type="image/jpeg",
                             headers={"Cache-Control": "no-store"})
 
+    @app.get("/api/sessions/{session_id}/camera/stream", tags=["camera"], dependencies=deps)
+    def mjpeg(row: SessionRow = Depends(session_row), fps: float = 10.0):
+        """MJPEG: the latest frame whenever it changes, at most ``fps`` a second. Frames in
+        between are dropped, never queued."""
+        path = settings.data / "sessions" / str(row.id) / "latest.jpg"
+        if not path.exists():
+            ask(row.id, "frame")
+        period = 1.0 / min(max(fps, 0.5), 30.0)
+
+        async def frames():
+            last = None
+            while True:
+                try:
+                    stamp = path.stat().st_mtime_ns
+                    if stamp != last:
+                        data = path.read_bytes()
+                        last = stamp
+                        yield (b"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: "
+                               + str(len(data)).encode() + b"\r\n\r\n" + data + b"\r\n")
+                except FileNotFoundError:
+                    pass
+                await asyncio.sleep(period)
+
+        return StreamingResponse(frames(), media_type="multipart/x-mixed-replace; boundary=frame")
+
+    @app.websocket("/api/sessions/{session_id}/ws")
+    async def live(websocket: WebSocket, session_id: int, after: int = 0):
+        """Live updates: every new event (trials, jobs, tracker, e-stop, errors) and the
+        running job's progress, as JSON messages ``{"type": ..., ...}``."""
+        if token is not None and websocket.query_params.get("token") != token:
+            await websocket.close(code=4401)
+            return
+        with Session(engine) as d:
+            if d.get(SessionRow, session_id) is None:
+                await websocket.close(code=4404)
+                return
+        await websocket.accept()
+        last_progress = None
+        try:
+            while True:
+                with Session(engine) as d:
+                    new = d.exec(select(EventRow).where(EventRow.session_id == session_id,
+                                                        EventRow.id > after)
+                                 .order_by(EventRow.id).limit(200)).all()
+                    job = active_job(d, session_id)
+                for e in new:
+                    after = e.id
+                    await websocket.send_json({"type": "event", "id": e.id, "kind": e.kind,
+                                               "time": e.time.isoformat(), **e.payload})
+                progress = None if job is None else (job.id, job.status, dict(job.progress))
+                if progress is not None and progress != last_progress:
+                    await websocket.send_json({"type": "progress", "job": job.id,
+                                               "kind": job.kind, "status": job.status,
+                                               **job.progress})
+                last_progress = progress
+                await asyncio.sleep(0.2)
+        except WebSocketDisconnect:
+            return
+
     # -- jobs ----------------------------------------------------------------------------------
     @app.post("/api/sessions/{session_id}/jobs", status_code=201, response_model=schemas.JobPublic,
               tags=["jobs"], dependencies=deps)
@@ -289,8 +433,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
             raise HTTPException(409, "the tracker is not seeded: seed it on the block first")
         if row.start_state is None or row.target is None:
             raise HTTPException(409, "capture the start state and the target first")
-        if body.kind in ("learn", "test") and not d.exec(select(TrialRow.id).where(
-                TrialRow.session_id == row.id)).first():
+        if body.kind in ("learn", "test") and not has_data(d, row):
             raise HTTPException(409, "run the random trial first")
         params = {"iterations": body.iterations} if body.kind == "learn" else (
             {"runs": body.runs} if body.kind == "test" else {})

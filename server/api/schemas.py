@@ -12,6 +12,15 @@ class _In(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
+def block_number(v) -> int:
+    """"B3", "b3" or 3 -> 3, for the blocks that can be learned (B2..B6)."""
+    text = str(v).upper().removeprefix("B")
+    k = int(text) if text.isdigit() else -1
+    if not 2 <= k <= 6:
+        raise ValueError("the block is one of B2..B6")
+    return k
+
+
 class TaskIn(_In):
     block: int | str = Field("B2", description="the block to stack: B2..B6")
     setup: Literal[1, 2] = Field(1, description="1: start above the tower's top; 2: below it")
@@ -19,11 +28,7 @@ class TaskIn(_In):
     @field_validator("block")
     @classmethod
     def _block(cls, v):
-        k = int(str(v).upper().removeprefix("B")) if str(v).upper().removeprefix("B").isdigit() \
-            else -1
-        if not 2 <= k <= 6:
-            raise ValueError("the block is one of B2..B6")
-        return k
+        return block_number(v)
 
 
 class EpisodeIn(_In):
@@ -57,6 +62,33 @@ class SessionPublic(BaseModel):
     job: dict | None  # the queued or running job, if any
     worker: bool  # a worker process is running
     worker_pid: int | None
+
+
+class TransferIn(_In):
+    block: int | str | None = Field(None, description="the next block (default: one higher)")
+    setup: Literal[1, 2] | None = None
+    seed: int | None = Field(None, ge=0, le=2**31 - 1)
+    name: str = Field("", max_length=200)
+
+    @field_validator("block")
+    @classmethod
+    def _block(cls, v):
+        return None if v is None else block_number(v)
+
+
+class SessionArchive(BaseModel):
+    """``GET /api/sessions/{id}/export``'s document."""
+
+    model_config = ConfigDict(extra="forbid")
+    format: Literal["pilco-lab-session"]
+    version: Literal[1]
+    session: dict
+    trials: list[dict] = []
+    predictions: list[dict] = []
+    models: list[dict] = []
+    policies: list[dict] = []
+    jobs: list[dict] = []
+    events: list[dict] = []
 
 
 class PixelIn(_In):
