@@ -1,15 +1,26 @@
-# Mirrors the README exactly: `make serve` in a Debian Python image, the repository mounted at
-# /app, data/ kept on the host. (No Docker engine runs on the development machines; this file is
-# for labs that have one.)
+# One service: the image of server/Dockerfile runs `make serve` (the README's first command).
+# Inside the container the API binds 0.0.0.0, so it requires a bearer token: set PILCO_TOKEN,
+# or read the generated one from the start-up log. The ports are published on loopback only.
+# (No Docker engine runs on the development machines; tests/server/test_compose.py checks
+# that this file matches the service's defaults.)
 services:
   pilco-lab:
-    image: python:3.11-bookworm
-    working_dir: /app
-    volumes:
-      - .:/app
+    build:
+      context: .
+      dockerfile: server/Dockerfile
     environment:
+      PILCO_HOST: 0.0.0.0
+      PILCO_PORT: "8000"
+      PILCO_VISER_PORT: "8080"
+      PILCO_TOKEN: ${PILCO_TOKEN:-}
       OPENBLAS_NUM_THREADS: "1"
       MUJOCO_GL: egl
     command: ["make", "serve"]
     ports:
       - "127.0.0.1:8000:8000"
+      - "127.0.0.1:8080:8080"
+    volumes:
+      - pilco-data:/app/data
+
+volumes:
+  pilco-data:

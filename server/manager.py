@@ -77,22 +77,40 @@ class WorkerHandle:
 
 
 class Manager:
-    def __init__(self, engine, db_path: str, data_dir: str):
+    """At most ``max_workers`` workers run at once (each holds a simulation, a renderer and a
+    compiled learner); starting one more closes the least recently used idle worker."""
+
+    def __init__(self, engine, db_path: str, data_dir: str, max_workers: int = 4):
         self.engine, self.db_path, self.data_dir = engine, db_path, data_dir
+        self.max_workers = max_workers
         self.handles: dict[int, WorkerHandle] = {}
+        self._used: dict[int, float] = {}
         self._lock = threading.Lock()
 
     def worker(self, session_id: int) -> WorkerHandle:
         """The session's worker, started (again) if it is not running."""
         with self._lock:
+            self._used[session_id] = time.monotonic()
             h = self.handles.get(session_id)
             if h is not None and h.alive:
                 return h
             if h is not None:
                 self.mark_interrupted(session_id, "the worker process died")
+            self._make_room()
             h = WorkerHandle(session_id, self.db_path, self.data_dir)
             self.handles[session_id] = h
             return h
+
+    def _make_room(self) -> None:
+        with Session(self.engine) as db:
+            busy = set(db.exec(select(JobRow.session_id).where(
+                JobRow.status.in_(("queued", "running")))).all())
+        idle = sorted((self._used.get(sid, 0.0), sid) for sid in self.handles if sid not in busy)
+        while len(self.handles) >= self.max_workers and idle:
+            _, sid = idle.pop(0)
+            self.handles.pop(sid).close()
+        if len(self.handles) >= self.max_workers:
+            raise WorkerGone(f"all {self.max_workers} workers are busy with jobs; try later")
 
     def running(self, session_id: int) -> WorkerHandle | None:
         h = self.handles.get(session_id)

@@ -8,12 +8,15 @@ import asyncio
 import secrets
 import subprocess
 from contextlib import asynccontextmanager, suppress
-from pathlib import Path
+from pathlib import Path as FilePath
+from typing import Annotated
 
 from fastapi import (
     Depends,
     FastAPI,
     HTTPException,
+    Path,
+    Query,
     Request,
     Response,
     WebSocket,
@@ -41,13 +44,14 @@ from ..settings import ServiceSettings
 from . import schemas
 
 ACTIVE = ("queued", "running")
+DBInt = Annotated[int, Path(ge=0, le=2**62, description="an id or index")]
 ARCHIVE_FORMAT = "pilco-lab-session"
 
 
 def code_version() -> str:
     try:
         return subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True,
-                              text=True, timeout=5, cwd=Path(__file__).parent).stdout.strip()
+                              text=True, timeout=5, cwd=FilePath(__file__).parent).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return ""
 
@@ -82,7 +86,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         with Session(engine) as s:
             yield s
 
-    def session_row(session_id: int, d: Session = Depends(db)) -> SessionRow:
+    def session_row(session_id: DBInt, d: Session = Depends(db)) -> SessionRow:
         row = d.get(SessionRow, session_id)
         if row is None:
             raise HTTPException(404, f"no session {session_id}")
@@ -361,7 +365,8 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
                             headers={"Cache-Control": "no-store"})
 
     @app.get("/api/sessions/{session_id}/camera/stream", tags=["camera"], dependencies=deps)
-    def mjpeg(row: SessionRow = Depends(session_row), fps: float = 10.0):
+    def mjpeg(row: SessionRow = Depends(session_row),
+              fps: Annotated[float, Query(gt=0, le=30)] = 10.0):
         """MJPEG: the latest frame whenever it changes, at most ``fps`` a second. Frames in
         between are dropped, never queued."""
         path = settings.data / "sessions" / str(row.id) / "latest.jpg"
@@ -386,7 +391,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         return StreamingResponse(frames(), media_type="multipart/x-mixed-replace; boundary=frame")
 
     @app.websocket("/api/sessions/{session_id}/ws")
-    async def live(websocket: WebSocket, session_id: int, after: int = 0):
+    async def live(websocket: WebSocket, session_id: DBInt, after: int = 0):
         """Live updates: every new event (trials, jobs, tracker, e-stop, errors) and the
         running job's progress, as JSON messages ``{"type": ..., ...}``."""
         if token is not None and websocket.query_params.get("token") != token:
@@ -453,7 +458,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     def list_jobs(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
         return d.exec(select(JobRow).where(JobRow.session_id == row.id).order_by(JobRow.id)).all()
 
-    def job_row(job_id: int, d: Session = Depends(db)) -> JobRow:
+    def job_row(job_id: DBInt, d: Session = Depends(db)) -> JobRow:
         manager.reap()
         job = d.get(JobRow, job_id)
         if job is None:
@@ -502,7 +507,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
 
     @app.get("/api/sessions/{session_id}/trials/{index}", response_model=schemas.TrialPublic,
              tags=["trials"], dependencies=deps)
-    def get_trial(index: int, row: SessionRow = Depends(session_row), d: Session = Depends(db)):
+    def get_trial(index: DBInt, row: SessionRow = Depends(session_row), d: Session = Depends(db)):
         t = trial_row(d, row.id, index)
         return {**summary(t), "states": t.states, "controls": t.controls,
                 "state_times": t.state_times, "control_times": t.control_times,
@@ -510,7 +515,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
 
     @app.patch("/api/sessions/{session_id}/trials/{index}", response_model=schemas.TrialSummary,
                tags=["trials"], dependencies=deps)
-    def patch_trial(index: int, body: schemas.TrialPatch, row: SessionRow = Depends(session_row),
+    def patch_trial(index: DBInt, body: schemas.TrialPatch, row: SessionRow = Depends(session_row),
                     d: Session = Depends(db)):
         """Exclude a trial from training (or include it again); trials are never deleted."""
         if active_job(d, row.id) is not None:
@@ -545,7 +550,8 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
 
     @app.get("/api/sessions/{session_id}/events", response_model=list[schemas.EventPublic],
              tags=["sessions"], dependencies=deps)
-    def events(after: int = 0, row: SessionRow = Depends(session_row), d: Session = Depends(db)):
+    def events(after: Annotated[int, Query(ge=0, le=2**62)] = 0,
+               row: SessionRow = Depends(session_row), d: Session = Depends(db)):
         return d.exec(select(EventRow).where(EventRow.session_id == row.id, EventRow.id > after)
                       .order_by(EventRow.id).limit(500)).all()
 
