@@ -10,7 +10,7 @@
   Algorithm 1 on the MuJoCo simulation (server/headless.py): one line per trial (or one JSON
   object per trial with ``--json``), a progress bar on stderr; trials and the learner state go
   to ``data/runs/<block>-setup<k>-seed<s>-<time>/``.
-- ``pilco-lab bench learner|robot``: benchmark tables (``data/bench/<what>.json``).
+- ``pilco-lab bench learner|robot|service``: benchmark tables (``data/bench/<what>.json``).
 """
 
 from __future__ import annotations
@@ -121,6 +121,11 @@ def run(args) -> int:
 
 def bench(what: str, cpu: int | None) -> int:
     _setup_numerics()
+    if what == "service":
+        from server.bench_service import run as run_service
+
+        run_service(DATA / "bench")
+        return 0
     if what == "robot":
         os.environ.setdefault("MUJOCO_GL", "egl")
         from server.bench_robot import run as run_robot
@@ -156,8 +161,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--obstacles", action=argparse.BooleanOptionalAction, default=None,
                    help="plan with the tower as Gaussian obstacles (default: setup 2 only)")
     r.add_argument("--realtime", action="store_true", help="pace the simulation to real time")
-    b = sub.add_parser("bench", help="benchmarks: learner, robot")
-    b.add_argument("what", choices=["learner", "robot"])
+    b = sub.add_parser("bench", help="benchmarks: learner, robot, service")
+    b.add_argument("what", choices=["learner", "robot", "service"])
     b.add_argument("--cpu", type=int, default=None, help="pin to this CPU")
     args = parser.parse_args(argv)
     if args.command == "serve":

@@ -75,6 +75,14 @@ def test_bad_input(service, sid, fresh, method, path, body, code, words):
     assert _counts(service.db) == before
 
 
+def test_defaults_make_a_working_session(service):
+    c = service.client
+    r = c.post("/api/sessions", json={})
+    assert r.status_code == 201 and r.json()["task"] == {"block": "B2", "setup": 1}
+    pixel = c.get(f"/api/sessions/{r.json()['id']}/tracker/suggest")
+    assert pixel.status_code == 200 and set(pixel.json()) == {"u", "v"}
+
+
 def test_conflicts_of_a_running_job_and_of_estop(service, sid):
     c = service.client
     job = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "random_trial"}).json()
