@@ -52,7 +52,8 @@ def measure(data: Path, readers: int = 3, iterations: int = 2) -> dict:
     port = _port()
     env = {**os.environ, "PILCO_DATA": str(data)}
     proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port),
-                             "--db", str(data / "pilco.db")], env=env,
+                             "--db", str(data / "pilco.db"), "--viser-port", str(_port())],
+                            env=env,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     c = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=300)
     try:

@@ -70,7 +70,15 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         if token is not None:
             print(f"pilco-lab: bound to {settings.host}: the API requires "
                   f"'Authorization: Bearer {token}'", flush=True)
+        view = None
+        if settings.viser_port:
+            from ..view3d import SceneView
+
+            view = SceneView(engine, settings.host, settings.viser_port)
+            app.state.view = view
         yield
+        if view is not None:
+            view.close()
         manager.close()
 
     app = FastAPI(title="pilco-lab", version="0.1.0", lifespan=lifespan,
@@ -130,6 +138,11 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
             else manager.running(row.id).process.pid)
 
     deps = [Depends(auth)]
+
+    @app.get("/api/config", tags=["service"], dependencies=deps)
+    def config():
+        """What the dashboard needs to know: where the 3-D view is."""
+        return {"viser_port": settings.viser_port or None, "token_required": token is not None}
 
     @app.get("/api/health", tags=["service"])
     def health():

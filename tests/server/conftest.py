@@ -26,6 +26,7 @@ class Service:
     def __init__(self, root: Path, extra_args=(), env=None):
         self.root = root
         self.port = free_port()
+        self.viser_port = free_port()
         self.db = root / "pilco.db"
         self.url = f"http://127.0.0.1:{self.port}"
         env = {**os.environ, "PILCO_DATA": str(root),
@@ -33,7 +34,8 @@ class Service:
         self.log = open(root / "service.log", "w")  # noqa: SIM115
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port), "--db",
-             str(self.db), *extra_args], cwd=REPO, env=env, stdout=self.log,
+             str(self.db), "--viser-port", str(self.viser_port), *extra_args], cwd=REPO,
+            env=env, stdout=self.log,
             stderr=subprocess.STDOUT)
         self.client = httpx.Client(base_url=self.url, timeout=300)
         deadline = time.monotonic() + 60

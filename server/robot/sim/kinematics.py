@@ -51,3 +51,15 @@ def inverse(p, arm: ArmGeometry) -> np.ndarray:
     a2 = a1 + elbow
     q = np.array([yaw, a1, a2 - a1 - np.pi / 2, np.pi / 2 - a2])
     return np.rad2deg(q)
+
+
+def chain(q_deg, arm: ArmGeometry) -> np.ndarray:
+    """Points of the chain (5, 3): base, shoulder, elbow, wrist, block centre (arm frame)."""
+    q = np.deg2rad(np.asarray(q_deg, float))
+    angles = np.cumsum([q[1], q[2] + np.pi / 2, q[3] + np.pi / 2])  # each link from vertical
+    lengths = [arm.upper_arm, arm.forearm, arm.wrist_to_block]
+    pts = [np.zeros(2), np.array([0.0, arm.base_height])]  # (r, z)
+    for a, length in zip(angles, lengths):
+        pts.append(pts[-1] + length * np.array([np.sin(a), np.cos(a)]))
+    rz = np.array(pts)
+    return np.stack([rz[:, 0] * np.cos(q[0]), rz[:, 0] * np.sin(q[0]), rz[:, 1]], -1)

@@ -1,0 +1,251 @@
+"""The 3-D view (viser, in the service's process): table, tower, target, the arm, the camera
+frustum; p(x_0) and the predicted p(x_t) of a trial as 95% ellipsoids; the observed
+trajectories of all trials (the latest highlighted, older faded); the cost function as a
+coloured slice at the target's height (the paper's Fig. 5b) and optionally as a 3-D cloud.
+The GUI picks the session and the trial and toggles the layers; a thread redraws when trials
+come in.
+
+States live in the camera frame (x right, y down, z forward); the view draws in the arm's
+frame (z up): ``p_world = R p_cam + c`` with the camera pose of the session's settings, and
+covariances ``R S R^T``.
+"""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+from sqlmodel import Session, select
+
+from .db import PredictionRow, SessionRow, TrialRow
+
+CHI2_3_95 = 7.814727903251178  # 95% quantile of chi^2 with 3 degrees of freedom
+TABLE = ((0.2, 0.0, -0.01), (1.2, 1.0, 0.02))  # centre, dimensions (al5d.xml)
+
+
+def camera_pose(cam: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(R, c): the OpenCV camera axes (columns) and centre in the arm's frame, the same
+    look-at construction as the MJCF camera."""
+    c = np.asarray(cam["position"], float)
+    f = np.asarray(cam["look_at"], float) - c
+    f /= np.linalg.norm(f)
+    x = np.cross(f, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    up = np.cross(x, f)
+    return np.stack([x, -up, f], 1), c
+
+
+def _unit_sphere(subdivisions: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    t = (1 + 5**0.5) / 2
+    v = [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t), (0, -1, -t),
+         (0, 1, -t), (t, 0, -1), (t, 0, 1), (-t, 0, -1), (-t, 0, 1)]
+    f = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4),
+         (11, 10, 2), (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8),
+         (3, 8, 9), (4, 9, 5), (2, 4, 11), (6, 2, 10), (8, 6, 7), (9, 8, 1)]
+    verts = [np.array(p, float) / np.linalg.norm(p) for p in v]
+    def mid(cache, a, b):
+        key = (min(a, b), max(a, b))
+        if key not in cache:
+            m = verts[a] + verts[b]
+            verts.append(m / np.linalg.norm(m))
+            cache[key] = len(verts) - 1
+        return cache[key]
+
+    for _ in range(subdivisions):
+        cache, faces = {}, []
+        for a, b, c in f:
+            ab, bc, ca = mid(cache, a, b), mid(cache, b, c), mid(cache, c, a)
+            faces += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
+        f = faces
+    return np.array(verts), np.array(f, dtype=np.uint32)
+
+
+SPHERE = _unit_sphere()
+
+
+def ellipsoid(mean, cov) -> np.ndarray:
+    """Vertices of the 95% ellipsoid of N(mean, cov) (on the unit icosphere's faces)."""
+    w, V = np.linalg.eigh((np.asarray(cov) + np.asarray(cov).T) / 2)
+    A = V * np.sqrt(np.maximum(w, 0.0) * CHI2_3_95)
+    return SPHERE[0] @ A.T + mean
+
+
+def cost_colours(c: np.ndarray) -> np.ndarray:
+    """Cost in [0, 1 + obstacle weights] to RGB: blue (low) -> yellow -> red (high)."""
+    t = np.clip(c / max(1.0, float(np.max(c))), 0, 1)[:, None]
+    lo, mid, hi = np.array([40, 80, 220]), np.array([250, 220, 60]), np.array([220, 30, 30])
+    return np.where(t < 0.5, lo + (mid - lo) * (2 * t), mid + (hi - mid) * (2 * t - 1)).astype(
+        np.uint8)
+
+
+class SceneView:
+    def __init__(self, engine, host: str, port: int):
+        import viser
+
+        self.engine = engine
+        self.server = viser.ViserServer(host=host, port=port, verbose=False)
+        self.server.scene.set_up_direction("+z")
+
+        @self.server.on_client_connect
+        def _(client) -> None:  # look at the tower from beside the camera
+            client.camera.position = (0.55, -0.5, 0.38)
+            client.camera.look_at = (0.12, 0.0, 0.06)
+        gui = self.server.gui
+        self.session = gui.add_dropdown("session", ["-"], initial_value="-")
+        self.trial = gui.add_dropdown("trial", ["latest"], initial_value="latest")
+        self.layers = {name: gui.add_checkbox(name, on) for name, on in (
+            ("predictions", True), ("trajectories", True), ("cost slice", True),
+            ("cost cloud", False), ("arm", True), ("camera", True))}
+        self.status = gui.add_markdown("no session yet")
+        for handle in (self.session, self.trial, *self.layers.values()):
+            handle.on_update(self._on_gui)
+        self._signature = None
+        self._predictions: list = []
+        self._lock = threading.RLock()
+        self._updating = False  # the view itself is setting GUI values
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._poll, daemon=True, name="viser-scene")
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        self.server.stop()
+
+    def _on_gui(self, _event) -> None:
+        if not self._updating:
+            self.redraw(force=True)
+
+    # -- polling -----------------------------------------------------------------------------
+    def _poll(self) -> None:
+        while not self._stop.wait(1.0):
+            try:
+                self.redraw()
+            except Exception as e:  # the view must never take the service down
+                self.status.content = f"view error: {type(e).__name__}: {e}"
+
+    def _sessions(self, db) -> list[str]:
+        return [str(i) for i in db.exec(select(SessionRow.id).order_by(SessionRow.id)).all()]
+
+    def redraw(self, force: bool = False) -> None:
+        with self._lock, Session(self.engine) as db:
+            ids = self._sessions(db)
+            if not ids:
+                return
+            self._updating = True
+            try:
+                if tuple(self.session.options) != tuple(ids):
+                    keep = self.session.value if self.session.value in ids else ids[-1]
+                    self.session.options = ids
+                    self.session.value = keep
+                row = db.get(SessionRow, int(self.session.value))
+                trials = db.exec(select(TrialRow).where(TrialRow.session_id == row.id)
+                                 .order_by(TrialRow.index)).all()
+                options = ["latest"] + [str(t.index) for t in trials]
+                if tuple(self.trial.options) != tuple(options):
+                    keep = self.trial.value if self.trial.value in options else "latest"
+                    self.trial.options = options
+                    self.trial.value = keep
+            finally:
+                self._updating = False
+            signature = (row.id, len(trials), row.target is not None, self.trial.value)
+            if signature == self._signature and not force:
+                return
+            self._signature = signature
+            preds = {p.trial_index: p for p in db.exec(
+                select(PredictionRow).where(PredictionRow.session_id == row.id))}
+            self._draw(row, trials, preds)
+
+    # -- drawing -----------------------------------------------------------------------------
+    def _draw(self, row, trials, preds) -> None:
+        from learner import Cost, block_widths
+
+        from .robot.config import SimSettings
+        from .robot.sim import kinematics
+        from .robot.tasks import Task
+
+        sc = self.server.scene
+        settings = SimSettings.model_validate(row.config.get("sim", {}))
+        cam = settings.camera.model_dump()
+        R, c = camera_pose(cam)
+
+        def world(p):
+            return np.asarray(p, float) @ R.T + c
+
+        edge = settings.block.edge
+        task = Task(row.block, row.setup)
+        sc.add_box("/table", (200, 185, 160), TABLE[1], position=TABLE[0])
+        for j, centre in enumerate(task.obstacles(settings)):
+            sc.add_box(f"/tower/B{j + 1}", (40, 90, 215), (edge,) * 3, position=centre)
+        show = {k: v.value for k, v in self.layers.items()}
+        from viser import transforms as tf
+
+        sc.add_camera_frustum("/camera", fov=2 * np.arctan(cam["height"] / 2 / cam["focal"]),
+                              aspect=cam["width"] / cam["height"], scale=0.08,
+                              wxyz=tf.SO3.from_matrix(R).wxyz, position=c,
+                              visible=show["camera"])
+        chosen = trials[-1] if trials and self.trial.value == "latest" else next(
+            (t for t in trials if str(t.index) == self.trial.value), None)
+        pulses = (np.asarray(chosen.controls[-1]) if chosen is not None and chosen.controls
+                  else task.start_pulses(settings))
+        pts = kinematics.chain(kinematics.pulses_to_degrees(pulses, settings.servo),
+                               settings.arm)
+        sc.add_line_segments("/arm", np.stack([pts[:-1], pts[1:]], 1), (120, 120, 130),
+                             thickness=0.012, visible=show["arm"])
+        text = [f"**session {row.id}**: B{row.block}, setup {row.setup}, {len(trials)} trials"]
+        if row.target is None:
+            self.status.content = "\n\n".join(text + ["capture the start state and target"])
+            return
+        target, m0 = world(row.target), world(row.start_state)
+        sc.add_icosphere("/target", edge / 4, (30, 170, 60), position=target)
+        S0 = (edge / 4) ** 2 * np.eye(3)
+        sc.add_mesh_simple("/x0", ellipsoid(m0, R @ S0 @ R.T), SPHERE[1], color=(60, 160, 255),
+                           opacity=0.35)
+        # observed trajectories: the chosen one highlighted
+        for t in trials:
+            states = np.array([s if s[0] is not None else [np.nan] * 3 for s in t.states],
+                              float)
+            ok = np.all(np.isfinite(states), 1)
+            w = world(states[ok])
+            hot = chosen is not None and t.index == chosen.index
+            if len(w) >= 2:
+                sc.add_line_segments(f"/trials/{t.index}", np.stack([w[:-1], w[1:]], 1),
+                                     (255, 140, 0) if hot else (150, 150, 150),
+                                     thickness=0.004 if hot else 0.0015,
+                                     visible=show["trajectories"])
+        # predicted state distribution of the chosen trial's policy
+        pred = preds.get(chosen.index) if chosen is not None else None
+        for handle in self._predictions:
+            handle.remove()
+        self._predictions = []
+        if pred is not None:
+            for k, (m, S) in enumerate(zip(pred.means, pred.covs)):
+                shade = int(255 * (k + 1) / len(pred.means))
+                self._predictions.append(sc.add_mesh_simple(
+                    f"/prediction/{k}", ellipsoid(world(m), R @ np.array(S) @ R.T), SPHERE[1],
+                    color=(255, 255 - shade // 2, 60), opacity=0.3, visible=show["predictions"]))
+            text.append(f"prediction of trial {chosen.index}: {len(pred.means)} steps, "
+                        f"J = {sum(pred.costs):.2f}")
+        # the cost function: slice at the target's height, and optionally a cloud
+        obstacles = [(np.asarray(o, float), (0.75 * edge) ** 2 * np.eye(3), 1.0)
+                     for o in (row.obstacles or [])]
+        cost = Cost(row.target, block_widths(edge), obstacles)
+        g = np.linspace(-0.15, 0.15, 61)
+        X, Y = np.meshgrid(g, g)
+        plane = np.stack([X.ravel() + target[0], Y.ravel() + target[1],
+                          np.full(X.size, target[2])], 1)
+        values = cost((plane - c) @ R)
+        sc.add_point_cloud("/cost/slice", plane, cost_colours(values), point_size=0.005,
+                           visible=show["cost slice"])
+        if show["cost cloud"]:
+            g3 = np.linspace(-0.12, 0.12, 17)
+            cloud = np.stack(np.meshgrid(g3, g3, g3 / 1.5), -1).reshape(-1, 3) + target
+            v = cost((cloud - c) @ R)
+            keep = v > 0.5
+            sc.add_point_cloud("/cost/cloud", cloud[keep], cost_colours(v[keep]),
+                               point_size=0.006)
+        else:
+            sc.add_point_cloud("/cost/cloud", np.zeros((1, 3)), (0, 0, 0), visible=False)
+        if chosen is not None:
+            text.append(f"trial {chosen.index} ({chosen.kind}): "
+                        f"{chosen.distance_cm:.2f} cm from the target at T")
+        self.status.content = "\n\n".join(text)
