@@ -9,7 +9,7 @@ STAMP  := $(VENV)/.installed
 export OPENBLAS_NUM_THREADS := 1
 export MUJOCO_GL := egl
 
-.PHONY: serve test bench lint clean system-deps
+.PHONY: serve test bench lint clean system-deps test-deps
 
 # System libraries the project needs beyond Python packages: EGL/Mesa for MuJoCo's offscreen
 # rendering (osmesa as the fallback). Installed with apt-get where they are missing.
@@ -28,6 +28,12 @@ system-deps:
 	  else echo "no apt-get: install EGL/Mesa (or OSMesa) libraries by hand" >&2; exit 1; fi; \
 	fi
 
+# The browser tests drive Debian's Chromium through Playwright (no browser download).
+test-deps:
+	@command -v chromium >/dev/null || { echo "installing Debian's chromium for the browser tests"; \
+	  $(SUDO) apt-get update -qq && \
+	  DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq chromium; }
+
 $(STAMP): pyproject.toml | system-deps
 	$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "pilco-lab needs Python >= 3.11"'
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -38,7 +44,7 @@ $(STAMP): pyproject.toml | system-deps
 serve: $(STAMP)
 	$(BIN)/pilco-lab serve
 
-test: $(STAMP)
+test: $(STAMP) test-deps
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest
 

@@ -331,7 +331,9 @@ class Worker:
 
         def on_step(k, frame, obs):
             self._write_jpeg(frame)
-            self._progress(job, phase="trial", step=k)
+            self._progress(job, phase="trial", step=k, steps=self.episode.horizon,
+                           tracked=obs.ok, lost_reason=obs.reason,
+                           pixel=list(obs.pixel) if obs.ok else None)
             self.service()
 
         start = self.task.start_pulses(self.settings)

@@ -431,6 +431,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
                 if progress is not None and progress != last_progress:
                     await websocket.send_json({"type": "progress", "job": job.id,
                                                "kind": job.kind, "status": job.status,
+                                               "iterations": job.params.get("iterations", 1),
                                                **job.progress})
                 last_progress = progress
                 await asyncio.sleep(0.2)

@@ -1,0 +1,104 @@
+"""The dashboard in Debian's Chromium (Playwright): the operator's path by clicks alone.
+Screenshots of the run are kept in data/test-output/web/."""
+
+import shutil
+from pathlib import Path
+
+import pytest
+from playwright.sync_api import expect, sync_playwright
+
+from tests.server.conftest import REPO, Service
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+SHOTS = REPO / "data" / "test-output" / "web"
+
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory):
+    s = Service(tmp_path_factory.mktemp("web"))
+    yield s
+    s.close()
+
+
+@pytest.fixture(scope="module")
+def page():
+    assert CHROMIUM, "Debian's chromium is missing: `make test` installs it (apt-get)"
+    SHOTS.mkdir(parents=True, exist_ok=True)
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=[
+            "--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"])
+        pg = browser.new_page(viewport={"width": 1280, "height": 800})
+        pg.console_lines = []
+        pg.on("console", lambda m: pg.console_lines.append(m.text))
+        yield pg
+        browser.close()
+
+
+def shot(page, name: str) -> Path:
+    path = SHOTS / f"{name}.png"
+    page.screenshot(path=path, full_page=True)
+    return path
+
+
+def test_operator_path_in_the_browser(service, page):
+    page.goto(service.url + "/")
+    expect(page.locator("#estop")).to_be_visible()
+    page.select_option("select[name=block]", "B2")
+    page.click("#create")
+    expect(page.locator("#session-info")).to_contain_text("B2, setup 1", timeout=30_000)
+    sid = int(page.locator("#session-select").input_value())
+
+    # the camera image shows; clicking the block seeds the tracker and draws its outline
+    img = page.locator("#camera")
+    page.wait_for_function("document.getElementById('camera').naturalWidth > 0", timeout=60_000)
+    expect(page.locator("#capture")).to_be_disabled()  # not seeded yet, with the reason
+    expect(page.locator("#reason")).to_contain_text("seed the tracker")
+    u, v = service.client.get(f"/api/sessions/{sid}/tracker/suggest").json().values()
+    box = img.bounding_box()
+    page.mouse.click(box["x"] + u * box["width"] / 640, box["y"] + v * box["height"] / 480)
+    expect(page.locator("#overlay #outline")).to_be_attached(timeout=30_000)
+    expect(page.locator("#tracker-status")).to_contain_text("tracking")
+    shot(page, "1-seeded")
+
+    page.click("#capture")
+    expect(page.locator("#random")).to_be_enabled(timeout=60_000)
+    page.click("#random")
+    expect(page.locator("#trials tbody tr")).to_have_count(1, timeout=120_000)
+    expect(page.locator("#learn")).to_be_enabled(timeout=30_000)
+    page.fill("#learn-n", "1")
+    page.click("#learn")
+    expect(page.locator("#progress-text")).to_contain_text("iteration", timeout=60_000)
+    expect(page.locator("#trials tbody tr")).to_have_count(2, timeout=300_000)
+    expect(page.locator("#trials tbody tr").nth(1)).to_contain_text("policy")
+    expect(page.locator("#plot-curve .point")).to_have_count(2, timeout=30_000)
+    expect(page.locator("#plot-x .predicted")).to_have_count(1, timeout=30_000)
+    expect(page.locator("#plot-j .line")).to_have_count(1)
+    shot(page, "2-learned")
+
+    # the 3-D view renders inside the page
+    frame = page.frame_locator("#view3d")
+    expect(frame.locator("canvas").first).to_be_visible(timeout=60_000)
+    page.wait_for_function("true", timeout=1000)
+    assert any("Connected!" in line for line in page.console_lines), page.console_lines
+
+    # e-stop: one click; the arm holds and the buttons disable
+    page.click("#estop")
+    expect(page.locator("#session-info")).to_contain_text("E-STOP", timeout=30_000)
+    for button in ("#random", "#learn", "#capture", "#test"):
+        expect(page.locator(button)).to_be_disabled()
+    expect(page.locator("#reason")).to_contain_text("e-stop")
+    assert service.client.get(f"/api/sessions/{sid}").json()["estop"]
+    moved = service.client.post(f"/api/sessions/{sid}/arm/move", json={"pulses": [1.5] * 4})
+    assert moved.status_code == 409  # the arm holds
+    shot(page, "3-estop")
+    page.click("#estop-clear")
+    expect(page.locator("#random")).to_be_enabled(timeout=30_000)
+
+
+def test_narrow_screen(service, page):
+    page.set_viewport_size({"width": 420, "height": 900})
+    page.goto(service.url + "/")
+    expect(page.locator("#estop")).to_be_visible()
+    width = page.evaluate("document.documentElement.scrollWidth")
+    assert width <= 440  # one column, no sideways scrolling
+    shot(page, "4-narrow")
