@@ -1,0 +1,39 @@
+"""The 3-D view's geometry against independent references: the simulation's camera pose and
+the chi-square contour of a Gaussian."""
+
+import numpy as np
+
+from server.robot.config import SimSettings
+from server.robot.sim import SimRobot
+from server.view3d import CHI2_3_95, SPHERE, camera_pose, cost_colours, ellipsoid
+
+
+def test_camera_pose_is_the_simulations():
+    settings = SimSettings()
+    R, c = camera_pose(settings.camera.model_dump())
+    robot = SimRobot(settings)
+    R_sim, c_sim = robot.world.camera_pose()
+    np.testing.assert_allclose(R, R_sim, atol=1e-6)
+    np.testing.assert_allclose(c, c_sim, atol=1e-9)
+    p = np.array([0.1, 0.02, 0.07])
+    np.testing.assert_allclose((p - c) @ R, robot.world.to_camera(p), atol=1e-6)
+
+
+def test_ellipsoid_is_the_95_percent_contour():
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(3, 3))
+    S = A @ A.T * 1e-4 + 1e-6 * np.eye(3)
+    m = np.array([0.1, -0.2, 1.1])
+    v = ellipsoid(m, S)
+    d2 = np.einsum("ni,ij,nj->n", v - m, np.linalg.inv(S), v - m)
+    np.testing.assert_allclose(d2, CHI2_3_95, rtol=1e-9)
+    assert v.shape == SPHERE[0].shape and SPHERE[1].max() < len(v)
+    # and a Monte Carlo check of what 95% means in 3-D
+    x = rng.multivariate_normal(m, S, 200_000)
+    inside = np.einsum("ni,ij,nj->n", x - m, np.linalg.inv(S), x - m) <= CHI2_3_95
+    assert abs(inside.mean() - 0.95) < 0.003
+
+
+def test_cost_colours_run_from_blue_to_red():
+    c = cost_colours(np.array([0.0, 0.5, 1.0]))
+    assert c.dtype == np.uint8 and c[0, 2] > c[0, 0] and c[-1, 0] > c[-1, 2]
