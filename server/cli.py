@@ -10,6 +10,8 @@
   Algorithm 1 on the MuJoCo simulation (server/headless.py): one line per trial (or one JSON
   object per trial with ``--json``), a progress bar on stderr; trials and the learner state go
   to ``data/runs/<block>-setup<k>-seed<s>-<time>/``.
+- ``pilco-lab reproduce independent|sequential|collision|all|report``: the paper's experiments
+  on the simulation (server/reproduce.py), report under ``data/reports/rss2011/``.
 - ``pilco-lab bench learner|robot|service``: benchmark tables (``data/bench/<what>.json``).
 """
 
@@ -119,6 +121,22 @@ def run(args) -> int:
     return 0
 
 
+def reproduce(args) -> int:
+    _setup_numerics()
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    os.environ.setdefault("PILCO_JAX_CACHE", str(DATA / "jax-cache"))
+    from server.reproduce import Plan
+    from server.reproduce import main as run_reproduction
+
+    plan = Plan(blocks=tuple(args.blocks), seeds=tuple(args.seeds), iterations=args.iterations,
+                test_runs=args.test_runs, sequential_trials=args.sequential_trials,
+                collision_trials=args.collision_trials)
+    out = args.out or DATA / "reports" / "rss2011"
+    report = run_reproduction(args.what, out, plan, args.processes)
+    print(f"report: {report} (raw results: {out / 'results.json'})")
+    return 0
+
+
 def bench(what: str, cpu: int | None) -> int:
     _setup_numerics()
     if what == "service":
@@ -161,6 +179,17 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--obstacles", action=argparse.BooleanOptionalAction, default=None,
                    help="plan with the tower as Gaussian obstacles (default: setup 2 only)")
     r.add_argument("--realtime", action="store_true", help="pace the simulation to real time")
+    rp = sub.add_parser("reproduce", help="the paper's experiments in simulation (Tables I-III)")
+    rp.add_argument("what", choices=["independent", "sequential", "collision", "all", "report"])
+    rp.add_argument("--out", type=Path, default=None, help="report folder "
+                                                            "(default data/reports/rss2011)")
+    rp.add_argument("--blocks", type=int, nargs="+", default=[2, 3, 4, 5, 6])
+    rp.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
+    rp.add_argument("--iterations", type=int, default=9)
+    rp.add_argument("--test-runs", type=int, default=10)
+    rp.add_argument("--sequential-trials", type=int, default=2)
+    rp.add_argument("--collision-trials", type=int, default=10)
+    rp.add_argument("--processes", type=int, default=None, help="default: all cores")
     b = sub.add_parser("bench", help="benchmarks: learner, robot, service")
     b.add_argument("what", choices=["learner", "robot", "service"])
     b.add_argument("--cpu", type=int, default=None, help="pin to this CPU")
@@ -171,6 +200,8 @@ def main(argv: list[str] | None = None) -> int:
         return demo(args.trials, args.seed)
     if args.command == "run":
         return run(args)
+    if args.command == "reproduce":
+        return reproduce(args)
     return bench(args.what, args.cpu)
 
 
