@@ -1,0 +1,65 @@
+"""A reduced reproduction (one block, two seeds, two iterations): the report's structure, its
+numbers recomputed from the stored runs, and resuming without re-running."""
+
+import json
+
+import numpy as np
+import pytest
+
+from server.reproduce import Plan, aggregate, execute, run_name, write_report
+
+PLAN = Plan(blocks=(2,), seeds=(0, 1), iterations=2, test_runs=2, sequential_trials=1,
+            collision_trials=2)
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("report")
+    done = execute(PLAN, out, processes=2)
+    assert sorted(done) == sorted(run_name(s) for s in PLAN.runs())
+    write_report(out)
+    return out
+
+
+def test_results_have_the_papers_tables(report):
+    res = json.loads((report / "results.json").read_text())
+    assert res["table1"]["independent"]["B2"] == {"trials": 3, "seconds": 15}
+    assert res["table1"]["sequential"]["B2"]["trials"] == 3
+    assert set(res["table2"]) >= {"independent", "sequential"}
+    for key in ("without", "with"):
+        row = res["table3"][key]["B2"]
+        assert 0 <= row["collisions"] <= 1 and 0 <= row["deposit"] <= 1
+        assert row["distance_cm"]["mean"] > 0 and row["distance_cm"]["std"] >= 0
+    assert len(res["fig5a"]) == 1 + PLAN.iterations
+    assert all(p["n"] > 0 and p["mean"] > 0 for p in res["fig5a"])
+    text = (report / "report.md").read_text()
+    for heading in ("Table I", "Table II", "Table III", "Fig. 5a", "Fig. 5b"):
+        assert heading in text
+    assert (report / "fig5a.png").read_bytes()[:4] == b"\x89PNG"
+    assert (report / "fig5b.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_numbers_come_from_the_stored_runs(report):
+    runs = {p.stem: json.loads(p.read_text()) for p in (report / "runs").glob("*.json")}
+    res = aggregate(report)
+    tests = [t for s in (0, 1) for t in runs[f"independent-B2-seed{s}"]["iterations"][-1]["tests"]]
+    assert res["table2"]["independent"]["B2"] == pytest.approx(np.mean([t["deposit"]
+                                                                        for t in tests]))
+    train = [t for s in (0, 1) for t in runs[f"collision-B2-seed{s}-with"]["training"]]
+    assert res["table3"]["with"]["B2"]["collisions"] == pytest.approx(
+        np.mean([t["collisions"] > 0 for t in train]))
+    d = [t["distance_cm"] for s in (0, 1) for t in runs[f"collision-B2-seed{s}-without"]["tests"]]
+    assert res["table3"]["without"]["B2"]["distance_cm"]["mean"] == pytest.approx(np.mean(d))
+    first = [t["distance_cm"] for s in (0, 1)
+             for t in runs[f"independent-B2-seed{s}"]["iterations"][0]["tests"]]
+    assert res["fig5a"][1]["mean"] == pytest.approx(np.mean(first))
+    # the report is rebuilt from the stored runs alone
+    before = (report / "results.json").read_text()
+    write_report(report)
+    assert (report / "results.json").read_text() == before
+
+
+def test_resume_runs_only_what_is_missing(report):
+    assert execute(PLAN, report, processes=1) == []
+    (report / "runs" / "sequential-seed1.json").unlink()
+    assert execute(PLAN, report, processes=1) == ["sequential-seed1"]
