@@ -242,7 +242,10 @@ def aggregate(out: Path) -> dict:
     col = [r for r in runs if r["kind"] == "collision"]
     blocks = [f"B{b}" for b in plan["blocks"]]
     group = f"{blocks[0]}-{blocks[-1]}" if len(blocks) > 1 else blocks[0]
-    res: dict = {"plan": plan, "runs": [r["name"] for r in runs], "group": group}
+    planned = [run_name(x) for x in Plan(**{k: tuple(v) if isinstance(v, list) else v
+                                              for k, v in plan.items()}).runs()]
+    res: dict = {"plan": plan, "runs": [r["name"] for r in runs], "group": group,
+                 "missing": [n for n in planned if n not in {r["name"] for r in runs}]}
     # Table I: interaction (trials, seconds at 5 s a trial) to learn the whole group
     ind_trials = 1 + plan["iterations"] * len(blocks)
     seq_trials = 1 + plan["iterations"] + plan["sequential_trials"] * (len(blocks) - 1)
@@ -304,8 +307,9 @@ def write_report(out: Path) -> Path:
         "# pilco-lab reproduction of Deisenroth, Rasmussen & Fox (RSS 2011), in simulation", "",
         f"Plan: blocks {res['plan']['blocks']}, seeds {res['plan']['seeds']}, "
         f"{res['plan']['iterations']} learning iterations, {res['plan']['test_runs']} test runs;"
-        f" {len(res['runs'])} runs stored. Rebuilt from `results.json` "
-        "(`pilco-lab reproduce report`).", "",
+        f" {len(res['runs'])} runs stored"
+        + (f", {len(res['missing'])} planned runs missing" if res["missing"] else "")
+        + ". Rebuilt from the stored runs by `pilco-lab reproduce report`.", "",
         "## Table I: interaction to learn the tower", "",
         "| controllers | trials (ours) | seconds (ours) | trials (paper) | seconds (paper) |",
         "|---|---|---|---|---|",
