@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .base import Arm, Camera, Clock
+from .base import Arm, Camera, Clock, DriverError
 from .config import EpisodeSettings
 from .tracker import Tracker
 
@@ -101,10 +101,15 @@ def run_trial(arm: Arm, camera: Camera, clock: Clock, tracker: Tracker, start_pu
             lost.append(f"step {k}: {obs.reason}")
         if k == T or not complete:
             break
-        if obs.ok:
-            u = arm.send(policy(obs.position), settings.command_duration)
-        else:  # hold: there is no state to act on
-            u = arm.send(arm.last_command, settings.command_duration)
+        try:
+            if obs.ok:
+                u = arm.send(policy(obs.position), settings.command_duration)
+            else:  # hold: there is no state to act on
+                u = arm.send(arm.last_command, settings.command_duration)
+        except DriverError as e:  # the hardware went away: keep what was recorded
+            lost.append(f"step {k}: driver error: {e}")
+            complete = False
+            break
         controls.append(u)
         c_times.append(clock.now())
     if complete:

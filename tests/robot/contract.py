@@ -1,9 +1,9 @@
 """The driver contract every arm + camera driver must pass (server/robot/base.py).
 
-A driver's test module subclasses ``DriverContract`` and provides a ``rig`` fixture returning
-``Rig(arm, camera, clock, pose)``: connected drivers, and ``pose()`` an independent reading
-of where the servos really are (the simulation's joint angles as pulse widths; a test double's
-last pulse query for the real board).
+A driver's test module subclasses ``ArmContract``, ``CameraContract`` or both
+(``DriverContract``) and provides a ``rig`` fixture returning ``Rig(arm, camera, clock, pose)``:
+connected drivers, and ``pose()`` an independent reading of where the servos really are (the
+simulation's joint angles as pulse widths; the simulated SSC-32 board's pulse widths).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ class Rig:
     pose: Callable[[], np.ndarray]
 
 
-class DriverContract:
+class ArmContract:
     hold_tolerance = 0.05  # ms (5 deg): sway and play of a held pose; a limp arm falls far more
 
     def test_commands_are_clamped_and_returned(self, rig: Rig):
@@ -98,6 +98,7 @@ class DriverContract:
         rig.arm.connect()
         rig.arm.send([1.5] * 4, 0.5)
 
+class CameraContract:
     def test_camera_gives_the_latest_frame_without_waiting(self, rig: Rig):
         rig.clock.sleep_until(rig.clock.now() + 0.2)
         a = rig.camera.latest()
@@ -117,3 +118,7 @@ class DriverContract:
         K = rig.camera.intrinsics
         p = K.deproject(np.array([10.0, 320.0]), np.array([20.0, 240.0]), np.array([0.8, 1.7]))
         assert np.allclose(K.project(p), [[10.0, 20.0], [320.0, 240.0]])
+
+
+class DriverContract(ArmContract, CameraContract):
+    """Arm and camera of one driver (the simulation has both)."""
