@@ -344,6 +344,7 @@ def write_report(out: Path) -> Path:
               "| iteration | distance at T, cm (mean) | 95% s.e. | n |", "|---|---|---|---|"]
     for i, f in enumerate(res["fig5a"]):
         lines.append(f"| {i} | {_fmt(f['mean'])} | {_fmt(f['se95'])} | {f['n']} |")
+    lines += ["", "## Findings against the paper's claims", "", *_findings(res)]
     ls = res["learn_seconds_per_iteration"]
     lines += ["", "## Fig. 5b: cost slice and an observed trajectory", "", "![cost](fig5b.png)",
               "", "## Computation", "",
@@ -352,6 +353,57 @@ def write_report(out: Path) -> Path:
     path = out / "report.md"
     path.write_text("\n".join(lines))
     return path
+
+
+def _findings(res: dict) -> list[str]:
+    """Each claim of the paper with our number and whether the simulation agrees."""
+    out = []
+    last = res["fig5a"][-1]["mean"] if res["fig5a"] else None
+    if last is not None:
+        ok = last <= 1.5
+        out.append(f"- Distance at T after {len(res['fig5a'])} trials: {last:.2f} cm (paper: about "
+                   f"1 cm, at noise level): {'agrees' if ok else 'does not agree'}.")
+    t2 = res["table2"]
+    ind = [v for v in t2["independent"].values() if v is not None]
+    seq = [v for v in t2["sequential"].values() if v is not None]
+    if ind and seq:
+        out.append(f"- Sequential transfer: {res['table1']['sequential'][res['group']]['trials']}"
+                   f" vs {res['table1']['independent'][res['group']]['trials']} trials (speed-up "
+                   f"{res['table1']['speedup']:.2f}, by the protocol, as in the paper), mean "
+                   f"deposit success {100 * np.mean(seq):.0f}% sequential vs "
+                   f"{100 * np.mean(ind):.0f}% independent: "
+                   f"{'at least the same' if np.mean(seq) >= np.mean(ind) else 'lower'}"
+                   " (paper: at least the same).")
+    t3 = res["table3"]
+    cw = [v["collisions"] for v in t3["with"].values() if v["collisions"] is not None]
+    co = [v["collisions"] for v in t3["without"].values() if v["collisions"] is not None]
+    dw = [v["deposit"] for v in t3["with"].values() if v["deposit"] is not None]
+    do = [v["deposit"] for v in t3["without"].values() if v["deposit"] is not None]
+    if cw and co:
+        both = np.mean(cw) < np.mean(co) and np.mean(dw) > np.mean(do)
+        out.append(f"- Collision avoidance: training collisions {100 * np.mean(co):.0f}% "
+                   f"without vs {100 * np.mean(cw):.0f}% with obstacle penalties (paper: 27-52% "
+                   f"vs 0-7.5%); deposit success {100 * np.mean(do):.0f}% vs "
+                   f"{100 * np.mean(dw):.0f}% (paper: 33-50% vs 70-97%). The direction agrees"
+                   f"{'' if both else ' only in part'}; the size does not.")
+    ls = res["learn_seconds_per_iteration"]
+    if ls["mean"] is not None:
+        out.append(f"- Computation: {ls['mean']:.1f} s per learning iteration (model fit and "
+                   "policy search) against the paper's 1-3 minutes.")
+    out += ["", "Where the simulation disagrees, the likely reasons (not yet separated by "
+            "experiment):",
+            "- the simulated arm's noise (about 1 cm per move, more vertically) and its soft, "
+            "sagging servos make the last centimetre harder than the paper's arm; the learner's "
+            "5 mm noise floor keeps the model from being over-confident but not exact;",
+            "- a collision here is any touch of an arm link, or of the held block anywhere but "
+            "the top face, with the tower: sliding the block onto the top block's edge on the "
+            "final approach counts, which the paper's operators may not have counted;",
+            "- a deposit needs the released block to rest within half an edge of the tower's "
+            "axis, within 1 cm of the right height; at 3-4 cm from the target at T most "
+            "releases miss;",
+            "- the policy is the paper's linear one on the camera-frame state, and some policy "
+            "searches end early (L-BFGS-B's own stopping rule), visible as iterations of 1-2 s."]
+    return out
 
 
 def _plots(out: Path, res: dict) -> None:
