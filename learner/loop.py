@@ -142,7 +142,7 @@ class Learner:
     def save(self, path: str | os.PathLike[str]) -> None:
         """The whole state (settings, trials, model, policy, cost, p(x0)) in one .npz file."""
         meta = {"format": FORMAT_VERSION, "config": asdict(self.config),
-                "cost": _jsonable(self.cost.to_dict()),
+                "cost": jsonable(self.cost.to_dict()),
                 "policy_kind": self.policy.kind, "control_dim": self.policy.control_dim,
                 "excluded": [t.excluded for t in self.trials],
                 "model": None if self.model is None else type(self.model).__name__}
@@ -185,11 +185,12 @@ class Learner:
         return learner
 
 
-def _jsonable(x):
+def jsonable(x):
+    """Nested dicts, lists and numpy arrays or scalars as plain JSON-ready Python values."""
     if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
+        return {k: jsonable(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
+        return [jsonable(v) for v in x]
     if isinstance(x, np.ndarray):
         return x.tolist()
     return x

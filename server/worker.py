@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from learner.loop import jsonable
+
 DONE_STATES = ("done", "failed", "cancelled", "interrupted")
 
 
@@ -391,7 +393,7 @@ class Worker:
                 history = learner.last_search.history if learner.last_search else []
                 db.add(PolicySnapshotRow(session_id=self.session_id, trial_index=index,
                                          kind=learner.policy.kind,
-                                         params=_jsonable(learner.policy.to_dict()),
+                                         params=jsonable(learner.policy.to_dict()),
                                          history=[float(h) for h in history]))
             add_event(db, self.session_id, "trial", index=index, trial_kind=record.kind,
                       distance_cm=distance, collisions=record.collisions, deposit=record.deposit)
@@ -427,7 +429,7 @@ class Worker:
 
         with Session(self.engine) as db:
             row = db.get(JobRow, job.id)
-            row.progress = {**row.progress, **_jsonable(progress)}
+            row.progress = {**row.progress, **jsonable(progress)}
             db.add(row)
             db.commit()
 
@@ -460,18 +462,6 @@ class Worker:
             tmp = self.dir / "latest.jpg.tmp"
             tmp.write_bytes(buf.tobytes())
             os.replace(tmp, self.dir / "latest.jpg")
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return x.tolist()
-    if isinstance(x, np.generic):
-        return x.item()
-    return x
 
 
 def main(session_id: int, db_path: str, data_dir: str, conn, stop) -> None:

@@ -60,6 +60,17 @@ class Service:
             time.sleep(0.1)
         raise TimeoutError(f"job {job_id} still {job['status']}")
 
+    def wait_progress(self, job_id: int, ok, timeout: float = 300) -> dict:
+        """Poll a queued or running job until ``ok(progress)`` holds."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            job = self.client.get(f"/api/jobs/{job_id}").json()
+            if ok(job["progress"]):
+                return job
+            assert job["status"] in ("queued", "running"), job
+            time.sleep(0.02)
+        raise TimeoutError(job)
+
     def ready_session(self, block="B2", setup=1, seed=0) -> int:
         """A session with the tracker seeded and start and target captured."""
         c = self.client

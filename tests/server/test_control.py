@@ -1,24 +1,12 @@
 """Stop, cancel and e-stop while jobs run."""
 
-import time
-
-
-def _wait_phase(service, job_id, phase, timeout=300):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        job = service.client.get(f"/api/jobs/{job_id}").json()
-        if job["progress"].get("phase") == phase:
-            return job
-        assert job["status"] in ("queued", "running"), job
-        time.sleep(0.02)
-    raise TimeoutError(job)
 
 
 def test_stop_ends_the_trial_and_keeps_it(service):
     c = service.client
     sid = service.ready_session(seed=6)
     job = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "random_trial"}).json()
-    _wait_phase(service, job["id"], "trial")
+    service.wait_progress(job["id"], lambda p: p.get("phase") == "trial")
     assert c.post(f"/api/sessions/{sid}/stop").status_code == 200
     done = service.wait_job(job["id"], timeout=30)
     trials = c.get(f"/api/sessions/{sid}/trials").json()
@@ -36,7 +24,7 @@ def test_cancel_during_policy_search(service):
     first = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "random_trial"}).json()
     assert service.wait_job(first["id"])["status"] == "done"
     job = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "learn", "iterations": 3}).json()
-    _wait_phase(service, job["id"], "policy")
+    service.wait_progress(job["id"], lambda p: p.get("phase") == "policy")
     r = c.post(f"/api/jobs/{job['id']}/cancel")
     assert r.status_code == 200
     assert service.wait_job(job["id"], timeout=60)["status"] == "cancelled"
@@ -51,7 +39,7 @@ def test_estop_mid_job_holds_and_refuses(service):
     c = service.client
     sid = service.ready_session(seed=8)
     job = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "random_trial"}).json()
-    _wait_phase(service, job["id"], "trial")
+    service.wait_progress(job["id"], lambda p: p.get("phase") == "trial")
     assert c.post(f"/api/sessions/{sid}/estop").status_code == 200
     assert service.wait_job(job["id"], timeout=30)["status"] in ("cancelled", "done")
     r = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "random_trial"})

@@ -4,20 +4,8 @@ trial with the same learner state."""
 
 import os
 import signal
-import time
 
 import pytest
-
-
-def _wait_progress(service, job_id, ok, timeout=300):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        job = service.client.get(f"/api/jobs/{job_id}").json()
-        if ok(job["progress"]):
-            return job
-        assert job["status"] in ("queued", "running"), job
-        time.sleep(0.02)
-    raise TimeoutError(job)
 
 
 def _kill_worker(service, sid):
@@ -34,12 +22,12 @@ def test_killed_worker_loses_nothing_and_resumes(service, where):
     assert service.wait_job(first["id"])["status"] == "done"
     job = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "learn", "iterations": 3}).json()
     # let one learning iteration commit its trial, then kill in the second iteration
-    _wait_progress(service, job["id"], lambda p: p.get("iteration") == 1)
+    service.wait_progress(job["id"], lambda p: p.get("iteration") == 1)
     if where == "trial":
-        _wait_progress(service, job["id"], lambda p: p.get("phase") == "trial"
+        service.wait_progress(job["id"], lambda p: p.get("phase") == "trial"
                        and p.get("step", 0) >= 3 and p.get("iteration") == 1)
     else:
-        _wait_progress(service, job["id"], lambda p: p.get("phase") == "policy"
+        service.wait_progress(job["id"], lambda p: p.get("phase") == "policy"
                        and p.get("optimisation_iteration", 0) >= 2)
     before = c.get(f"/api/sessions/{sid}/trials").json()
     _kill_worker(service, sid)
