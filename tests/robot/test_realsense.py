@@ -134,7 +134,7 @@ def test_depth_is_reprojected_into_the_colour_camera():
     # Column 400 of the depth camera lands at 320 + (80 / 580 * 1.2 + 0.05) / 1.2 * 525 in
     # the colour image: the edge of the known region moved by the optics and the baseline.
     edge = 320 + (80 / 580 * 1.2 + 0.05) / 1.2 * 525
-    cols = np.flatnonzero((z[H // 2] > 0))
+    cols = np.flatnonzero(z[H // 2] > 0)
     assert abs(cols.max() - edge) < 3
 
 
