@@ -99,8 +99,7 @@ def gp_moments(model: MMArrays, m: jnp.ndarray, s: jnp.ndarray, model_variance: 
     scaled = inp[None] * iell[:, None, :]  # (E, n, D): Lambda^-1/2 (x_i - m)
     B = iell[:, :, None] * s[None] * iell[:, None, :] + eye  # Lambda^-1/2 s Lambda^-1/2 + I
     LB = jnp.linalg.cholesky(B)
-    iB = cho_solve((LB, True), jnp.broadcast_to(eye, B.shape))  # B >= I: a safe inverse
-    t = scaled @ _sym(iB)  # scaled B^-1, a matmul rather than n-column triangular solves
+    t = jnp.swapaxes(cho_solve((LB, True), jnp.swapaxes(scaled, 1, 2)), 1, 2)  # scaled B^-1
     lb = jnp.exp(-0.5 * jnp.sum(scaled * t, -1)) * beta.T  # (E, n): beta_i q_i / c
     c = jnp.exp(lsf2) / jnp.prod(jnp.diagonal(LB, axis1=1, axis2=2), -1)  # sf^2 / sqrt|B|
     M = c * jnp.sum(lb, -1)

@@ -1,8 +1,9 @@
 """The ``pilco-lab`` command line.
 
-- ``pilco-lab serve [--host H] [--port P] [--db PATH] [--viser-port Q]``: the web service
-  (uvicorn + FastAPI, server/api/app.py) with the simulated arm and SQLite under ``data/``;
-  the settings come from ServiceSettings (``PILCO_*`` variables), the flags override them.
+- ``pilco-lab serve [--host H] [--port P] [--db PATH] [--viser-port Q] [--driver lynx --serial
+  /dev/ttyUSB0 --camera openni]``: the web service (uvicorn + FastAPI, server/api/app.py) with
+  the simulated arm (or the real one) and SQLite under ``data/``; the settings come from
+  ServiceSettings (``PILCO_*`` variables), the flags override them.
 - ``pilco-lab demo``: PILCO on the toy arm (learner.toy): one random trial, then learning
   iterations, printing the distance to the target after each trial; the learner's whole state
   is saved to ``data/demo/learner.npz``.
@@ -66,7 +67,10 @@ def serve(args) -> int:
     from server.settings import ServiceSettings
 
     flags = {k: v for k, v in (("host", args.host), ("port", args.port), ("db", args.db),
-                               ("viser_port", args.viser_port), ("token", args.token))
+                               ("viser_port", args.viser_port), ("token", args.token),
+                               ("driver", args.driver), ("serial", args.serial),
+                               ("baud", args.baud), ("camera", args.camera),
+                               ("calibration", args.calibration))
              if v is not None}
     settings = ServiceSettings(**flags)
     print(f"pilco-lab: http://{settings.host}:{settings.port} (API docs at /docs), "
@@ -159,12 +163,22 @@ def bench(what: str, cpu: int | None) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="pilco-lab", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
-    s = sub.add_parser("serve", help="the web service (API, dashboard) on the simulated arm")
+    s = sub.add_parser("serve", help="the web service (API, dashboard) on the simulated "
+                                            "or the real arm")
     s.add_argument("--host", help="bind address (default 127.0.0.1)")
     s.add_argument("--port", type=int, help="API and dashboard port (default 8000)")
     s.add_argument("--db", type=Path, help="SQLite file (default data/pilco.db)")
     s.add_argument("--viser-port", type=int, help="3-D view port (default 8080)")
     s.add_argument("--token", help="bearer token (required off loopback; generated if absent)")
+    s.add_argument("--driver", choices=["sim", "lynx"], help="default driver of new sessions: "
+                   "sim (MuJoCo, the default) or lynx (the real arm)")
+    s.add_argument("--serial", help="the SSC-32's serial port (default /dev/ttyUSB0)")
+    s.add_argument("--baud", type=int, choices=[9600, 38400, 115200],
+                   help="the SSC-32's baud rate (default 9600)")
+    s.add_argument("--camera", help="the real arm's camera: openni[:uri or file.oni] (default),"
+                   " realsense[:serial] or replay:<frames.npz>")
+    s.add_argument("--calibration", type=Path,
+                   help="the arm's calibration JSON (default data/calibration/lynx.json)")
     p = sub.add_parser("demo", help="the headless learner demo on the toy arm")
     p.add_argument("--trials", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)

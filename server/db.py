@@ -56,6 +56,7 @@ class SessionRow(SQLModel, table=True):
     target: list | None = Field(default=None, sa_column=Column(JSON))
     obstacles: list | None = Field(default=None, sa_column=Column(JSON))
     estop: bool = False
+    limits_confirmed: bool = True  # a real arm's workspace limits, confirmed by the operator
 
 
 class TrialRow(SQLModel, table=True):
@@ -155,7 +156,26 @@ def make_engine(path: Path):
         cur.close()
 
     SQLModel.metadata.create_all(engine)
+    _add_new_columns(engine)
     return engine
+
+
+def _add_new_columns(engine) -> None:
+    """Columns added to a table since a database file was made, added to that file with their
+    defaults (create_all makes missing tables only)."""
+    from sqlalchemy import inspect, text
+
+    with engine.begin() as conn:
+        for table in SQLModel.metadata.sorted_tables:
+            have = {c["name"] for c in inspect(conn).get_columns(table.name)}
+            for col in table.columns:
+                if col.name not in have:
+                    default = col.default.arg if col.default is not None else None
+                    kind = col.type.compile(engine.dialect)
+                    clause = f" DEFAULT {int(default) if isinstance(default, bool) else default!r}"\
+                        if isinstance(default, bool | int | float | str) else ""
+                    conn.execute(text(f'ALTER TABLE {table.name} ADD COLUMN "{col.name}" '
+                                      f"{kind}{clause}"))
 
 
 def add_event(db: Session, session_id: int, kind: str, **payload) -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import ipaddress
 from pathlib import Path
+from typing import Literal
 
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -18,7 +19,13 @@ class ServiceSettings(BaseSettings):
     viser_port: int = Field(8080, description="port of the 3-D view (viser)")
     data: Path = Field(Path("data"), description="where the service keeps its files")
     db: Path | None = Field(None, description="SQLite database (default: <data>/pilco.db)")
-    driver: str = Field("sim", description="default driver of new sessions")
+    driver: Literal["sim", "lynx"] = Field("sim", description="default driver of new sessions")
+    serial: str = Field("/dev/ttyUSB0", description="the SSC-32's serial port (real arm)")
+    baud: Literal[9600, 38400, 115200] = Field(9600, description="the SSC-32's baud rate")
+    camera: str = Field("openni", description="the real arm's depth camera: realsense[:serial],"
+                                              " openni[:uri or file.oni], replay:<frames.npz>")
+    calibration: Path | None = Field(None, description="the arm's calibration file (default: "
+                                                       "<data>/calibration/lynx.json)")
     token: str | None = Field(None, description="bearer token; required when not on loopback")
     web: Path = Field(Path(__file__).resolve().parent.parent / "web",
                       description="the dashboard's static files")
@@ -26,6 +33,10 @@ class ServiceSettings(BaseSettings):
     @property
     def db_path(self) -> Path:
         return self.db if self.db is not None else self.data / "pilco.db"
+
+    @property
+    def calibration_path(self) -> Path:
+        return self.calibration or self.data / "calibration" / "lynx.json"
 
     @property
     def loopback(self) -> bool:

@@ -67,7 +67,7 @@ class Worker:
     # -- set-up ------------------------------------------------------------------------------
     def _open(self, row) -> None:
         from .robot.config import EpisodeSettings, SimSettings, TrackerSettings
-        from .robot.sim import SimRobot
+        from .robot.hardware import HardwareSettings, open_robot
         from .robot.tasks import Task
         from .robot.tracker import Tracker
 
@@ -75,19 +75,28 @@ class Worker:
         cfg = row.config
         self.settings = SimSettings.model_validate(cfg.get("sim", {}))
         self.episode = EpisodeSettings.model_validate(cfg.get("episode", {}))
-        self.robot = SimRobot(self.settings, self.task.n_tower, row.seed).__enter__()
+        hardware = HardwareSettings.model_validate(cfg["hardware"]) if "hardware" in cfg else None
+        self.robot = open_robot(row.driver, self.settings, hardware, self.task.n_tower,
+                                row.seed).__enter__()
         self.tracker = Tracker(self.settings.block.edge,
                                TrackerSettings.model_validate(cfg.get("tracker", {})))
         self.rng = np.random.default_rng(row.seed + 1000 * self._trial_count())
-        self.robot.arm.close_gripper()
-        self.robot.arm.move_to(self.task.start_pulses(self.settings), self.episode.ramp)
+        if row.limits_confirmed:  # a real arm stays parked until the operator confirmed
+            self._approach()
         self.learner = None
         if row.seed_pixel is not None:  # a restarted worker: seed again where it was clicked
+            pixel = self.robot.block_pixel() if self.robot.ground_truth else row.seed_pixel
             with suppress(ValueError):
-                self.tracker.seed(self.robot.camera.latest(), *self.robot.block_pixel())
+                self.tracker.seed(self.robot.camera.latest(), *pixel)
         if row.start_state is not None and row.target is not None:
             self.learner = self._rebuild_learner(row)
         self._write_jpeg(self.robot.camera.latest())
+
+    def _approach(self) -> list[float]:
+        """Close the gripper and ramp slowly to the task's start pose."""
+        self.robot.arm.close_gripper()
+        return self.robot.arm.move_to(self.task.start_pulses(self.settings),
+                                      self.episode.ramp).tolist()
 
     def _trial_count(self) -> int:
         from sqlmodel import Session, select
@@ -164,11 +173,17 @@ class Worker:
                 return self._seed(int(args["u"]), int(args["v"]))
             if kind == "capture":
                 return self._capture(args)
-            if kind == "move":
+            if kind in ("move", "approach"):
                 if self.robot.arm.estopped:
                     return _error(409, "e-stop is active")
+                if not self._session().limits_confirmed:
+                    return _error(409, "confirm the workspace limits first")
+                if kind == "approach":
+                    return Reply(True, {"sent": self._approach()})
                 sent = self.robot.arm.move_to(args["pulses"], float(args["duration"]))
                 return Reply(True, {"sent": sent.tolist()})
+            if kind == "target":
+                return self._measure_target(int(args["u"]), int(args["v"]))
             if kind == "estop":
                 self.robot.arm.estop()
                 return Reply(True, {})
@@ -199,12 +214,34 @@ class Worker:
         return Reply(True, {"position": obs.position.tolist(), "pixel": list(obs.pixel),
                             "pixels": obs.pixels, "outline": outline})
 
-    def _capture(self, args: dict) -> Reply:
-        """x_0 from the tracker at the start pose; the target by tracking the block placed on
-        the tower's top (simulation) or given in ``args['target']``; obstacles from the tower
-        layout unless given."""
+    def _measure_target(self, u: int, v: int) -> Reply:
+        """The target: the block placed on the tower's top by the operator and clicked."""
         from .robot.tracker import Tracker, TrackerError
 
+        try:
+            target = Tracker(self.settings.block.edge, self.tracker.settings).seed(
+                self.robot.camera.latest(), u, v).position
+        except TrackerError as e:
+            return _error(422, str(e))
+        self._update_session(target=target.tolist())
+        self._event("target", target=target.tolist(), pixel=[u, v])
+        return Reply(True, {"target": target.tolist()})
+
+    def _capture(self, args: dict) -> Reply:
+        """x_0 from the tracker at the start pose. The target: ``args['target']``, else the one
+        measured by clicking the block on the tower (``_measure_target``), else (simulation
+        only) by putting the block on the tower's top and tracking it there. Obstacles: a list
+        of centres, or (simulation) the tower's blocks for setup 2."""
+        from .robot.tracker import Tracker, TrackerError
+
+        measured = self._session().target
+        if not self.robot.ground_truth:
+            if args.get("obstacles") is True:
+                return _error(422, "on the real arm give the obstacles as a list of centres "
+                                   "(camera frame, m)")
+            if args.get("target") is None and measured is None:
+                return _error(409, "measure the target first: put the block on the tower's "
+                                   "top and click it (POST .../target), or give 'target'")
         if not self.tracker.seeded:
             return _error(409, "the tracker is not seeded: seed it on the block first")
         r, arm = self.robot, self.robot.arm
@@ -218,6 +255,8 @@ class Worker:
         x0 = obs.position
         if args.get("target") is not None:
             target = np.asarray(args["target"], float)
+        elif measured is not None and not self.robot.ground_truth:
+            target = np.asarray(measured, float)
         else:
             r.world.place_block(self.task.target_position(self.settings))
             r.clock.sleep_until(r.clock.now() + 0.3)
@@ -230,7 +269,7 @@ class Worker:
                 arm.close_gripper()
         with_obstacles = args.get("obstacles")
         if with_obstacles is None:
-            with_obstacles = self.task.setup == 2
+            with_obstacles = self.task.setup == 2 and self.robot.ground_truth
         if isinstance(with_obstacles, list):
             centres = [list(map(float, c)) for c in with_obstacles]
         else:
@@ -341,10 +380,14 @@ class Worker:
         start = self.task.start_pulses(self.settings)
         record = run_trial(r.arm, r.camera, r.clock, self.tracker, start, self.episode,
                            None if policy is None else (lambda x: policy(x)), kind=kind,
-                           rng=self.rng, stop=self.stop, truth=r, on_step=on_step)
+                           rng=self.rng, stop=self.stop,
+                           truth=r if r.ground_truth else None, on_step=on_step)
         if self._session().estop:
             r.arm.estop()
         self._commit_trial(job, record, t_start, prediction)
+        failure = [line for line in record.lost if "driver error" in line]
+        if failure and not self._session().estop:
+            raise RuntimeError(f"the trial was cut short and kept as incomplete: {failure[0]}")
         if not record.complete:
             raise JobCancelled()
 
@@ -367,8 +410,10 @@ class Worker:
         learner = self.learner
         seen = record.states[1:][np.all(np.isfinite(record.states[1:]), 1)]
         cost = float(np.sum(learner.cost(seen))) if len(seen) else None
-        true_target = self.robot.target_state()
-        distance = 100 * float(np.linalg.norm(record.true_states[-1] - true_target))
+        distance = None
+        if self.robot.ground_truth:
+            true_target = self.robot.target_state()
+            distance = 100 * float(np.linalg.norm(record.true_states[-1] - true_target))
         with Session(self.engine) as db:
             index = next_trial_index(db, self.session_id)
             predicted = None if prediction is None else float(np.sum(prediction[2]))

@@ -4,7 +4,7 @@
 
 const $ = (id) => document.getElementById(id);
 const state = { sessions: [], sid: null, session: null, trials: [], jobs: [], config: {},
-  ws: null, progress: null, frameTimer: null };
+  ws: null, progress: null, frameTimer: null, clickMode: "seed", limitsFor: null };
 
 async function api(method, path, body) {
   const r = await fetch(path, { method, headers: body ? { "Content-Type": "application/json" } : {},
@@ -74,6 +74,17 @@ $("camera").addEventListener("click", async (ev) => {
   const img = ev.currentTarget, rect = img.getBoundingClientRect();
   const u = Math.round(((ev.clientX - rect.left) / rect.width) * (img.naturalWidth || 640));
   const v = Math.round(((ev.clientY - rect.top) / rect.height) * (img.naturalHeight || 480));
+  if (state.clickMode === "target") {
+    state.clickMode = "seed";
+    try {
+      const r = await api("POST", `/api/sessions/${state.sid}/target`, { u, v });
+      tracker(`target measured: (${r.target.map((p) => p.toFixed(3)).join(", ")}) m; now put the block in the gripper and click it`);
+      log(`target measured at (${u}, ${v})`);
+    } catch (e) {
+      tracker(`target not measured: ${e.message}`, "error");
+    }
+    return refresh();
+  }
   try {
     const r = await api("POST", `/api/sessions/${state.sid}/tracker/seed`, { u, v });
     drawOutline(r.outline, r.pixel);
@@ -110,7 +121,11 @@ function reasons() {
   const busy = job ? `job ${job.id} (${job.kind}) is ${job.status}` : null;
   const hasData = s.trials > 0 || s.parent_id !== null;
   const why = {};
-  why.capture = estop ? "e-stop is active" : busy || (!s.tracker_seeded ? "seed the tracker: click the block" : null);
+  const real = s.driver === "lynx";
+  why.capture = estop ? "e-stop is active" : busy ||
+    (real && !s.limits_confirmed ? "confirm the workspace limits first" : null) ||
+    (real && !s.target ? "measure the target: put the block on the tower, press 'measure target', click it" : null) ||
+    (!s.tracker_seeded ? "seed the tracker: click the block" : null);
   why.random = why.capture || (!s.start_state ? "capture the start state and target first" : null);
   why.learn = why.random || (!hasData ? "run the random trial first" : null);
   why.test = why.learn;
@@ -138,6 +153,10 @@ function render() {
     if (r && !["stop", "cancel", "resume", "transfer"].includes(id)) shown.push(r);
   }
   $("reason").textContent = shown.length ? `why buttons are disabled: ${shown[0]}` : "";
+  const real = !!s && s.driver === "lynx";
+  $("target-mode").hidden = !real;
+  $("limits-panel").hidden = !(real && !s.limits_confirmed);
+  if (real && !s.limits_confirmed && state.limitsFor !== s.id) showLimits(s.id);
   $("estop").disabled = !s;
   $("estop-clear").hidden = !(s && s.estop);
   const exp = $("export");
@@ -145,6 +164,19 @@ function render() {
   exp.href = s ? `/api/sessions/${s.id}/export` : "#";
   renderProgress();
   renderTrials();
+}
+
+async function showLimits(sid) {
+  state.limitsFor = sid;
+  const l = await api("GET", `/api/sessions/${sid}/limits`);
+  const hw = l.hardware || {}, lim = l.servo_limits, cal = hw.calibration || {};
+  $("limits-text").textContent = [
+    `pulse widths ${lim.u_min}-${lim.u_max} ms, at most ${lim.max_step} ms per command`,
+    `rest pose ${l.rest_pulses_ms.join(", ")} ms -> start pose ${l.start_pulses_ms.map((u) => u.toFixed(3)).join(", ")} ms`,
+    `SSC-32 on ${hw.serial} at ${hw.baud} baud, camera ${hw.camera}`,
+    `channels ${(cal.channels || []).join(", ")} (base, shoulder, elbow, wrist), gripper ${cal.gripper_channel}`,
+    `centre offsets ${(cal.centre_offsets_us || []).join(", ")} us, directions ${(cal.directions || []).join(", ")}`,
+  ].join("\n");
 }
 
 function renderProgress() {
@@ -284,6 +316,14 @@ $("create-form").addEventListener("submit", (ev) => {
   });
 });
 $("session-select").addEventListener("change", (ev) => openSession(Number(ev.target.value)));
+$("confirm-limits").addEventListener("click", () => act("confirm limits", async () => {
+  const r = await api("POST", `/api/sessions/${state.sid}/limits/confirm`);
+  log(`limits confirmed; the arm is at the start pose (${r.sent.map((u) => u.toFixed(3)).join(", ")} ms)`);
+}));
+$("target-mode").addEventListener("click", () => {
+  state.clickMode = "target";
+  tracker("click the block on the tower's top to measure the target");
+});
 $("capture").addEventListener("click", () => act("capture", async () => {
   const body = state.obstacles === "on" ? { obstacles: true } : state.obstacles === "off" ? { obstacles: false } : {};
   const r = await api("POST", `/api/sessions/${state.sid}/capture`, body);

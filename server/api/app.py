@@ -40,6 +40,7 @@ from ..db import (
     make_engine,
 )
 from ..manager import Manager, WorkerGone
+from ..robot.lynx import LynxCalibration
 from ..settings import ServiceSettings
 from . import schemas
 
@@ -131,13 +132,30 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
             task={"block": f"B{row.block}", "setup": row.setup}, seed=row.seed,
             code_version=row.code_version, parent_id=row.parent_id,
             tracker_seeded=row.seed_pixel is not None, start_state=row.start_state,
-            target=row.target, obstacles=row.obstacles, estop=row.estop, trials=n,
+            target=row.target, obstacles=row.obstacles, estop=row.estop,
+            limits_confirmed=row.limits_confirmed, trials=n,
             job=None if job is None else {"id": job.id, "kind": job.kind, "status": job.status},
             worker=manager.running(row.id) is not None,
             worker_pid=None if manager.running(row.id) is None
             else manager.running(row.id).process.pid)
 
     deps = [Depends(auth)]
+
+    def calibration() -> LynxCalibration:
+        path = settings.calibration_path
+        return LynxCalibration.load(path if path.exists() else None)
+
+    def hardware_settings(body: schemas.HardwareIn):
+        from ..robot.hardware import HardwareSettings
+
+        return HardwareSettings(serial=body.serial or settings.serial,
+                                baud=body.baud or settings.baud,
+                                camera=body.camera or settings.camera, calibration=calibration())
+
+    def confirmed(row: SessionRow) -> None:
+        if not row.limits_confirmed:
+            raise HTTPException(409, "confirm the workspace limits of the real arm first: "
+                                     f"GET, then POST /api/sessions/{row.id}/limits/confirm")
 
     @app.get("/api/config", tags=["service"], dependencies=deps)
     def config():
@@ -159,9 +177,12 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         config = {"sim": SimSettings().model_dump(mode="json"),
                   "episode": episode.model_dump(mode="json"),
                   "tracker": TrackerSettings().model_dump(mode="json")}
-        row = SessionRow(name=body.name, driver=body.driver, block=body.task.block,
+        driver = body.driver or settings.driver
+        if driver == "lynx":
+            config["hardware"] = hardware_settings(body.hardware).model_dump(mode="json")
+        row = SessionRow(name=body.name, driver=driver, block=body.task.block,
                          setup=body.task.setup, seed=body.seed, config=config,
-                         code_version=code_version())
+                         code_version=code_version(), limits_confirmed=driver == "sim")
         d.add(row)
         d.commit()
         d.refresh(row)
@@ -209,7 +230,8 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         new = SessionRow(name=body.name or f"{row.name or 'session ' + str(row.id)} -> B{block}",
                          driver=row.driver, block=block, setup=body.setup or row.setup,
                          seed=row.seed if body.seed is None else body.seed,
-                         config=row.config, code_version=code_version(), parent_id=row.id)
+                         config=row.config, code_version=code_version(), parent_id=row.id,
+                         limits_confirmed=row.driver == "sim")  # a new start pose: confirm
         d.add(new)
         d.commit()
         d.refresh(new)
@@ -238,7 +260,9 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
               tags=["sessions"], dependencies=deps)
     def import_session(body: schemas.SessionArchive, d: Session = Depends(db)):
         try:
-            new = SessionRow.model_validate({**body.session, "estop": False})
+            new = SessionRow.model_validate({**body.session, "estop": False,
+                                             "limits_confirmed": body.session.get("driver")
+                                             == "sim"})
             d.add(new)
             d.flush()
             for table, items in ((TrialRow, body.trials), (PredictionRow, body.predictions),
@@ -263,8 +287,8 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     @app.post("/api/sessions/{session_id}/tracker/seed", response_model=schemas.SeedPublic,
               tags=["tracker"], dependencies=deps)
     def seed_tracker(body: schemas.PixelIn, row: SessionRow = Depends(session_row)):
-        cam = row.config["sim"]["camera"]
-        if not (0 <= body.u < cam["width"] and 0 <= body.v < cam["height"]):
+        cam = row.config["sim"]["camera"]  # a real camera's worker checks its own image size
+        if row.driver == "sim" and not (0 <= body.u < cam["width"] and 0 <= body.v < cam["height"]):
             raise HTTPException(422, f"pixel ({body.u}, {body.v}) is outside the "
                                      f"{cam['width']} x {cam['height']} image")
         return ask(row.id, "seed", body.model_dump())
@@ -283,11 +307,62 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         body = body or schemas.CaptureIn()
         if row.estop:
             raise HTTPException(409, "e-stop is active: clear it first")
+        confirmed(row)
         if row.seed_pixel is None:
             raise HTTPException(409, "the tracker is not seeded: seed it on the block first")
         if active_job(d, row.id) is not None:
             raise HTTPException(409, "a job is queued or running")
         return ask(row.id, "capture", body.model_dump(), timeout=120)
+
+    @app.post("/api/sessions/{session_id}/target", response_model=schemas.TargetPublic,
+              tags=["tracker"], dependencies=deps)
+    def measure_target(body: schemas.PixelIn, row: SessionRow = Depends(session_row),
+                       d: Session = Depends(db)):
+        """Measure the target: the operator puts the block on the tower's top and clicks it."""
+        if active_job(d, row.id) is not None:
+            raise HTTPException(409, "a job is queued or running")
+        return ask(row.id, "target", body.model_dump())
+
+    @app.get("/api/sessions/{session_id}/limits", response_model=schemas.LimitsPublic,
+             tags=["arm"], dependencies=deps)
+    def get_limits(row: SessionRow = Depends(session_row)):
+        """The workspace limits a real session's operator confirms before the first move."""
+        from ..robot.config import SimSettings
+        from ..robot.tasks import Task
+
+        sim = SimSettings.model_validate(row.config.get("sim", {}))
+        hw = row.config.get("hardware")
+        rest = hw["calibration"]["rest_ms"] if hw else [1.5] * 4
+        return schemas.LimitsPublic(
+            driver=row.driver, confirmed=row.limits_confirmed,
+            servo_limits=sim.limits.model_dump(mode="json"),
+            start_pulses_ms=Task(row.block, row.setup).start_pulses(sim).tolist(),
+            rest_pulses_ms=list(rest), hardware=hw)
+
+    @app.post("/api/sessions/{session_id}/limits/confirm", tags=["arm"], dependencies=deps)
+    def confirm_limits(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
+        """The operator has checked the limits and that the workspace is clear: the arm ramps
+        slowly from its parked pose to the task's start pose."""
+        if row.estop:
+            raise HTTPException(409, "e-stop is active: clear it first")
+        r = d.get(SessionRow, row.id)
+        r.limits_confirmed = True
+        d.add(r)
+        add_event(d, row.id, "limits", confirmed=True)
+        d.commit()
+        return {"confirmed": True, **ask(row.id, "approach", timeout=120)}
+
+    @app.get("/api/calibration", tags=["arm"], dependencies=deps)
+    def get_calibration():
+        """The real arm's calibration (channels, centre offsets, directions, rest pose);
+        new real sessions take a snapshot of it."""
+        return calibration().model_dump(mode="json")
+
+    @app.put("/api/calibration", tags=["arm"], dependencies=deps)
+    def put_calibration(body: LynxCalibration):
+        settings.calibration_path.parent.mkdir(parents=True, exist_ok=True)
+        body.save(settings.calibration_path)
+        return body.model_dump(mode="json")
 
     @app.post("/api/sessions/{session_id}/stop", tags=["arm"], dependencies=deps)
     def stop(row: SessionRow = Depends(session_row)):
@@ -329,6 +404,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
             raise HTTPException(409, "e-stop is active: clear it first")
         if active_job(d, row.id) is not None:
             raise HTTPException(409, "a job is queued or running")
+        confirmed(row)
         return ask(row.id, "move", body.model_dump())
 
     @app.post("/api/sessions/{session_id}/resume", status_code=201,
@@ -448,6 +524,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         job = active_job(d, row.id)
         if job is not None:
             raise HTTPException(409, f"job {job.id} ({job.kind}) is {job.status}")
+        confirmed(row)
         if row.seed_pixel is None:
             raise HTTPException(409, "the tracker is not seeded: seed it on the block first")
         if row.start_state is None or row.target is None:

@@ -36,8 +36,19 @@ class EpisodeIn(_In):
     rate: float = Field(2.0, gt=0, le=50, description="control rate (Hz)")
 
 
+class HardwareIn(_In):
+    """Where a real session's arm and camera are; unset fields take the service's settings."""
+
+    serial: str | None = Field(None, max_length=300, description="the SSC-32's serial port")
+    baud: Literal[9600, 38400, 115200] | None = None
+    camera: str | None = Field(None, max_length=300, description="realsense[:serial], "
+                               "openni[:uri or file.oni] or replay:<frames.npz>")
+
+
 class SessionCreate(_In):
-    driver: Literal["sim"] = Field("sim", description="the robot driver (the real arm: later)")
+    driver: Literal["sim", "lynx"] | None = Field(None, description="sim: the MuJoCo arm; lynx:"
+                                                  " the real arm (default: the service's)")
+    hardware: HardwareIn = HardwareIn()
     task: TaskIn = TaskIn()
     seed: int = Field(0, ge=0, le=2**31 - 1)
     name: str = Field("", max_length=200)
@@ -58,6 +69,7 @@ class SessionPublic(BaseModel):
     target: list[float] | None
     obstacles: list[list[float]] | None
     estop: bool
+    limits_confirmed: bool
     trials: int
     job: dict | None  # the queued or running job, if any
     worker: bool  # a worker process is running
@@ -206,3 +218,19 @@ class EventPublic(BaseModel):
     time: datetime
     kind: str
     payload: dict
+
+
+class LimitsPublic(BaseModel):
+    """What the operator confirms before a real arm's first move: the servo limits every
+    command is clamped to, the pose the arm will ramp to, and how the board is wired."""
+
+    driver: str
+    confirmed: bool
+    servo_limits: dict
+    start_pulses_ms: list[float]
+    rest_pulses_ms: list[float]
+    hardware: dict | None
+
+
+class TargetPublic(BaseModel):
+    target: list[float]

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from . import ssc32
 from .base import Arm, DriverError, WallClock
@@ -35,7 +35,32 @@ class LynxCalibration(BaseModel):
     gripper_channel: int = 4
     gripper_open_ms: float = 1.0
     gripper_closed_ms: float = 2.0
-    rest_ms: tuple[float, float, float, float] = (1.5, 1.5, 1.5, 1.5)
+    rest_ms: tuple[float, float, float, float] = Field((1.5, 1.5, 1.5, 1.5), description=
+                                                      "where the arm is parked at power-up (ms)")
+
+    @field_validator("centre_offsets_us")
+    @classmethod
+    def _offsets(cls, v):
+        if any(abs(o) > 100 for o in v):
+            raise ValueError("the board's centre offsets are -100..100 us")
+        return v
+
+    @field_validator("directions")
+    @classmethod
+    def _directions(cls, v):
+        if any(d not in (-1, 1) for d in v):
+            raise ValueError("a direction is 1 or -1")
+        return v
+
+    @model_validator(mode="after")
+    def _channels(self):
+        chans = (*self.channels, self.gripper_channel)
+        if len(set(chans)) != len(chans) or not all(0 <= c < 32 for c in chans):
+            raise ValueError("the five channels are distinct, 0..31")
+        if not all(0.75 <= u <= 2.25 for u in (*self.rest_ms, self.gripper_open_ms,
+                                                self.gripper_closed_ms)):
+            raise ValueError("pulse widths are 0.75..2.25 ms")
+        return self
 
     @classmethod
     def load(cls, path: str | Path | None) -> LynxCalibration:
@@ -115,7 +140,10 @@ class SSC32Arm(Arm):
         return np.asarray(self.calibration.rest_ms, float)
 
     def _send(self, pulses: np.ndarray, duration: float) -> None:
+        """The group move, then ``Q``: the board never answers a move, so a board that went
+        away (or lost power) is only noticed by asking; a byte each way costs ~2 ms at 9600."""
         self._write(ssc32.group_move(self._pulses_us(pulses), int(round(1000 * duration))))
+        self.moving()
 
     def command(self, pulses_ms, duration_s: float) -> np.ndarray:
         """Four pulse widths (ms) over ``duration_s``; returns what was sent (clamped)."""
@@ -141,6 +169,8 @@ class SSC32Arm(Arm):
         self.serial.reset_input_buffer()
         self._write(b"Q\r")
         data = self._read(1)
+        if not data:
+            raise DriverError(f"the SSC-32 on {self.port} stopped answering (no reply to Q)")
         if data not in (b".", b"+"):
             raise DriverError(f"the SSC-32 on {self.port} gave {data!r} to Q")
         return data == b"+"

@@ -42,11 +42,11 @@ def test_connect_asks_the_version_and_moves_say_exactly_this(board):
     sent = arm.command([1.6, 1.4, 1.5, 1.5], 0.5)
     time.sleep(0.05)
     assert np.allclose(sent, [1.6, 1.4, 1.5, 1.5])
-    assert board.log[-1] == b"#0P1600 #1P1400 #2P1500 #3P1500 T500\r"
+    assert board.log[-2:] == [b"#0P1600 #1P1400 #2P1500 #3P1500 T500\r", b"Q\r"]
     assert board.first_moves == [0, 1, 2, 3]  # the open-loop first move: at full speed
     arm.command([1.7, 1.4, 1.5, 1.5], 0.25)
     time.sleep(0.05)
-    assert board.log[-1] == b"#0P1700 #1P1400 #2P1500 #3P1500 T250\r"
+    assert board.log[-2:] == [b"#0P1700 #1P1400 #2P1500 #3P1500 T250\r", b"Q\r"]
     assert arm.moving()
     time.sleep(0.3)
     assert not arm.moving()
@@ -69,7 +69,7 @@ def test_calibration_maps_channels_offsets_and_directions(board):
     arm = SSC32Arm(port=board.port, calibration=cal).connect()
     arm.command([1.6, 1.6, 1.5, 1.4], 0.1)
     time.sleep(0.05)
-    assert board.log[-1] == b"#0P1400 #1P1480 #2P1400 #3P1610 T100\r"
+    assert board.log[-2] == b"#0P1400 #1P1480 #2P1400 #3P1610 T100\r"
     time.sleep(0.1)
     np.testing.assert_allclose(arm.pulses(), [1.6, 1.6, 1.5, 1.4], atol=0.011)
 
@@ -102,8 +102,10 @@ def test_clear_errors(board, tmp_path):
         arm.pulses()
 
 
-def test_a_board_that_stops_answering_ends_the_trial_incomplete(board, sim):
-    """The trial is kept, marked incomplete, with what was recorded before the failure."""
+@pytest.mark.parametrize("how", ["cable pulled", "board silent"])
+def test_a_board_that_stops_answering_ends_the_trial_incomplete(board, sim, how):
+    """The trial is kept, marked incomplete, with what was recorded before the failure: a
+    pulled cable fails the next write, a board that lost power the ``Q`` after the move."""
     from server.robot.config import EpisodeSettings
     from server.robot.episode import run_trial
     from server.robot.tracker import Tracker
@@ -117,10 +119,23 @@ def test_a_board_that_stops_answering_ends_the_trial_incomplete(board, sim):
         calls.append(x)
         if len(calls) == 3:
             board.drop = True
-            arm.serial.close()  # the USB cable is pulled
+            if how == "cable pulled":
+                arm.serial.close()
         return arm.last_command
 
     ep = EpisodeSettings(ramp=0.2, observe=0.05, rate=20.0, settle=0.05)
     rec = run_trial(arm, sim.camera, arm.clock, tracker, arm.rest_pose(), ep, policy)
     assert not rec.complete and any("driver" in line for line in rec.lost)
     assert len(rec.controls) == 2 and len(rec.states) == 3
+
+
+@pytest.mark.parametrize("bad", [{"centre_offsets_us": (0, 101, 0, 0)},
+                                 {"directions": (1, 0, 1, 1)},
+                                 {"channels": (0, 1, 2, 2)},
+                                 {"gripper_channel": 3},
+                                 {"rest_ms": (1.5, 1.5, 2.5, 1.5)}])
+def test_calibration_refuses_what_the_board_cannot_do(bad):
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError):
+        LynxCalibration(**bad)

@@ -1,16 +1,12 @@
 """The dashboard in Debian's Chromium (Playwright): the operator's path by clicks alone.
 Screenshots of the run are kept in data/test-output/web/."""
 
-import shutil
-from pathlib import Path
-
 import pytest
-from playwright.sync_api import expect, sync_playwright
+from playwright.sync_api import expect
 
-from tests.server.conftest import REPO, Service
+from tests.server.conftest import Service
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-SHOTS = REPO / "data" / "test-output" / "web"
+from .conftest import shot
 
 
 @pytest.fixture(scope="module")
@@ -18,26 +14,6 @@ def service(tmp_path_factory):
     s = Service(tmp_path_factory.mktemp("web"))
     yield s
     s.close()
-
-
-@pytest.fixture(scope="module")
-def page():
-    assert CHROMIUM, "Debian's chromium is missing: `make test` installs it (apt-get)"
-    SHOTS.mkdir(parents=True, exist_ok=True)
-    with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=[
-            "--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"])
-        pg = browser.new_page(viewport={"width": 1280, "height": 800})
-        pg.console_lines = []
-        pg.on("console", lambda m: pg.console_lines.append(m.text))
-        yield pg
-        browser.close()
-
-
-def shot(page, name: str) -> Path:
-    path = SHOTS / f"{name}.png"
-    page.screenshot(path=path, full_page=True)
-    return path
 
 
 def test_operator_path_in_the_browser(service, page):

@@ -56,6 +56,8 @@ class SimArm(Arm):
 class SimRobot:
     """World, arm, camera and clock of one simulated task (a tower of ``n_tower`` blocks)."""
 
+    ground_truth = True
+
     def __init__(self, settings: SimSettings | None = None, n_tower: int = 1, seed: int = 0):
         self.world = SimWorld(settings, n_tower, seed)
         self.settings = self.world.settings

@@ -1,0 +1,119 @@
+"""A real-arm session through the whole service: ``pilco-lab serve --driver lynx --serial
+<pty> --camera replay:<frames>`` against the simulated SSC-32 (the real byte protocol on a
+pseudo-terminal) and recorded camera frames. The arm stays parked until the operator confirms
+the workspace limits; the target is measured by clicking; a trial runs on the board; a board
+that goes silent mid-trial leaves an incomplete trial and a failed job."""
+
+import time
+
+import numpy as np
+import pytest
+
+from server.robot.ssc32 import SimulatedSSC32
+
+from .conftest import Service
+
+
+@pytest.fixture(scope="module")
+def rig(tmp_path_factory, frames):
+    board = SimulatedSSC32()
+    root = tmp_path_factory.mktemp("lynx-service")
+    service = Service(root, ["--driver", "lynx", "--serial", board.port,
+                             "--camera", f"replay:{frames[0]}"])
+    yield service, board
+    service.proc.terminate()
+    service.proc.wait(30)
+    board.close()
+
+
+def _moves(board) -> list[np.ndarray]:
+    """The four learned servos' targets (ms) of every group move the board received."""
+    out = []
+    for line in board.log:
+        if line.startswith(b"#0P"):
+            words = dict(w[1:].split(b"P") for w in line.split()[:-1])
+            out.append(np.array([int(words[str(ch).encode()]) for ch in range(4)]) / 1000)
+    return out
+
+
+def test_a_real_arm_session(rig, frames):
+    service, board = rig
+    c, pixel = service.client, frames[1]
+    s = c.post("/api/sessions", json={"task": {"block": "B2", "setup": 1}}).json()
+    sid = s["id"]
+    assert s["driver"] == "lynx" and not s["limits_confirmed"]
+
+    limits = c.get(f"/api/sessions/{sid}/limits").json()
+    assert limits["hardware"]["serial"] == board.port and limits["hardware"]["baud"] == 9600
+    assert limits["servo_limits"]["u_min"] == 0.75 and limits["servo_limits"]["u_max"] == 2.25
+    for path, body in ((f"/api/sessions/{sid}/jobs", {"kind": "random_trial"}),
+                       (f"/api/sessions/{sid}/arm/move", {"pulses": [1.5] * 4,
+                                                          "duration": 1.0}),
+                       (f"/api/sessions/{sid}/capture", {})):
+        r = c.post(path, json=body)
+        assert r.status_code == 409 and "limits" in r.json()["detail"], (path, r.text)
+
+    r = c.post(f"/api/sessions/{sid}/tracker/seed", json={"u": pixel[0], "v": pixel[1]})
+    assert r.status_code == 200, r.text  # the worker is up: connected, but nothing moved
+    assert board.log[0] == b"VER\r" and _moves(board) == []
+    target = c.post(f"/api/sessions/{sid}/target", json={"u": pixel[0], "v": pixel[1]})
+    assert target.status_code == 200 and 0.7 < target.json()["target"][2] < 2.0
+
+    confirm = c.post(f"/api/sessions/{sid}/limits/confirm").json()
+    start = np.array(limits["start_pulses_ms"])
+    np.testing.assert_allclose(confirm["sent"], start)
+    moves = _moves(board)
+    steps = np.abs(np.diff(np.vstack([limits["rest_pulses_ms"], *moves]), axis=0))
+    assert len(moves) >= 3 and steps.max() <= limits["servo_limits"]["max_step"] + 1e-3
+    np.testing.assert_allclose(moves[-1], start, atol=1e-3)
+
+    cap = c.post(f"/api/sessions/{sid}/capture", json={}).json()
+    assert cap["target"] == target.json()["target"] and cap["obstacles"] == []
+    # the replayed frames show the block in one place: the two measurements agree to noise
+    assert np.linalg.norm(np.array(cap["start_state"]) - cap["target"]) < 0.01
+
+    job = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "random_trial"}).json()
+    assert service.wait_job(job["id"])["status"] == "done"
+    trial = c.get(f"/api/sessions/{sid}/trials/0").json()
+    assert trial["complete"] and len(trial["controls"]) == 10 and len(trial["states"]) == 11
+    assert trial["distance_cm"] is None and trial["collisions"] is None  # no ground truth
+    sent = np.array(trial["controls"])
+    np.testing.assert_allclose(_moves(board)[-len(sent):], sent, atol=6e-4)  # 1 us rounding
+
+    # The board goes silent in the middle of the next trial.
+    job = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "random_trial"}).json()
+    service.wait_progress(job["id"], lambda p: p.get("phase") == "trial" and p.get("step", 0) >= 3)
+    board.drop = True
+    done = service.wait_job(job["id"])
+    assert done["status"] == "failed" and "stopped answering" in done["error"]
+    trial = c.get(f"/api/sessions/{sid}/trials/1").json()
+    assert not trial["complete"] and 3 <= len(trial["controls"]) < 10
+    assert any("driver error" in line for line in trial["lost"])
+    board.drop = False
+    time.sleep(0.1)
+
+
+def test_calibration_is_edited_through_the_api_and_snapshotted(rig):
+    service, board = rig
+    c = service.client
+    cal = c.get("/api/calibration").json()
+    assert cal["channels"] == [0, 1, 2, 3]
+    bad = c.put("/api/calibration", json={**cal, "centre_offsets_us": [0, 0, 150, 0]})
+    assert bad.status_code == 422
+    cal["centre_offsets_us"] = [10, 0, -20, 0]
+    assert c.put("/api/calibration", json=cal).status_code == 200
+    assert (service.root / "calibration" / "lynx.json").exists()
+    sid = c.post("/api/sessions", json={"driver": "lynx"}).json()["id"]
+    limits = c.get(f"/api/sessions/{sid}/limits").json()
+    assert limits["hardware"]["calibration"]["centre_offsets_us"] == [10, 0, -20, 0]
+    sim = c.post("/api/sessions", json={"driver": "sim"}).json()
+    assert sim["limits_confirmed"] and c.get(f"/api/sessions/{sim['id']}/limits").json()[
+        "hardware"] is None
+
+
+def test_a_wrong_port_is_a_clear_error(rig):
+    service, _ = rig
+    c = service.client
+    sid = c.post("/api/sessions", json={"hardware": {"serial": "/dev/ttyNOPE"}}).json()["id"]
+    r = c.post(f"/api/sessions/{sid}/tracker/seed", json={"u": 10, "v": 10})
+    assert r.status_code == 503 and "cannot open the SSC-32 port /dev/ttyNOPE" in r.text
