@@ -21,6 +21,9 @@ services:
       - "127.0.0.1:8080:8080"
     volumes:
       - pilco-data:/app/data
+    # The real arm (README, "The real arm"): add PILCO_DRIVER: lynx, PILCO_SERIAL: /dev/ttyUSB0
+    # and PILCO_CAMERA: realsense (or openni) above, and pass the board and the camera in:
+    # devices: ["/dev/ttyUSB0:/dev/ttyUSB0", "/dev/bus/usb:/dev/bus/usb"]
 
 volumes:
   pilco-data:
