@@ -4,7 +4,9 @@ contract as the simulation (server/robot/base.py).
 The board is open loop and knows no servo position at power-up; its first move to a channel
 ignores the duration and goes at full speed. The driver therefore assumes the arm is parked at
 the rest pose (all learned servos at their centre) and clamps the first command to within one
-maximum step of it, so ``move_to`` approaches the start pose in small steps from there. Stop and
+maximum step of it, so ``move_to`` approaches the start pose in small steps from there; a
+board that has driven the servos since power-up reports their pulses, and the driver starts
+from those instead. After every move the driver asks ``Q``, so a silent board is an error. Stop and
 e-stop send ``STOP`` and read back where the servos are: the pulses stay on, the arm holds.
 """
 
@@ -127,9 +129,14 @@ class SSC32Arm(Arm):
                               f"(got {answer!r}): wrong port or baud rate? (the SSC-32U "
                               "defaults to 9600; 38400 and 115200 are settable; no auto-baud)")
         self.version = text.decode()
-        # Open loop: assume the arm is parked at the rest pose, so the first command (which
-        # the board executes at full speed) is clamped to within one step of it.
-        self.last_command = np.asarray(self.calibration.rest_ms, float)
+        # Open loop: a board fresh from power-up knows no position (QP answers 0) and moves a
+        # channel's first time at full speed, so the arm is assumed parked at the rest pose and
+        # the first command is clamped to within one step of it. A board that has driven the
+        # servos since (a restarted service) still holds their pulses: start from those.
+        raw = self._qp()
+        self.last_command = (np.clip([self._ms(10 * b, i) for i, b in enumerate(raw)],
+                                     self.limits.u_min, self.limits.u_max)
+                             if len(raw) == 4 and all(raw) else self.rest_pose())
 
     def _disconnect(self) -> None:
         if self.serial is not None:
@@ -154,12 +161,16 @@ class SSC32Arm(Arm):
         pw = c.gripper_open_ms if open_ else c.gripper_closed_ms
         self._write(ssc32.group_move({c.gripper_channel: int(round(1000 * pw))}, 500))
 
+    def _qp(self) -> bytes:
+        """``QP`` of the four servos: one byte each, pulse width / 10, 0 if never driven."""
+        self.serial.reset_input_buffer()
+        self._write(ssc32.query_pulses(self.calibration.channels))
+        return self._read(len(self.calibration.channels))
+
     def pulses(self) -> np.ndarray:
         """Where the board has the four servos now (``QP``), in ms."""
         chans = self.calibration.channels
-        self.serial.reset_input_buffer()
-        self._write(ssc32.query_pulses(chans))
-        data = self._read(len(chans))
+        data = self._qp()
         if len(data) != len(chans):
             raise DriverError(f"the SSC-32 on {self.port} stopped answering (QP gave "
                               f"{len(data)} of {len(chans)} bytes)")

@@ -63,6 +63,19 @@ def test_first_command_stays_near_the_parked_pose_and_limits_hold(board):
     arm.disconnect()
 
 
+def test_a_reconnect_starts_from_the_pulses_the_board_holds(board):
+    arm = SSC32Arm(port=board.port).connect()
+    np.testing.assert_allclose(arm.last_command, arm.rest_pose())  # fresh board: parked
+    arm.move_to([1.9, 1.2, 1.7, 1.4], 0.3)
+    arm.disconnect()
+    time.sleep(0.05)
+    again = SSC32Arm(port=board.port).connect()  # a restarted service, the board powered
+    np.testing.assert_allclose(again.last_command, [1.9, 1.2, 1.7, 1.4], atol=0.011)
+    sent = again.command([2.25, 1.2, 1.7, 1.4], 0.2)  # one step from where it is, not rest
+    np.testing.assert_allclose(sent, [1.9 + again.limits.max_step, 1.2, 1.7, 1.4], atol=0.011)
+    again.disconnect()
+
+
 def test_calibration_maps_channels_offsets_and_directions(board):
     cal = LynxCalibration(channels=(3, 2, 1, 0), centre_offsets_us=(10, 0, -20, 0),
                           directions=(1, -1, 1, 1))
