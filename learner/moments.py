@@ -19,6 +19,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.custom_derivatives import SymbolicZero
 from jax.scipy.linalg import cho_solve
 
 from . import _jax  # noqa: F401  (float64)
@@ -37,18 +38,19 @@ def _sym(a: jnp.ndarray) -> jnp.ndarray:
     return (a + jnp.swapaxes(a, -1, -2)) / 2
 
 
-@partial(jax.custom_vjp, nondiff_argnums=(0,))
+@partial(jax.custom_jvp, nondiff_argnums=(0,))
 def _pair_sums(diag, qa, qb, Q, Xa, Xb, ba, bb, iK):
     """``sum_ij w_pij exp(qa_pi + qb_pj + 2 Xa_pi Q_p Xb_pj^T)`` per output pair p, with
     ``w_p = ba_p bb_p^T`` minus ``iK_k`` for the k-th pair listed in the static tuple ``diag``.
 
-    The O(n^2) core of the second moments. The hand-written adjoint recomputes the exponentials
-    instead of storing them for every time step, and keeps only (P, n)-sized residuals besides
-    the model's own arrays. The cotangents of qa, qb, Q and Xa need one O(n^2 D) product
-    (G Xb); those of Xb, ba, bb and iK are formed only when something downstream uses them
-    (the RBF policy, whose centres and targets are the parameters).
+    The O(n^2) core of the second moments. Its derivative needs only a few contractions of
+    the weighted exponentials ``WL`` (row sums, column sums and ``WL Xb``), which the JVP rule
+    forms once, in the same pass as the value: reverse mode then keeps those small arrays as
+    residuals and never recomputes or stores an n x n matrix per time step. Contractions that
+    only the RBF policy needs (its centres and targets enter Xb, ba and bb) are formed only when
+    those tangents are nonzero.
     """
-    return _pair_sums_fwd(diag, qa, qb, Q, Xa, Xb, ba, bb, iK)[0]
+    return jnp.sum(_weights(diag, ba, bb, iK) * _exp_matrix(qa, qb, Q, Xa, Xb), axis=(1, 2))
 
 
 def _exp_matrix(qa, qb, Q, Xa, Xb):
@@ -60,24 +62,44 @@ def _weights(diag, ba, bb, iK):
     return W.at[np.array(diag)].add(-iK) if diag else W
 
 
-def _pair_sums_fwd(diag, qa, qb, Q, Xa, Xb, ba, bb, iK):
+def _pair_sums_jvp(diag, primals, tangents):
+    """Value and directional derivative of ``_pair_sums``: with ``G = WL`` the weighted
+    exponentials, d/dqa_i = sum_j G_ij, d/dqb_j = sum_i G_ij, d/dQ = 2 Xa^T G Xb and
+    d/dXa = 2 G Xb Q^T; the weights' and Xb's terms need L itself (RBF policy only)."""
+    qa, qb, Q, Xa, Xb, ba, bb, iK = primals
+    dqa, dqb, dQ, dXa, dXb, dba, dbb, diK = tangents
+
+    def given(t):
+        return not isinstance(t, SymbolicZero)
+
     L = _exp_matrix(qa, qb, Q, Xa, Xb)
-    return jnp.sum(_weights(diag, ba, bb, iK) * L, axis=(1, 2)), (qa, qb, Q, Xa, Xb, ba, bb, iK)
+    WL = _weights(diag, ba, bb, iK) * L
+    # One product with [Xb, 1] gives WL Xb and the row sums, so WL is read twice (this and
+    # the column sums) for the value and all of its derivatives.
+    GXb1 = WL @ jnp.concatenate([Xb, jnp.ones(Xb.shape[:2] + (1,))], -1)  # (P, n, D + 1)
+    rows, GXb, cols = GXb1[..., -1], GXb1[..., :-1], jnp.sum(WL, 1)
+    out = jnp.sum(rows, 1)
+    tangent = jnp.zeros_like(out)
+    if given(dqa):
+        tangent = tangent + jnp.sum(dqa * rows, 1)
+    if given(dqb):
+        tangent = tangent + jnp.sum(dqb * cols, 1)
+    if given(dQ):
+        tangent = tangent + 2.0 * jnp.sum(dQ * (jnp.swapaxes(Xa, 1, 2) @ GXb), (1, 2))
+    if given(dXa):
+        tangent = tangent + 2.0 * jnp.sum(dXa * (GXb @ jnp.swapaxes(Q, 1, 2)), (1, 2))
+    if given(dXb):
+        tangent = tangent + 2.0 * jnp.sum(dXb * (jnp.swapaxes(WL, 1, 2) @ (Xa @ Q)), (1, 2))
+    if given(dba):
+        tangent = tangent + jnp.sum(dba * jnp.einsum("pij,pj->pi", L, bb), 1)
+    if given(dbb):
+        tangent = tangent + jnp.sum(dbb * jnp.einsum("pij,pi->pj", L, ba), 1)
+    if given(diK) and diag:
+        tangent = tangent.at[np.array(diag)].add(-jnp.sum(diK * L[np.array(diag)], (1, 2)))
+    return out, tangent
 
 
-def _pair_sums_bwd(diag, res, g):
-    qa, qb, Q, Xa, Xb, ba, bb, iK = res
-    L = _exp_matrix(qa, qb, Q, Xa, Xb)
-    gL = g[:, None, None] * L
-    G = _weights(diag, ba, bb, iK) * gL  # d out / d exponent
-    GXb = G @ Xb  # (P, n, D)
-    return (jnp.sum(G, 2), jnp.sum(G, 1), 2.0 * jnp.swapaxes(Xa, 1, 2) @ GXb,
-            2.0 * GXb @ jnp.swapaxes(Q, 1, 2), 2.0 * jnp.swapaxes(G, 1, 2) @ (Xa @ Q),
-            jnp.einsum("pij,pj->pi", gL, bb), jnp.einsum("pij,pi->pj", gL, ba),
-            -gL[np.array(diag)] if diag else jnp.zeros_like(iK))
-
-
-_pair_sums.defvjp(_pair_sums_fwd, _pair_sums_bwd)
+_pair_sums.defjvp(_pair_sums_jvp, symbolic_zeros=True)
 
 
 def gp_moments(model: MMArrays, m: jnp.ndarray, s: jnp.ndarray, model_variance: bool = True):
