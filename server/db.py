@@ -170,12 +170,13 @@ def _add_new_columns(engine) -> None:
             have = {c["name"] for c in inspect(conn).get_columns(table.name)}
             for col in table.columns:
                 if col.name not in have:
-                    default = col.default.arg if col.default is not None else None
-                    kind = col.type.compile(engine.dialect)
-                    clause = f" DEFAULT {int(default) if isinstance(default, bool) else default!r}"\
-                        if isinstance(default, bool | int | float | str) else ""
+                    value = col.default.arg if col.default is not None else None
+                    if isinstance(value, bool):
+                        value = int(value)  # SQLite's booleans
+                    clause = (f" DEFAULT {value!r}" if isinstance(value, int | float | str)
+                              else "")  # none, or a factory: NULL in the old rows
                     conn.execute(text(f'ALTER TABLE {table.name} ADD COLUMN "{col.name}" '
-                                      f"{kind}{clause}"))
+                                      f"{col.type.compile(engine.dialect)}{clause}"))
 
 
 def add_event(db: Session, session_id: int, kind: str, **payload) -> None:

@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import ipaddress
 from pathlib import Path
-from typing import Literal
 
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from .robot.config import Baud, Driver
 
 
 class ServiceSettings(BaseSettings):
@@ -19,9 +20,9 @@ class ServiceSettings(BaseSettings):
     viser_port: int = Field(8080, description="port of the 3-D view (viser)")
     data: Path = Field(Path("data"), description="where the service keeps its files")
     db: Path | None = Field(None, description="SQLite database (default: <data>/pilco.db)")
-    driver: Literal["sim", "lynx"] = Field("sim", description="default driver of new sessions")
+    driver: Driver = Field("sim", description="default driver of new sessions")
     serial: str = Field("/dev/ttyUSB0", description="the SSC-32's serial port (real arm)")
-    baud: Literal[9600, 38400, 115200] = Field(9600, description="the SSC-32's baud rate")
+    baud: Baud = Field(9600, description="the SSC-32's baud rate")
     camera: str = Field("openni", description="the real arm's depth camera: realsense[:serial],"
                                               " openni[:uri or file.oni], replay:<frames.npz>")
     calibration: Path | None = Field(None, description="the arm's calibration file (default: "

@@ -7,6 +7,8 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from ..robot.config import Baud, Driver
+
 
 class _In(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_default=True)
@@ -40,13 +42,13 @@ class HardwareIn(_In):
     """Where a real session's arm and camera are; unset fields take the service's settings."""
 
     serial: str | None = Field(None, max_length=300, description="the SSC-32's serial port")
-    baud: Literal[9600, 38400, 115200] | None = None
+    baud: Baud | None = None
     camera: str | None = Field(None, max_length=300, description="realsense[:serial], "
                                "openni[:uri or file.oni] or replay:<frames.npz>")
 
 
 class SessionCreate(_In):
-    driver: Literal["sim", "lynx"] | None = Field(None, description="sim: the MuJoCo arm; lynx:"
+    driver: Driver | None = Field(None, description="sim: the MuJoCo arm; lynx:"
                                                   " the real arm (default: the service's)")
     hardware: HardwareIn = HardwareIn()
     task: TaskIn = TaskIn()

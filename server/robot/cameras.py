@@ -165,7 +165,7 @@ class RealSenseCamera(StreamingCamera):
         except ImportError as e:
             raise DriverError("the RealSense camera needs pyrealsense2: "
                               "pip install 'pilco-lab[realsense]'") from e
-        self._rs, self._align = rs, rs.align(rs.stream.color)
+        self._align = rs.align(rs.stream.color)
         if self.device is None:
             cfg = rs.config()
             if self.serial:
@@ -250,7 +250,6 @@ class OpenNI2Camera(StreamingCamera):
         except ImportError as e:
             raise DriverError("the OpenNI2 camera needs the openni package and libOpenNI2: "
                               "pip install 'pilco-lab[openni]'; apt install libopenni2-0") from e
-        self._ni = openni2
         try:
             openni2.initialize(self.library_dir)
             dev = (openni2.Device.open_file(self.uri.encode())

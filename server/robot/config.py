@@ -7,7 +7,12 @@ in front of it and a Kinect-like camera about 1.2 m away.
 
 from __future__ import annotations
 
+from typing import Literal
+
 from pydantic import BaseModel, ConfigDict, Field
+
+Driver = Literal["sim", "lynx"]  # the MuJoCo arm, or the real one on an SSC-32
+Baud = Literal[9600, 38400, 115200]  # the SSC-32's settable rates (no auto-baud)
 
 
 class _Settings(BaseModel):

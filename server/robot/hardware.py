@@ -4,15 +4,11 @@ geometry; only the simulation has ground truth (``ground_truth``)."""
 
 from __future__ import annotations
 
-from typing import Literal
-
 from pydantic import BaseModel, ConfigDict, Field
 
 from .cameras import open_camera
-from .config import SimSettings
+from .config import Baud, Driver, SimSettings
 from .lynx import LynxCalibration, SSC32Arm
-
-Driver = Literal["sim", "lynx"]
 
 
 class HardwareSettings(BaseModel):
@@ -20,7 +16,7 @@ class HardwareSettings(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     serial: str = Field("/dev/ttyUSB0", description="the SSC-32's serial port")
-    baud: Literal[9600, 38400, 115200] = Field(9600, description="the board's baud rate (set "
+    baud: Baud = Field(9600, description="the board's baud rate (set "
                                                "by its jumpers / menu; there is no auto-baud)")
     camera: str = Field("openni", description="realsense[:serial], openni[:uri or file.oni] or "
                                               "replay:<frames.npz>")

@@ -136,7 +136,8 @@ class SSC32Arm(Arm):
         raw = self._qp()
         self.last_command = (np.clip([self._ms(10 * b, i) for i, b in enumerate(raw)],
                                      self.limits.u_min, self.limits.u_max)
-                             if len(raw) == 4 and all(raw) else self.rest_pose())
+                             if len(raw) == len(self.calibration.channels) and all(raw)
+                             else self.rest_pose())
 
     def _disconnect(self) -> None:
         if self.serial is not None:
