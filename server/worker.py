@@ -141,7 +141,10 @@ class Worker:
     def run(self) -> None:
         while True:
             if self.conn.poll(0.05):
-                rid, kind, args = self.conn.recv()
+                try:
+                    rid, kind, args = self.conn.recv()
+                except EOFError:  # the service went away without saying quit
+                    break
                 if kind == "quit":
                     break
                 self.conn.send((rid, self.handle(kind, args)))

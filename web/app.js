@@ -168,7 +168,12 @@ function render() {
 
 async function showLimits(sid) {
   state.limitsFor = sid;
-  const l = await api("GET", `/api/sessions/${sid}/limits`);
+  let l;
+  try { l = await api("GET", `/api/sessions/${sid}/limits`); } catch (e) {
+    state.limitsFor = null;  // asked again at the next refresh
+    $("limits-text").textContent = `limits not loaded: ${e.message}`;
+    return;
+  }
   const hw = l.hardware || {}, lim = l.servo_limits, cal = hw.calibration || {};
   $("limits-text").textContent = [
     `pulse widths ${lim.u_min}-${lim.u_max} ms, at most ${lim.max_step} ms per command`,

@@ -33,7 +33,8 @@ def test_real_arm_path_in_the_browser(rig, frames, page):
     page.select_option("select[name=driver]", "lynx")
     page.click("#create")
     expect(page.locator("#limits-panel")).to_be_visible(timeout=30_000)
-    expect(page.locator("#limits-text")).to_contain_text(f"SSC-32 on {board.port} at 9600 baud")
+    expect(page.locator("#limits-text")).to_contain_text(f"SSC-32 on {board.port} at 9600 baud",
+                                                         timeout=30_000)
     expect(page.locator("#limits-text")).to_contain_text("0.75-2.25 ms, at most 0.3 ms")
     expect(page.locator("#capture")).to_be_disabled()
     expect(page.locator("#reason")).to_contain_text("confirm the workspace limits")
