@@ -38,68 +38,96 @@ def _sym(a: jnp.ndarray) -> jnp.ndarray:
     return (a + jnp.swapaxes(a, -1, -2)) / 2
 
 
-@partial(jax.custom_jvp, nondiff_argnums=(0,))
-def _pair_sums(diag, qa, qb, Q, Xa, Xb, ba, bb, iK):
-    """``sum_ij w_pij exp(qa_pi + qb_pj + 2 Xa_pi Q_p Xb_pj^T)`` per output pair p, with
-    ``w_p = ba_p bb_p^T`` minus ``iK_k`` for the k-th pair listed in the static tuple ``diag``.
-
-    The O(n^2) core of the second moments. Its derivative needs only a few contractions of
-    the weighted exponentials ``WL`` (row sums, column sums and ``WL Xb``), which the JVP rule
-    forms once, in the same pass as the value: reverse mode then keeps those small arrays as
-    residuals and never recomputes or stores an n x n matrix per time step. Contractions that
-    only the RBF policy needs (its centres and targets enter Xb, ba and bb) are formed only when
-    those tangents are nonzero.
-    """
-    return jnp.sum(_weights(diag, ba, bb, iK) * _exp_matrix(qa, qb, Q, Xa, Xb), axis=(1, 2))
+def _given(t) -> bool:
+    return not isinstance(t, SymbolicZero)
 
 
 def _exp_matrix(qa, qb, Q, Xa, Xb):
+    """``L_pij = exp(qa_pi + qb_pj + 2 Xa_pi Q_p Xb_pj^T)`` (the O(n^2) exponentials)."""
     return jnp.exp(qa[:, :, None] + qb[:, None, :] + 2.0 * ((Xa @ Q) @ jnp.swapaxes(Xb, 1, 2)))
 
 
-def _weights(diag, ba, bb, iK):
-    W = ba[:, :, None] * bb[:, None, :]
-    return W.at[np.array(diag)].add(-iK) if diag else W
+def _with_ones(X):
+    return jnp.concatenate([X, jnp.ones(X.shape[:2] + (1,))], -1)
 
 
-def _pair_sums_jvp(diag, primals, tangents):
-    """Value and directional derivative of ``_pair_sums``: with ``G = WL`` the weighted
-    exponentials, d/dqa_i = sum_j G_ij, d/dqb_j = sum_i G_ij, d/dQ = 2 Xa^T G Xb and
-    d/dXa = 2 G Xb Q^T; the weights' and Xb's terms need L itself (RBF policy only)."""
-    qa, qb, Q, Xa, Xb, ba, bb, iK = primals
-    dqa, dqb, dQ, dXa, dXb, dba, dbb, diK = tangents
+@jax.custom_jvp
+def _cross_sums(qa, qb, Q, Xa, Xb, ba, bb):
+    """``ba_p^T L_p bb_p`` per output pair p, with L from ``_exp_matrix``.
 
-    def given(t):
-        return not isinstance(t, SymbolicZero)
+    The second moments' O(n^2) core for the pairs a != b (and every pair of gp2), whose weights
+    ``ba bb^T`` are rank one: the value and every derivative are products of L with a few
+    vectors, so no n x n weight matrix is read. The JVP rule forms L once and reduces it to
+    those products in the same pass as the value; reverse mode then keeps only them (n x D per
+    pair) as residuals and never recomputes or stores L.
+    """
+    return jnp.einsum("pi,pij,pj->p", ba, _exp_matrix(qa, qb, Q, Xa, Xb), bb)
 
+
+@partial(_cross_sums.defjvp, symbolic_zeros=True)
+def _cross_sums_jvp(primals, tangents):
+    """With ``G = diag(ba) L diag(bb)``: d/dqa = G 1, d/dqb = G^T 1, d/dQ = 2 Xa^T G Xb,
+    d/dXa = 2 G Xb Q^T, d/dXb = 2 G^T Xa Q, d/dba = L bb, d/dbb = L^T ba."""
+    qa, qb, Q, Xa, Xb, ba, bb = primals
+    dqa, dqb, dQ, dXa, dXb, dba, dbb = tangents
     L = _exp_matrix(qa, qb, Q, Xa, Xb)
-    WL = _weights(diag, ba, bb, iK) * L
-    # One product with [Xb, 1] gives WL Xb and the row sums, so WL is read twice (this and
-    # the column sums) for the value and all of its derivatives.
-    GXb1 = WL @ jnp.concatenate([Xb, jnp.ones(Xb.shape[:2] + (1,))], -1)  # (P, n, D + 1)
-    rows, GXb, cols = GXb1[..., -1], GXb1[..., :-1], jnp.sum(WL, 1)
+    Lb = L @ (bb[..., None] * _with_ones(Xb))  # (P, n, D + 1): L (bb Xb) and L bb
+    rows, GXb = ba * Lb[..., -1], ba[..., None] * Lb[..., :-1]
+    XaQ = Xa @ Q if _given(dXb) else jnp.zeros(Xa.shape[:2] + (0,))
+    La = jnp.einsum("pij,pid->pjd", L, ba[..., None] * _with_ones(XaQ))  # L^T ba [Xa Q, 1]
+    cols = bb * La[..., -1]
     out = jnp.sum(rows, 1)
     tangent = jnp.zeros_like(out)
-    if given(dqa):
+    if _given(dqa):
         tangent = tangent + jnp.sum(dqa * rows, 1)
-    if given(dqb):
+    if _given(dqb):
         tangent = tangent + jnp.sum(dqb * cols, 1)
-    if given(dQ):
+    if _given(dQ):
         tangent = tangent + 2.0 * jnp.sum(dQ * (jnp.swapaxes(Xa, 1, 2) @ GXb), (1, 2))
-    if given(dXa):
+    if _given(dXa):
         tangent = tangent + 2.0 * jnp.sum(dXa * (GXb @ jnp.swapaxes(Q, 1, 2)), (1, 2))
-    if given(dXb):
-        tangent = tangent + 2.0 * jnp.sum(dXb * (jnp.swapaxes(WL, 1, 2) @ (Xa @ Q)), (1, 2))
-    if given(dba):
-        tangent = tangent + jnp.sum(dba * jnp.einsum("pij,pj->pi", L, bb), 1)
-    if given(dbb):
-        tangent = tangent + jnp.sum(dbb * jnp.einsum("pij,pi->pj", L, ba), 1)
-    if given(diK) and diag:
-        tangent = tangent.at[np.array(diag)].add(-jnp.sum(diK * L[np.array(diag)], (1, 2)))
+    if _given(dXb):
+        tangent = tangent + 2.0 * jnp.sum(dXb * bb[..., None] * La[..., :-1], (1, 2))
+    if _given(dba):
+        tangent = tangent + jnp.sum(dba * Lb[..., -1], 1)
+    if _given(dbb):
+        tangent = tangent + jnp.sum(dbb * La[..., -1], 1)
     return out, tangent
 
 
-_pair_sums.defjvp(_pair_sums_jvp, symbolic_zeros=True)
+@jax.custom_jvp
+def _symmetric_sums(q, Q, X, b, iK):
+    """``sum_ij (b_i b_j - iK_ij) L_ij`` per output a, with ``L_ij = exp(q_i + q_j +
+    2 X_i Q X_j^T)`` for a symmetric Q and iK: the pairs (a, a) of gp0, with the model
+    variance's ``- tr(iK L)`` (PILCO-CONVENTIONS, E_x[sigma^2(x)]).
+
+    ``G = W * L`` is symmetric, so its column sums are its row sums: one product
+    ``G [X, 1]`` gives the value and every derivative but the weights' (which need L itself).
+    """
+    return jnp.sum((b[:, :, None] * b[:, None, :] - iK) * _exp_matrix(q, q, Q, X, X), (1, 2))
+
+
+@partial(_symmetric_sums.defjvp, symbolic_zeros=True)
+def _symmetric_sums_jvp(primals, tangents):
+    """d/dq = 2 G 1, d/dQ = 2 X^T G X, d/dX = 2 G X (Q + Q^T), d/db = 2 L b, d/diK = -L."""
+    q, Q, X, b, iK = primals
+    dq, dQ, dX, db, diK = tangents
+    L = _exp_matrix(q, q, Q, X, X)
+    GX1 = ((b[:, :, None] * b[:, None, :] - iK) * L) @ _with_ones(X)  # (E, n, D + 1)
+    rows, GX = GX1[..., -1], GX1[..., :-1]
+    out = jnp.sum(rows, 1)
+    tangent = jnp.zeros_like(out)
+    if _given(dq):
+        tangent = tangent + 2.0 * jnp.sum(dq * rows, 1)
+    if _given(dQ):
+        tangent = tangent + 2.0 * jnp.sum(dQ * (jnp.swapaxes(X, 1, 2) @ GX), (1, 2))
+    if _given(dX):
+        tangent = tangent + 2.0 * jnp.sum(dX * (GX @ (Q + jnp.swapaxes(Q, 1, 2))), (1, 2))
+    if _given(db):
+        tangent = tangent + 2.0 * jnp.sum(db * jnp.einsum("pij,pj->pi", L, b), 1)
+    if _given(diK):
+        tangent = tangent - jnp.sum(diK * L, (1, 2))
+    return out, tangent
 
 
 def gp_moments(model: MMArrays, m: jnp.ndarray, s: jnp.ndarray, model_variance: bool = True):
@@ -139,7 +167,7 @@ def gp_moments(model: MMArrays, m: jnp.ndarray, s: jnp.ndarray, model_variance: 
     Z = sqp[:, :, None] * s * sqp[:, None, :] + eye
     LZ = jnp.linalg.cholesky(Z)
     W = s * sqp[:, None, :]  # s P^1/2
-    Q = (s - W @ cho_solve((LZ, True), jnp.swapaxes(W, -1, -2))) / 2  # R^-1 s / 2
+    Q = _sym(s - W @ cho_solve((LZ, True), jnp.swapaxes(W, -1, -2))) / 2  # R^-1 s / 2
     t2 = 1.0 / jnp.prod(jnp.diagonal(LZ, axis1=-2, axis2=-1), -1)  # 1 / sqrt|R|, (P,)
     # The cross term 2 A_i Q B_j^T with A = Lambda_a^-1 (x_i - m), B = Lambda_b^-1 (x_j - m) is
     # split into 2 Xa_i Q Xb_j^T on inputs centred at a constant c (the centres' mean, so the
@@ -151,18 +179,22 @@ def gp_moments(model: MMArrays, m: jnp.ndarray, s: jnp.ndarray, model_variance: 
     Xa, Xb, ma, mb = Xc[ia], Xc[ib], mc[ia], mc[ib]
     Qmb = jnp.einsum("pde,pe->pd", Q, mb)
     maQ = jnp.einsum("pd,pde->pe", ma, Q)
+    const = 2.0 * jnp.sum(maQ * mb, -1)  # (P,)
     qa = (k[ia] + jnp.einsum("pnd,pde,pne->pn", A, Q, A)
-          - 2.0 * jnp.einsum("pnd,pd->pn", Xa, Qmb) + 2.0 * jnp.sum(maQ * mb, -1)[:, None])
+          - 2.0 * jnp.einsum("pnd,pd->pn", Xa, Qmb) + const[:, None])
     qb = (k[ib] + jnp.einsum("pnd,pde,pne->pn", Bm, Q, Bm)
           - 2.0 * jnp.einsum("pnd,pd->pn", Xb, maQ))
-    diag = np.flatnonzero(ia == ib)  # the pairs (a, a), in output order
-    if model_variance:
-        core = (tuple(int(p) for p in diag), iK)
-    else:  # gp2: the mean function only
-        core = ((), jnp.zeros((0,) + iK.shape[1:]))
-    pair = _pair_sums(core[0], qa, qb, Q, Xa, Xb, beta.T[ia], beta.T[ib], core[1]) * t2  # (P,)
-    if model_variance:
-        pair = pair.at[diag].add(jnp.exp(lsf2))
+    ba, bb = beta.T[ia], beta.T[ib]
+    if not model_variance:  # gp2: the mean function only, rank-one weights for every pair
+        pair = _cross_sums(qa, qb, Q, Xa, Xb, ba, bb) * t2
+    else:  # gp0: the pairs (a, a) carry - tr(iK L) and are symmetric (there qa = qb + const)
+        d, o = np.flatnonzero(ia == ib), np.flatnonzero(ia != ib)
+        q = qb[d] + const[d, None] / 2  # split evenly: the exponent is that of qa_i + qb_j
+        same = _symmetric_sums(q, Q[d], Xc, beta.T, iK) * t2[d]
+        parts = [same + jnp.exp(lsf2)]
+        if len(o):
+            parts.append(_cross_sums(qa[o], qb[o], Q[o], Xa[o], Xb[o], ba[o], bb[o]) * t2[o])
+        pair = jnp.concatenate(parts)[np.argsort(np.concatenate([d, o]))]  # (P,), pair order
     S = jnp.zeros((E, E)).at[ia, ib].set(pair).at[ib, ia].set(pair)
     S = _sym(S - jnp.outer(M, M))
     return M, S, s @ V

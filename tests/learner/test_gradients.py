@@ -1,11 +1,13 @@
 """Exact gradients (jax) of J and of the evidence against central finite differences."""
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from learner import GP, Cost, LinearPolicy, RBFPolicy, block_widths
 from learner.gp import neg_log_evidence
+from learner.moments import _cross_sums, _exp_matrix, _symmetric_sums
 from learner.sparse import fitc_neg_log_evidence
 from learner.trajectory import flatten, objective_and_grad, param_spec
 
@@ -119,3 +121,45 @@ def test_fitc_evidence_gradient_matches_finite_differences():
         total += 0.5 * Y[:, e] @ np.linalg.solve(C, Y[:, e]) + 0.5 * logdet \
             + 0.5 * len(X) * np.log(2 * np.pi)
     assert float(nle(jnp.asarray(flat))) == pytest.approx(total, rel=1e-9)
+
+
+def _plain_cross(qa, qb, Q, Xa, Xb, ba, bb):
+    return jnp.einsum("pi,pij,pj->p", ba, _exp_matrix(qa, qb, Q, Xa, Xb), bb)
+
+
+def _plain_symmetric(q, Q, X, b, iK):
+    return jnp.sum((b[:, :, None] * b[:, None, :] - iK) * _exp_matrix(q, q, Q, X, X), (1, 2))
+
+
+def _sym(a):
+    return (a + np.swapaxes(a, -1, -2)) / 2
+
+
+@pytest.mark.parametrize("which", ["cross", "symmetric"])
+def test_pair_sum_jvp_rules_match_autodiff_of_the_plain_sums(which):
+    """The hand-written JVP rules of the second moments' O(n^2) core, tangent by tangent,
+    against jax's own derivative of the plain expression (every argument, also those only the
+    RBF policy moves)."""
+    rng = np.random.default_rng(3)
+    P, n, D = 3, 17, 5
+    vec, mat = (lambda: 0.3 * rng.standard_normal((P, n))), (lambda: rng.standard_normal((P, n, D)))
+    Q = _sym(0.02 * rng.standard_normal((P, D, D)))  # symmetric, as gp_moments makes it
+    if which == "cross":
+        primals = (vec(), vec(), Q, mat(), mat(), vec(), vec())
+        fast, plain = _cross_sums, _plain_cross
+    else:
+        iK = _sym(rng.standard_normal((P, n, n)))
+        primals = (vec(), Q, mat(), vec(), iK)
+        fast, plain = _symmetric_sums, _plain_symmetric
+    primals = tuple(jnp.asarray(p) for p in primals)
+    np.testing.assert_allclose(fast(*primals), plain(*primals), rtol=1e-13)
+    for i, p in enumerate(primals):
+        t = rng.standard_normal(p.shape)
+        t = _sym(t) if p.ndim == 3 and p.shape[1] == p.shape[2] else t  # Q, iK stay symmetric
+        tangents = tuple(jnp.asarray(t) if j == i else jnp.zeros_like(q)
+                         for j, q in enumerate(primals))
+        got = jax.jvp(fast, primals, tangents)[1]
+        want = jax.jvp(plain, primals, tangents)[1]
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
+        grad = jax.grad(lambda *a: jnp.sum(fast(*a)), argnums=i)(*primals)
+        assert np.isclose(np.sum(np.asarray(grad) * t), np.sum(want), rtol=1e-12)
