@@ -130,6 +130,31 @@ def _symmetric_sums_jvp(primals, tangents):
     return out, tangent
 
 
+@jax.custom_jvp
+def _unit_shifted_inverse(w, s):
+    """Inverses and ``1 / sqrt(det)`` of ``A_k = diag(w_k) s diag(w_k) + I`` for each row w_k.
+
+    gp0 needs these for every output (B, w = Lambda^-1/2) and output pair (Z, w = P^1/2). Their
+    eigenvalues are >= 1, so the explicit inverse is as accurate as a solve; one batched
+    Cholesky serves all of them, and the JVP rule (dA^-1 = -A^-1 dA A^-1, d log|A| =
+    tr(A^-1 dA)) is made of products, where jax's own rules for a Cholesky solve add a
+    triangular solve per derivative.
+    """
+    eye = jnp.eye(s.shape[-1])
+    L = jnp.linalg.cholesky(w[:, :, None] * s * w[:, None, :] + eye)
+    inv = _sym(cho_solve((L, True), jnp.broadcast_to(eye, L.shape)))
+    return inv, 1.0 / jnp.prod(jnp.diagonal(L, axis1=-2, axis2=-1), -1)
+
+
+@_unit_shifted_inverse.defjvp
+def _unit_shifted_inverse_jvp(primals, tangents):
+    (w, s), (dw, ds) = primals, tangents
+    inv, rdet = _unit_shifted_inverse(w, s)
+    dA = w[:, :, None] * ds * w[:, None, :]
+    dA = dA + _sym(2.0 * dw[:, :, None] * s * w[:, None, :])
+    return (inv, rdet), (-inv @ dA @ inv, -0.5 * rdet * jnp.sum(inv * dA, (-2, -1)))
+
+
 def gp_moments(model: MMArrays, m: jnp.ndarray, s: jnp.ndarray, model_variance: bool = True):
     """Mean M (E), covariance S (E, E) and cross-covariance C = cov[x, f] (D, E) at N(m, s).
 
@@ -140,18 +165,21 @@ def gp_moments(model: MMArrays, m: jnp.ndarray, s: jnp.ndarray, model_variance: 
     """
     X, beta, iK, lh = model
     D = X.shape[1]
-    eye = jnp.eye(D)
     iell = jnp.exp(-lh[:D]).T  # (E, D) inverse length-scales
     lsf2 = 2.0 * lh[D]  # (E,) log signal variance
     inp = X - m  # (n, D)
 
     # Mean and inv(s) * input-output covariance (gp0 step 2).
     scaled = inp[None] * iell[:, None, :]  # (E, n, D): Lambda^-1/2 (x_i - m)
-    B = iell[:, :, None] * s[None] * iell[:, None, :] + eye  # Lambda^-1/2 s Lambda^-1/2 + I
-    LB = jnp.linalg.cholesky(B)
-    t = jnp.swapaxes(cho_solve((LB, True), jnp.swapaxes(scaled, 1, 2)), 1, 2)  # scaled B^-1
+    # B = Lambda^-1/2 s Lambda^-1/2 + I per output and, for the second moments below,
+    # Z = P^1/2 s P^1/2 + I per output pair, in one batch.
+    E = beta.shape[1]
+    ia, ib = np.triu_indices(E)
+    sqp = jnp.sqrt(iell[ia] ** 2 + iell[ib] ** 2)  # (P, D)
+    inv, rdet = _unit_shifted_inverse(jnp.concatenate([iell, sqp]), s)
+    t = scaled @ inv[:E]  # scaled B^-1
     lb = jnp.exp(-0.5 * jnp.sum(scaled * t, -1)) * beta.T  # (E, n): beta_i q_i / c
-    c = jnp.exp(lsf2) / jnp.prod(jnp.diagonal(LB, axis1=1, axis2=2), -1)  # sf^2 / sqrt|B|
+    c = jnp.exp(lsf2) * rdet[:E]  # sf^2 / sqrt|B|
     M = c * jnp.sum(lb, -1)
     V = jnp.einsum("end,en->de", t * iell[:, None, :], lb) * c  # (D, E)
     k = lsf2[:, None] - 0.5 * jnp.sum(scaled**2, -1)  # (E, n)
@@ -160,15 +188,10 @@ def gp_moments(model: MMArrays, m: jnp.ndarray, s: jnp.ndarray, model_variance: 
     # R = s (Lambda_a^-1 + Lambda_b^-1) + I, written through the symmetric
     # Z = P^1/2 s P^1/2 + I with P = diag(Lambda_a^-1 + Lambda_b^-1): det R = det Z and
     # R^-1 s = s - s P^1/2 Z^-1 P^1/2 s, so no unsymmetric solve and no inverse of s.
-    E = beta.shape[1]
-    ia, ib = np.triu_indices(E)
     ii = inp[None] * iell[:, None, :] ** 2  # (E, n, D): Lambda^-1 (x_i - m)
-    sqp = jnp.sqrt(iell[ia] ** 2 + iell[ib] ** 2)  # (P, D)
-    Z = sqp[:, :, None] * s * sqp[:, None, :] + eye
-    LZ = jnp.linalg.cholesky(Z)
     W = s * sqp[:, None, :]  # s P^1/2
-    Q = _sym(s - W @ cho_solve((LZ, True), jnp.swapaxes(W, -1, -2))) / 2  # R^-1 s / 2
-    t2 = 1.0 / jnp.prod(jnp.diagonal(LZ, axis1=-2, axis2=-1), -1)  # 1 / sqrt|R|, (P,)
+    Q = _sym(s - W @ inv[E:] @ jnp.swapaxes(W, -1, -2)) / 2  # R^-1 s / 2
+    t2 = rdet[E:]  # 1 / sqrt|R|, (P,)
     # The cross term 2 A_i Q B_j^T with A = Lambda_a^-1 (x_i - m), B = Lambda_b^-1 (x_j - m) is
     # split into 2 Xa_i Q Xb_j^T on inputs centred at a constant c (the centres' mean, so the
     # split loses no precision) plus terms linear in i or j, folded into qa and qb.

@@ -7,7 +7,7 @@ import pytest
 
 from learner import GP, Cost, LinearPolicy, RBFPolicy, block_widths
 from learner.gp import neg_log_evidence
-from learner.moments import _cross_sums, _exp_matrix, _symmetric_sums
+from learner.moments import _cross_sums, _exp_matrix, _symmetric_sums, _unit_shifted_inverse
 from learner.sparse import fitc_neg_log_evidence
 from learner.trajectory import flatten, objective_and_grad, param_spec
 
@@ -163,3 +163,23 @@ def test_pair_sum_jvp_rules_match_autodiff_of_the_plain_sums(which):
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
         grad = jax.grad(lambda *a: jnp.sum(fast(*a)), argnums=i)(*primals)
         assert np.isclose(np.sum(np.asarray(grad) * t), np.sum(want), rtol=1e-12)
+
+
+def test_unit_shifted_inverse_jvp_matches_autodiff_of_inv_and_det():
+    """``inv(diag(w) s diag(w) + I)`` and ``det(...)^-1/2`` with their JVP rule, against
+    jax's derivatives of ``jnp.linalg.inv`` and ``det``, for tangents in w and in s."""
+    rng = np.random.default_rng(4)
+    w = jnp.asarray(np.exp(rng.standard_normal((5, 4))))
+    F = rng.standard_normal((4, 2))
+    s = jnp.asarray(F @ F.T)  # singular, as input covariances may be
+
+    def plain(w, s):
+        A = w[:, :, None] * s * w[:, None, :] + jnp.eye(4)
+        return jnp.linalg.inv(A), jnp.linalg.det(A) ** -0.5
+
+    for tangents in [(jnp.asarray(rng.standard_normal(w.shape)), jnp.zeros_like(s)),
+                     (jnp.zeros_like(w), jnp.asarray(_sym(rng.standard_normal((4, 4)))))]:
+        (inv, rdet), (dinv, drdet) = jax.jvp(_unit_shifted_inverse, (w, s), tangents)
+        (inv0, rdet0), (dinv0, drdet0) = jax.jvp(plain, (w, s), tangents)
+        for got, want in [(inv, inv0), (rdet, rdet0), (dinv, dinv0), (drdet, drdet0)]:
+            np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
