@@ -2,8 +2,9 @@
 
 For each data size it measures compile time (cold, and from jax's persistent cache in a fresh
 process), J, J + gradient, one whole policy optimisation and one GP fit, plus the plain-numpy
-forward pass of J (learner.reference) as a yardstick. Wall and CPU time are both reported;
-pin to one core (``taskset -c 0`` or ``--cpu 0``) for numbers that mean something on a VM.
+forward pass of J (learner.reference) as a yardstick, both timed alike (best of 7 batches).
+Wall and CPU time are both reported; pin to one core (``taskset -c 0`` or ``--cpu 0``) for
+numbers that mean something on a VM.
 """
 
 from __future__ import annotations
@@ -53,12 +54,17 @@ def _problem(n: int, sparse_threshold: int = 400, n_inducing: int = 200):
     return X, Y, gp, policy, cost, m0, start_covariance(0.04), first_fit
 
 
-def _timed(f, repeat: int):
+def _timed(f, repeat: int, batches: int = 7):
+    """Wall and CPU seconds per call: the fastest of ``batches`` batches of ``repeat`` calls
+    (as ``timeit`` advises: on a shared VM the slower batches measure the neighbours)."""
     f()
-    w, c = time.perf_counter(), time.process_time()
-    for _ in range(repeat):
-        f()
-    return (time.perf_counter() - w) / repeat, (time.process_time() - c) / repeat
+    best = (float("inf"), float("inf"))
+    for _ in range(batches):
+        w, c = time.perf_counter(), time.process_time()
+        for _ in range(repeat):
+            f()
+        best = min(best, ((time.perf_counter() - w) / repeat, (time.process_time() - c) / repeat))
+    return best
 
 
 def _compile_seconds(n: int, problem=None) -> float:
