@@ -48,8 +48,8 @@ class HardwareIn(_In):
 
 
 class SessionCreate(_In):
-    driver: Driver | None = Field(None, description="sim: the MuJoCo arm; lynx:"
-                                                  " the real arm (default: the service's)")
+    driver: Driver | None = Field(None, description="sim: the MuJoCo arm; lynx: the real arm "
+                                                    "(default: the service's)")
     hardware: HardwareIn = HardwareIn()
     task: TaskIn = TaskIn()
     seed: int = Field(0, ge=0, le=2**31 - 1)

@@ -16,8 +16,8 @@ class HardwareSettings(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     serial: str = Field("/dev/ttyUSB0", description="the SSC-32's serial port")
-    baud: Baud = Field(9600, description="the board's baud rate (set "
-                                               "by its jumpers / menu; there is no auto-baud)")
+    baud: Baud = Field(9600, description="the board's baud rate (set by its jumpers / menu; "
+                                         "there is no auto-baud)")
     camera: str = Field("openni", description="realsense[:serial], openni[:uri or file.oni] or "
                                               "replay:<frames.npz>")
     calibration: LynxCalibration = LynxCalibration()
