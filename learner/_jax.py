@@ -8,11 +8,21 @@ the caller's business: the command line and the service point it under ``data/``
 from __future__ import annotations
 
 import os
+from functools import partial
 
 import jax
 
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_platforms", "cpu")
+
+#: XLA's CPU backend vectorises for 256-bit registers by default (to spare older chips the
+#: clock drop of AVX-512). Moment matching is bound by the O(n^2) exponentials, whose fused
+#: loops run about 25% faster with 512-bit vectors where the CPU has them (and as before where
+#: it has not): J + gradient 6-9% faster, with bit-identical results (`pilco-lab bench learner`).
+COMPILER_OPTIONS = {"xla_cpu_prefer_vector_width": 512}
+
+#: ``jax.jit`` with the learner's compiler options; every compiled function here uses it.
+jit = partial(jax.jit, compiler_options=COMPILER_OPTIONS)
 
 
 def enable_compilation_cache(path: str | os.PathLike[str]) -> None:

@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _jax  # noqa: F401  (float64)
+from . import _jax  # float64, and the compiler options of every jit
 from .moments import gaussian_bump_expectation
 
 
@@ -63,8 +63,8 @@ def point_cost(c: CostArrays, x):
     return 1.0 - target + jnp.sum(c.obs_weights * jnp.exp(-0.5 * q))
 
 
-_expected_jit = jax.jit(expected_cost)
-_point_jit = jax.jit(jax.vmap(point_cost, in_axes=(None, 0)))
+_expected_jit = _jax.jit(expected_cost)
+_point_jit = _jax.jit(jax.vmap(point_cost, in_axes=(None, 0)))
 
 
 class Cost:

@@ -21,7 +21,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.optimize as sopt
 
-from . import _jax  # noqa: F401  (float64)
+from . import _jax  # float64, and the compiler options of every jit
 from .moments import MMArrays, gp_moments
 
 DEFAULT_BUCKET = 64
@@ -109,12 +109,17 @@ def _neg_log_evidence_one(lh_e, X, y, mask):
 
 
 def neg_log_evidence(log_hyp, X, Y, mask):
-    """Sum over outputs of -log evidence; ``log_hyp`` (D+2, E), ``Y`` (n, E), ``mask`` (n,)."""
-    per_output = jax.vmap(_neg_log_evidence_one, in_axes=(1, None, 1, None))(log_hyp, X, Y, mask)
-    return jnp.sum(per_output)
+    """Sum over outputs of -log evidence; ``log_hyp`` (D+2, E), ``Y`` (n, E), ``mask`` (n,).
+
+    One output at a time, not ``vmap``: jaxlib 0.10's batched LAPACK kernels (Cholesky,
+    triangular solve) split their batch over XLA's CPU thread pool and block a pool thread until
+    the pieces finish, so two of them running at once on a two-thread pool wait for each other
+    for ever. Unbatched n x n factorisations cannot deadlock (``tests/learner/test_no_deadlock``).
+    """
+    return sum(_neg_log_evidence_one(log_hyp[:, e], X, Y[:, e], mask) for e in range(Y.shape[1]))
 
 
-@partial(jax.jit, static_argnames=("curb",))
+@partial(_jax.jit, static_argnames=("curb",))
 def _fit_objective(flat, X, Y, mask, log_std_x, curb: Curb):
     def f(flat):
         lh = flat.reshape(X.shape[1] + 2, Y.shape[1])
@@ -185,7 +190,7 @@ def fit_log_hyp(X, Y, *, init=None, noise_floor=None, curb: Curb = DEFAULT_CURB,
     return best.reshape(D + 2, E)
 
 
-@jax.jit
+@_jax.jit
 def _moments_jit(model: MMArrays, m, s):
     return gp_moments(model, m, s, True)
 

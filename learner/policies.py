@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _jax  # noqa: F401  (float64)
+from . import _jax  # float64, and the compiler options of every jit
 from .moments import MMArrays, gp_moments, sin_saturation
 
 RBF_NOISE_STD = 0.01  # congp: a GP with signal std 1 and noise std 0.01
@@ -110,8 +110,8 @@ class Policy:
         return f"{type(self).__name__}({shapes}, squashed={self.squashed})"
 
 
-_moments_jit = jax.jit(policy_moments, static_argnums=(0, 1))
-_points_jit = jax.jit(jax.vmap(policy_point, in_axes=(None, None, None, None, 0)),
+_moments_jit = _jax.jit(policy_moments, static_argnums=(0, 1))
+_points_jit = _jax.jit(jax.vmap(policy_point, in_axes=(None, None, None, None, 0)),
                       static_argnums=(0, 1))
 
 

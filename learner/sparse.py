@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.linalg as sla
 
-from . import _jax  # noqa: F401  (float64)
+from . import _jax  # float64, and the compiler options of every jit
 from .gp import (
     DEFAULT_BUCKET,
     DEFAULT_CURB,
@@ -62,12 +62,16 @@ def _fitc_nle_one(lh_e, Zu, X, y, mask):
 
 
 def fitc_neg_log_evidence(log_hyp, inducing, X, Y, mask):
-    """Sum over outputs of -log FITC evidence (pseudo-inputs shared by the outputs)."""
-    f = jax.vmap(_fitc_nle_one, in_axes=(1, None, None, 1, None))
-    return jnp.sum(f(log_hyp, inducing, X, Y, mask))
+    """Sum over outputs of -log FITC evidence (pseudo-inputs shared by the outputs).
+
+    One output at a time, not ``vmap``, for the reason in ``gp.neg_log_evidence``: with m = 200
+    pseudo-inputs the batched triangular solves deadlocked every unpinned two-core fit.
+    """
+    return sum(_fitc_nle_one(log_hyp[:, e], inducing, X, Y[:, e], mask)
+               for e in range(Y.shape[1]))
 
 
-@partial(jax.jit, static_argnames=("curb", "m"))
+@partial(_jax.jit, static_argnames=("curb", "m"))
 def _fitc_objective(flat, X, Y, mask, log_std_x, curb: Curb, m: int):
     D, E = X.shape[1], Y.shape[1]
 

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _jax  # noqa: F401  (float64)
+from . import _jax  # float64, and the compiler options of every jit
 from .cost import Cost, expected_cost
 from .gp import GP
 from .moments import gp_moments
@@ -71,12 +71,12 @@ def _objective(raw_moments, squash, spec, horizon, flat, bounds, model, cost, m0
     return jnp.sum(jax.vmap(expected_cost, in_axes=(None, 0, 0))(cost, ms, Ss))
 
 
-_rollout_jit = jax.jit(rollout, static_argnums=(0, 1, 7))
-objective_and_grad = jax.jit(jax.value_and_grad(_objective, argnums=4),
+_rollout_jit = _jax.jit(rollout, static_argnums=(0, 1, 7))
+objective_and_grad = _jax.jit(jax.value_and_grad(_objective, argnums=4),
                              static_argnums=(0, 1, 2, 3))
 
 
-@partial(jax.jit, static_argnums=(0, 1, 7))
+@partial(_jax.jit, static_argnums=(0, 1, 7))
 def _rollout_costs(raw_moments, squash, params, bounds, model, m0, S0, horizon, cost):
     ms, Ss = rollout(raw_moments, squash, params, bounds, model, m0, S0, horizon)
     return ms, Ss, jax.vmap(expected_cost, in_axes=(None, 0, 0))(cost, ms, Ss)

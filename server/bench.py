@@ -93,10 +93,10 @@ def _cached_compile_seconds(n: int, cache: str) -> float:
 
 
 def measure(n: int, cache: str, repeat: int = 20) -> dict:
-    import jax
     import jax.numpy as jnp
 
     from learner import optimize_policy, reference
+    from learner._jax import jit
     from learner.trajectory import _objective, flatten, objective_and_grad, param_spec
 
     problem = _problem(n)
@@ -107,7 +107,7 @@ def measure(n: int, cache: str, repeat: int = 20) -> dict:
     args = (type(policy).raw_moments, True, spec, HORIZON)
     x = jnp.asarray(flatten(policy.params, spec))
     rest = (policy.bounds, gp.mm_arrays(), cost.arrays, jnp.asarray(m0), jnp.asarray(S0))
-    forward = jax.jit(_objective, static_argnums=(0, 1, 2, 3))
+    forward = jit(_objective, static_argnums=(0, 1, 2, 3))
     J = _timed(lambda: forward(*args, x, *rest).block_until_ready(), repeat)
     JG = _timed(lambda: objective_and_grad(*args, x, *rest)[1].block_until_ready(), repeat)
     w, c = time.perf_counter(), time.process_time()
