@@ -1,4 +1,4 @@
-"""jax set-up shared by the learner: float64 everywhere, and the persistent compilation cache.
+"""jax set-up shared by the learner: float64, the XLA options of every jit, and the compile cache.
 
 Importing this module switches jax to 64-bit floats (PILCO's moment matching and Cholesky solves
 are not accurate enough in float32). The compilation cache is opt-in because writing to disk is
@@ -15,11 +15,19 @@ import jax
 jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_platforms", "cpu")
 
-#: XLA's CPU backend vectorises for 256-bit registers by default (to spare older chips the
-#: clock drop of AVX-512). Moment matching is bound by the O(n^2) exponentials, whose fused
-#: loops run about 25% faster with 512-bit vectors where the CPU has them (and as before where
-#: it has not): J + gradient 6-9% faster, with bit-identical results (`pilco-lab bench learner`).
-COMPILER_OPTIONS = {"xla_cpu_prefer_vector_width": 512}
+#: XLA CPU options for every compiled learner function, each measured on J + gradient (`pilco-lab
+#: bench learner`, README "Benchmarks"):
+#: - 512-bit vectors where the CPU has them (XLA prefers 256 bits by default, to spare older
+#:   chips the AVX-512 clock drop): the O(n^2) fused exponentials of moment matching run ~25%
+#:   faster, J + gradient 6-9%, with bit-identical results;
+#: - YNNPACK for single matrix products only: by default it also takes over small fused
+#:   reductions (the n x D x D einsums of each step), which it runs at ~10 ns per element;
+#:   without them J + gradient is another ~6% faster (results equal to 2e-10).
+#: These are XLA flags of jax 0.10 (pyproject pins it): an unknown option fails the compile.
+COMPILER_OPTIONS = {
+    "xla_cpu_prefer_vector_width": 512,
+    "xla_cpu_experimental_ynn_fusion_type": "LIBRARY_FUSION_TYPE_INDIVIDUAL_DOT",
+}
 
 #: ``jax.jit`` with the learner's compiler options; every compiled function here uses it.
 jit = partial(jax.jit, compiler_options=COMPILER_OPTIONS)

@@ -203,10 +203,8 @@ def gp_moments(model: MMArrays, m: jnp.ndarray, s: jnp.ndarray, model_variance: 
     Qmb = jnp.einsum("pde,pe->pd", Q, mb)
     maQ = jnp.einsum("pd,pde->pe", ma, Q)
     const = 2.0 * jnp.sum(maQ * mb, -1)  # (P,)
-    qa = (k[ia] + jnp.einsum("pnd,pde,pne->pn", A, Q, A)
-          - 2.0 * jnp.einsum("pnd,pd->pn", Xa, Qmb) + const[:, None])
-    qb = (k[ib] + jnp.einsum("pnd,pde,pne->pn", Bm, Q, Bm)
-          - 2.0 * jnp.einsum("pnd,pd->pn", Xb, maQ))
+    qa = k[ia] + jnp.sum((A @ Q) * A - 2.0 * Xa * Qmb[:, None], -1) + const[:, None]
+    qb = k[ib] + jnp.sum((Bm @ Q) * Bm - 2.0 * Xb * maQ[:, None], -1)
     ba, bb = beta.T[ia], beta.T[ib]
     if not model_variance:  # gp2: the mean function only, rank-one weights for every pair
         pair = _cross_sums(qa, qb, Q, Xa, Xb, ba, bb) * t2
