@@ -114,7 +114,7 @@ def neg_log_evidence(log_hyp, X, Y, mask):
     One output at a time, not ``vmap``: jaxlib 0.10's batched LAPACK kernels (Cholesky,
     triangular solve) split their batch over XLA's CPU thread pool and block a pool thread until
     the pieces finish, so two of them running at once on a two-thread pool wait for each other
-    for ever. Unbatched n x n factorisations cannot deadlock (``tests/learner/test_no_deadlock``).
+    for ever. An unbatched factorisation has no batch to split (``tests/learner/test_no_deadlock``).
     """
     return sum(_neg_log_evidence_one(log_hyp[:, e], X, Y[:, e], mask) for e in range(Y.shape[1]))
 

@@ -112,7 +112,7 @@ class Policy:
 
 _moments_jit = _jax.jit(policy_moments, static_argnums=(0, 1))
 _points_jit = _jax.jit(jax.vmap(policy_point, in_axes=(None, None, None, None, 0)),
-                      static_argnums=(0, 1))
+                       static_argnums=(0, 1))
 
 
 class LinearPolicy(Policy):

@@ -73,7 +73,7 @@ def _objective(raw_moments, squash, spec, horizon, flat, bounds, model, cost, m0
 
 _rollout_jit = _jax.jit(rollout, static_argnums=(0, 1, 7))
 objective_and_grad = _jax.jit(jax.value_and_grad(_objective, argnums=4),
-                             static_argnums=(0, 1, 2, 3))
+                              static_argnums=(0, 1, 2, 3))
 
 
 @partial(_jax.jit, static_argnums=(0, 1, 7))
