@@ -56,10 +56,11 @@ def test_gp_infers_noise_of_the_papers_order(b2_runs):
     above the floor on every output, not absorbed into the signal) and within the paper's
     upper bound of 2 cm (Sec. V-A), with signal-to-noise ratios above the paper's lower 2.
 
-    The simulated arm is less noisy than the paper's: pooled runs of seeds 0-3 give 2-6 mm and
-    ratios of 7-17, where the paper reports 0.5-2 cm and 2-6 (a single run, 1-5 mm, depends on
-    where its policies went). These bounds test the inference, not the simulator's noise
-    calibration (servo jerk, sway, depth noise), which is an open item."""
+    The simulated arm is less noisy than the paper's: pooled, seeds 0-2 give 3.6-5.5 mm and
+    ratios of 6-10 (seeds 0-3: 6.4-7.8 mm, 8-9), where the paper reports 0.5-2 cm and 2-6. The
+    figures move with the runs (2-6 mm, 7-17 before a learner change equal to 2e-10). These
+    bounds test the inference, not the simulator's noise calibration (servo jerk, sway, depth
+    noise), which is an open item."""
     X = np.vstack([run["X"] for run in b2_runs])
     Y = np.vstack([run["Y"] for run in b2_runs])
     gp = GP.fit(X, Y, noise_floor=0.001)
