@@ -75,8 +75,10 @@ def serve(args) -> int:
     settings = ServiceSettings(**flags)
     print(f"pilco-lab: http://{settings.host}:{settings.port} (API docs at /docs), "
           f"database {settings.db_path}", flush=True)
+    # the graceful wait is short: open WebSockets and MJPEG streams never end by themselves,
+    # and the workers hold the arm and commit their trials on their own (server/worker.py)
     uvicorn.run(create_app(settings), host=settings.host, port=settings.port,
-                log_level="warning")
+                log_level="warning", timeout_graceful_shutdown=2)
     return 0
 
 

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 from sqlalchemy import event
+from sqlalchemy.pool import NullPool
 from sqlmodel import JSON, Column, Field, Session, SQLModel, create_engine, select
 
 
@@ -57,6 +58,7 @@ class SessionRow(SQLModel, table=True):
     obstacles: list | None = Field(default=None, sa_column=Column(JSON))
     estop: bool = False
     limits_confirmed: bool = True  # a real arm's workspace limits, confirmed by the operator
+    hardware_confirmed: bool = True  # an imported real session's port and camera, confirmed
 
 
 class TrialRow(SQLModel, table=True):
@@ -144,8 +146,10 @@ class EventRow(SQLModel, table=True):
 def make_engine(path: Path):
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    engine = create_engine(f"sqlite:///{path}", connect_args={"check_same_thread": False,
-                                                              "timeout": 30})
+    # No pool: SQLite connections are cheap, and a pool's fixed size let requests that wait
+    # on a busy worker starve every other route (the e-stop included) of connections.
+    engine = create_engine(f"sqlite:///{path}", poolclass=NullPool,
+                           connect_args={"check_same_thread": False, "timeout": 30})
 
     @event.listens_for(engine, "connect")
     def _pragmas(dbapi_conn, _record):

@@ -11,8 +11,9 @@ import time
 
 from sqlmodel import Session, select
 
-from .db import JobRow, add_event, utcnow
-from .worker import Reply
+from .db import JobRow, SessionRow, add_event, utcnow
+from .safety import SafetyLine
+from .transport import Reply
 
 START_TIMEOUT = 180.0  # s: imports, the first jax compile is not here (it is in jobs)
 
@@ -22,15 +23,13 @@ class WorkerGone(RuntimeError):
 
 
 class WorkerHandle:
-    def __init__(self, session_id: int, db_path: str, data_dir: str):
-        from . import worker
-
+    def __init__(self, session_id: int, db_path: str, data_dir: str, line: SafetyLine):
         ctx = mp.get_context("spawn")  # a fresh interpreter: EGL and jax are not fork-safe
-        self.session_id = session_id
+        self.session_id, self.line = session_id, line
         self.conn, child = ctx.Pipe()
-        self.stop = ctx.Event()
-        self.process = ctx.Process(target=worker.main, name=f"pilco-worker-{session_id}",
-                                   args=(session_id, db_path, data_dir, child, self.stop),
+        # by name, so that the web process never imports the worker (jax, MuJoCo)
+        self.process = ctx.Process(target=_worker_main, name=f"pilco-worker-{session_id}",
+                                   args=(session_id, db_path, data_dir, child, line),
                                    daemon=True)
         self.process.start()
         self._lock = threading.Lock()
@@ -64,41 +63,74 @@ class WorkerHandle:
                 raise WorkerGone(str(e)) from e
             return self._wait(rid, timeout)
 
-    def close(self, timeout: float = 5.0) -> None:
+    def quit(self) -> None:
+        """Ask the worker to finish: it ends a running trial (kept as incomplete), marks its
+        job interrupted and exits."""
+        self.line.stop.set()
         try:
             with self._lock:
                 self.conn.send((-1, "quit", {}))
         except (BrokenPipeError, OSError):
             pass
-        self.process.join(timeout)
+
+    def join(self, timeout: float) -> None:
+        self.process.join(max(0.0, timeout))
         if self.process.is_alive():
             self.process.kill()
             self.process.join()
 
+    def close(self, timeout: float = 5.0) -> None:
+        self.quit()
+        self.join(timeout)
+
+
+def _worker_main(*args) -> None:
+    from .worker import main
+
+    main(*args)
+
 
 class Manager:
     """At most ``max_workers`` workers run at once (each holds a simulation, a renderer and a
-    compiled learner); starting one more closes the least recently used idle worker."""
+    compiled learner); starting one more closes the least recently used idle worker.
+
+    Each session has a ``SafetyLine`` for as long as the service runs, whether or not a worker
+    is up: an e-stop set while a worker starts reaches it as soon as it has opened the arm.
+    ``_start`` serialises starting workers (minutes at worst); ``_lock`` only guards the
+    dictionaries, so reads (``running``, ``reap``) never wait behind a start."""
 
     def __init__(self, engine, db_path: str, data_dir: str, max_workers: int = 4):
         self.engine, self.db_path, self.data_dir = engine, db_path, data_dir
         self.max_workers = max_workers
         self.handles: dict[int, WorkerHandle] = {}
+        self.lines: dict[int, SafetyLine] = {}
         self._used: dict[int, float] = {}
         self._lock = threading.Lock()
+        self._start = threading.Lock()
+
+    def line(self, session_id: int) -> SafetyLine:
+        with self._lock:
+            line = self.lines.get(session_id)
+            if line is None:
+                with Session(self.engine) as db:
+                    row = db.get(SessionRow, session_id)
+                line = self.lines[session_id] = SafetyLine.new(bool(row and row.estop))
+            return line
 
     def worker(self, session_id: int) -> WorkerHandle:
         """The session's worker, started (again) if it is not running."""
-        with self._lock:
+        line = self.line(session_id)
+        with self._start:
             self._used[session_id] = time.monotonic()
             h = self.handles.get(session_id)
             if h is not None and h.alive:
                 return h
-            if h is not None:
-                self.mark_interrupted(session_id, "the worker process died")
+            self.reap()
             self._make_room()
-            h = WorkerHandle(session_id, self.db_path, self.data_dir)
-            self.handles[session_id] = h
+            line.stop.clear()
+            h = WorkerHandle(session_id, self.db_path, self.data_dir, line)
+            with self._lock:
+                self.handles[session_id] = h
             return h
 
     def _make_room(self) -> None:
@@ -108,7 +140,9 @@ class Manager:
         idle = sorted((self._used.get(sid, 0.0), sid) for sid in self.handles if sid not in busy)
         while len(self.handles) >= self.max_workers and idle:
             _, sid = idle.pop(0)
-            self.handles.pop(sid).close()
+            with self._lock:
+                h = self.handles.pop(sid)
+            h.close()
         if len(self.handles) >= self.max_workers:
             raise WorkerGone(f"all {self.max_workers} workers are busy with jobs; try later")
 
@@ -117,12 +151,15 @@ class Manager:
         return h if h is not None and h.alive else None
 
     def reap(self) -> None:
-        """Mark the jobs of workers that died as interrupted."""
-        with self._lock:
-            for sid, h in list(self.handles.items()):
-                if not h.alive:
-                    self.mark_interrupted(sid, "the worker process died")
-                    del self.handles[sid]
+        """Mark the jobs of workers that died as interrupted (cheap: called on every read)."""
+        for sid, h in list(self.handles.items()):
+            if h.alive:
+                continue
+            with self._lock:
+                if self.handles.get(sid) is not h:
+                    continue
+                del self.handles[sid]
+            self.mark_interrupted(sid, "the worker process died")
 
     def mark_interrupted(self, session_id: int | None, reason: str) -> int:
         with Session(self.engine) as db:
@@ -140,14 +177,25 @@ class Manager:
             return len(jobs)
 
     def stop(self, session_id: int) -> None:
-        h = self.running(session_id)
-        if h is not None:
-            h.stop.set()
+        self.line(session_id).stop.set()
 
-    def close(self, session_id: int | None = None) -> None:
+    def estop(self, session_id: int) -> SafetyLine:
+        """Set the session's e-stop line (the worker's watchdog holds the arm within a poll)."""
+        line = self.line(session_id)
+        line.estop.set()
+        line.stop.set()
+        return line
+
+    def close(self, session_id: int | None = None, timeout: float = 5.0) -> None:
+        """Close one worker, or all at once (shutdown): every worker is asked to quit first,
+        then all are joined against one deadline."""
         with self._lock:
             ids = [session_id] if session_id is not None else list(self.handles)
-            for sid in ids:
-                h = self.handles.pop(sid, None)
-                if h is not None:
-                    h.close()
+            handles = [h for h in (self.handles.pop(sid, None) for sid in ids) if h is not None]
+        for h in handles:
+            h.quit()
+        deadline = time.monotonic() + timeout
+        for h in handles:
+            h.join(deadline - time.monotonic())
+        for h in handles:
+            self.mark_interrupted(h.session_id, "the service stopped while it ran")

@@ -28,6 +28,15 @@ class ServiceSettings(BaseSettings):
     calibration: Path | None = Field(None, description="the arm's calibration file (default: "
                                                        "<data>/calibration/lynx.json)")
     token: str | None = Field(None, description="bearer token; required when not on loopback")
+    allowed_hosts: list[str] = Field([], description="Host names the service answers to "
+                                     "besides its bound address (and, on loopback, localhost); "
+                                     "bound to 0.0.0.0 with none given, any name")
+    allowed_origins: list[str] = Field([], description="origins besides the service's own whose "
+                                       "pages may call the API (CORS), e.g. "
+                                       "http://localhost:8888 for a notebook")
+    max_body_bytes: int = Field(1 << 20, ge=1024, description="largest request body (413)")
+    max_import_bytes: int = Field(256 << 20, ge=1024,
+                                  description="largest session archive to import (413)")
     web: Path = Field(Path(__file__).resolve().parent.parent / "web",
                       description="the dashboard's static files")
 

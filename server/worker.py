@@ -7,7 +7,12 @@ prediction and the model and policy snapshots it was run with) in one transactio
 requests (tracker seeding, the block's pixel, capture of start and target, a camera frame) go
 over a pipe and are answered at once when idle and between control steps or L-BFGS iterations
 when a job runs. ``stop`` (a multiprocessing Event) ends the current trial within one control
-period; e-stop and cancel are flags in the database that the worker checks at the same points.
+period; cancel is a flag in the database that the worker checks at the same points. E-stop
+does not wait for those points: the watchdog thread (``server/safety.py``) holds the arm within
+10 ms of the web process setting the session's e-stop event, and the main thread then finds
+every command refused. When the web process goes away (or says quit), the running trial ends
+within a control period and is committed as incomplete, the job is marked ``interrupted`` (so
+``resume`` continues it after a restart) and the worker exits.
 The latest camera frame is written as JPEG to ``<data>/sessions/<id>/latest.jpg`` (replaced
 atomically), so slow viewers never hold anything up.
 """
@@ -18,12 +23,16 @@ import os
 import time
 import traceback
 from contextlib import suppress
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from learner.loop import jsonable
+
+from .robot.base import EStopped
+from .safety import SafetyLine, Watchdog
+from .transport import Reply
+from .transport import error as _error
 
 DONE_STATES = ("done", "failed", "cancelled", "interrupted")
 
@@ -32,19 +41,12 @@ class JobCancelled(Exception):
     pass
 
 
-@dataclass
-class Reply:
-    ok: bool
-    data: dict
-    status: int = 200
-
-
-def _error(status: int, message: str) -> Reply:
-    return Reply(False, {"detail": message}, status)
+class ServiceGone(Exception):
+    """The web process went away or said quit: end the job as interrupted and exit."""
 
 
 class Worker:
-    def __init__(self, session_id: int, db_path: str, data_dir: str, conn, stop):
+    def __init__(self, session_id: int, db_path: str, data_dir: str, conn, line: SafetyLine):
         os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
         os.environ.setdefault("MUJOCO_GL", "egl")
         from learner import enable_compilation_cache
@@ -53,11 +55,16 @@ class Worker:
 
         enable_compilation_cache(os.environ.get("PILCO_JAX_CACHE")
                                  or Path(data_dir) / "jax-cache")
-        self.session_id, self.conn, self.stop = session_id, conn, stop
+        self.session_id, self.conn, self.line, self.stop = session_id, conn, line, line.stop
+        self.leaving: str | None = None
+        self.robot = None
         self.engine = make_engine(Path(db_path))
         self.dir = Path(data_dir) / "sessions" / str(session_id)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.job_id: int | None = None
+        self.watchdog = Watchdog(line, lambda: self.robot.arm if self.robot else None,
+                                 self._leave, self._give_up)
+        self.watchdog.start()
         from sqlmodel import Session
 
         with Session(self.engine) as db:
@@ -76,13 +83,20 @@ class Worker:
         self.settings = SimSettings.model_validate(cfg.get("sim", {}))
         self.episode = EpisodeSettings.model_validate(cfg.get("episode", {}))
         hardware = HardwareSettings.model_validate(cfg["hardware"]) if "hardware" in cfg else None
-        self.robot = open_robot(row.driver, self.settings, hardware, self.task.n_tower,
-                                row.seed).__enter__()
+        if not row.hardware_confirmed:
+            raise RuntimeError("the session's serial port and camera are not confirmed")
+        robot = open_robot(row.driver, self.settings, hardware, self.task.n_tower,
+                           row.seed).__enter__()
+        if self.line.estop.is_set() or row.estop:  # before the first move, not a poll later
+            robot.arm.estop()
+            self.line.held.set()
+        self.robot = robot
         self.tracker = Tracker(self.settings.block.edge,
                                TrackerSettings.model_validate(cfg.get("tracker", {})))
         self.rng = np.random.default_rng(row.seed + 1000 * self._trial_count())
-        if row.limits_confirmed:  # a real arm stays parked until the operator confirmed
-            self._approach()
+        if row.limits_confirmed and not robot.arm.estopped:  # a real arm stays parked until
+            with suppress(EStopped):                          # the operator confirmed
+                self._approach()
         self.learner = None
         if row.seed_pixel is not None:  # a restarted worker: seed again where it was clicked
             pixel = self.robot.block_pixel() if self.robot.ground_truth else row.seed_pixel
@@ -139,27 +153,41 @@ class Worker:
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self) -> None:
-        while True:
+        while self.leaving is None:
             if self.conn.poll(0.05):
-                try:
-                    rid, kind, args = self.conn.recv()
-                except EOFError:  # the service went away without saying quit
-                    break
-                if kind == "quit":
-                    break
-                self.conn.send((rid, self.handle(kind, args)))
-            job = self._claim()
+                self.service()
+            job = None if self.leaving else self._claim()
             if job is not None:
                 self._run_job(job)
         self.robot.__exit__(None, None, None)
 
     def service(self) -> None:
-        """Answer pending quick requests while a job runs (between steps)."""
-        while self.conn.poll():
-            rid, kind, args = self.conn.recv()
+        """Answer pending quick requests (when idle, and while a job runs between steps). A
+        quit, or a pipe whose other end is gone, only marks the worker as leaving: the running
+        trial then ends at its next control step and is committed before the job ends."""
+        while self.leaving is None and self.conn.poll():
+            try:
+                rid, kind, args = self.conn.recv()
+            except (EOFError, OSError):
+                self._leave("the service went away while the job ran")
+                return
             if kind == "quit":
-                raise SystemExit(0)
-            self.conn.send((rid, self.handle(kind, args)))
+                self._leave("the service stopped while it ran")
+                return
+            with suppress(BrokenPipeError, OSError):
+                self.conn.send((rid, self.handle(kind, args)))
+
+    def _leave(self, reason: str) -> None:
+        if self.leaving is None:
+            self.leaving = reason
+        self.stop.set()
+
+    def _give_up(self) -> None:
+        """The watchdog's last resort for an orphan whose main thread is stuck in a long
+        computation (no trial is at stake there): mark the job and end the process."""
+        if self.job_id is not None:
+            self._finish(self.job_id, "interrupted", self.leaving)
+        os._exit(3)
 
     # -- quick requests ----------------------------------------------------------------------
     def handle(self, kind: str, args: dict) -> Reply:
@@ -179,23 +207,29 @@ class Worker:
             if kind in ("move", "approach"):
                 if self.robot.arm.estopped:
                     return _error(409, "e-stop is active")
+                if kind == "approach":  # the web process stores the confirmation after this
+                    return Reply(True, {"sent": self._approach()})
                 if not self._session().limits_confirmed:
                     return _error(409, "confirm the workspace limits first")
-                if kind == "approach":
-                    return Reply(True, {"sent": self._approach()})
                 sent = self.robot.arm.move_to(args["pulses"], float(args["duration"]))
                 return Reply(True, {"sent": sent.tolist()})
             if kind == "target":
                 return self._measure_target(int(args["u"]), int(args["v"]))
-            if kind == "estop":
-                self.robot.arm.estop()
-                return Reply(True, {})
             if kind == "clear":
                 self.robot.arm.reset_estop()
+                self.line.held.clear()
                 return Reply(True, {})
             return _error(400, f"unknown request {kind!r}")
+        except EStopped:
+            return self._cut()
         except Exception as e:  # a reply, never a dead worker
             return _error(500, f"{type(e).__name__}: {e}")
+
+    def _cut(self) -> Reply:
+        """409 for a move or capture that e-stop cut: where the arm holds now."""
+        held = self.robot.arm.last_command
+        return Reply(False, {"detail": "e-stop: the arm holds where it was when it came",
+                             "held": None if held is None else [float(u) for u in held]}, 409)
 
     def _seed(self, u: int, v: int) -> Reply:
         import cv2
@@ -251,6 +285,8 @@ class Worker:
         arm.close_gripper()
         arm.move_to(self.task.start_pulses(self.settings), self.episode.ramp)
         r.clock.sleep_until(r.clock.now() + self.episode.observe)
+        if arm.estopped:  # came during the observe wait: the arm already holds
+            return self._cut()
         self.tracker.forget()
         obs = self.tracker.track(r.camera.latest())
         if not obs.ok:
@@ -307,7 +343,7 @@ class Worker:
         self.stop.clear()
         status, error = "done", None
         try:
-            if self._session().estop:
+            if self.line.estop.is_set() or self._session().estop:
                 raise RuntimeError("e-stop is active")
             if job.kind == "random_trial":
                 self._trial(job, None, "random")
@@ -320,16 +356,18 @@ class Worker:
                     self._trial(job, self.learner.policy, "test")
             else:
                 raise ValueError(f"unknown job kind {job.kind!r}")
-        except JobCancelled:
+        except (JobCancelled, EStopped):
             status = "cancelled"
+        except ServiceGone as e:
+            status, error = "interrupted", str(e)
         except Exception as e:
             status, error = "failed", f"{type(e).__name__}: {e}"
             traceback.print_exc()
         finally:
             self.job_id = None
+        if status == "cancelled" and self.leaving:  # the trial ended because of it
+            status, error = "interrupted", self.leaving
         self._finish(job.id, status, error)
-        if self._session().estop:
-            self.robot.arm.estop()
 
     def _check(self, job) -> None:
         from sqlmodel import Session
@@ -337,6 +375,10 @@ class Worker:
         from .db import JobRow
 
         self.service()
+        if self.leaving:
+            raise ServiceGone(self.leaving)
+        if self.line.estop.is_set():
+            raise JobCancelled()
         with Session(self.engine) as db:
             row = db.get(JobRow, job.id)
             if row.params.get("cancel") or self._session().estop:
@@ -385,11 +427,11 @@ class Worker:
                            None if policy is None else (lambda x: policy(x)), kind=kind,
                            rng=self.rng, stop=self.stop,
                            truth=r if r.ground_truth else None, on_step=on_step)
-        if self._session().estop:
-            r.arm.estop()
         self._commit_trial(job, record, t_start, prediction)
+        if self.leaving:
+            raise ServiceGone(self.leaving)
         failure = [line for line in record.lost if "driver error" in line]
-        if failure and not self._session().estop:
+        if failure and not r.arm.estopped:
             raise RuntimeError(f"the trial was cut short and kept as incomplete: {failure[0]}")
         if not record.complete:
             raise JobCancelled()
@@ -512,10 +554,10 @@ class Worker:
             os.replace(tmp, self.dir / "latest.jpg")
 
 
-def main(session_id: int, db_path: str, data_dir: str, conn, stop) -> None:
+def main(session_id: int, db_path: str, data_dir: str, conn, line: SafetyLine) -> None:
     """The worker process's entry point."""
     try:
-        worker = Worker(session_id, db_path, data_dir, conn, stop)
+        worker = Worker(session_id, db_path, data_dir, conn, line)
     except Exception as e:
         conn.send((0, Reply(False, {"detail": f"worker failed to start: {type(e).__name__}: "
                                               f"{e}"}, 500)))

@@ -6,9 +6,30 @@ const $ = (id) => document.getElementById(id);
 const state = { sessions: [], sid: null, session: null, trials: [], jobs: [], config: {},
   ws: null, progress: null, frameTimer: null, clickMode: "seed", limitsFor: null };
 
-async function api(method, path, body) {
-  const r = await fetch(path, { method, headers: body ? { "Content-Type": "application/json" } : {},
-    body: body ? JSON.stringify(body) : undefined });
+// A service bound off loopback needs its bearer token: asked once, kept for the tab
+// (sessionStorage), sent on every fetch (header) and on images and the WebSocket (?token=).
+const TOKEN_KEY = "pilco-lab-token";
+const token = () => sessionStorage.getItem(TOKEN_KEY);
+
+function askToken(again) {
+  const t = window.prompt(again ? "That token was refused. The service's access token:"
+    : "This service needs its access token (printed by pilco-lab serve at start-up):");
+  if (t) sessionStorage.setItem(TOKEN_KEY, t.trim());
+  return Boolean(t);
+}
+
+function withToken(url) {
+  const t = token();
+  return t ? `${url}${url.includes("?") ? "&" : "?"}token=${encodeURIComponent(t)}` : url;
+}
+
+async function api(method, path, body, retried) {
+  const headers = body ? { "Content-Type": "application/json" } : {};
+  if (token()) headers.Authorization = `Bearer ${token()}`;
+  const r = await fetch(path, { method, headers, body: body ? JSON.stringify(body) : undefined });
+  if (r.status === 401 && !retried && askToken(Boolean(token()))) {
+    return api(method, path, body, true);
+  }
   const text = await r.text();
   const data = text ? JSON.parse(text) : null;
   if (!r.ok) throw new Error((data && data.detail) || `${r.status} ${r.statusText}`);
@@ -64,7 +85,7 @@ async function refresh() {
 function startFrames() {
   clearInterval(state.frameTimer);
   const img = $("camera");
-  const next = () => { img.src = `/api/sessions/${state.sid}/camera/latest.jpg?t=${Date.now()}`; };
+  const next = () => { img.src = withToken(`/api/sessions/${state.sid}/camera/latest.jpg?t=${Date.now()}`); };
   next();
   state.frameTimer = setInterval(next, 700);
 }
@@ -281,7 +302,7 @@ async function plots() {
 // -- live updates --------------------------------------------------------------------------
 function connect(sid) {
   if (state.ws) state.ws.close();
-  const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/api/sessions/${sid}/ws`);
+  const ws = new WebSocket(withToken(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/api/sessions/${sid}/ws`));
   state.ws = ws;
   let timer = null;
   const later = () => { clearTimeout(timer); timer = setTimeout(refresh, 150); };
@@ -353,6 +374,7 @@ $("transfer").addEventListener("click", () => act("transfer", async () => {
 (async () => {
   try {
     state.config = await api("GET", "/api/config");
+    if (state.config.token_required && !token()) askToken(false);
     if (state.config.viser_port) $("view3d").src = `${location.protocol}//${location.hostname}:${state.config.viser_port}/`;
     await loadSessions();
   } catch (e) { log(e.message, "error"); }

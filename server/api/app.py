@@ -6,8 +6,11 @@ from __future__ import annotations
 
 import asyncio
 import secrets
+import shutil
 import subprocess
-from contextlib import asynccontextmanager, suppress
+import time
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import asynccontextmanager
 from pathlib import Path as FilePath
 from typing import Annotated
 
@@ -24,9 +27,11 @@ from fastapi import (
     status,
 )
 from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.middleware.trustedhost import TrustedHostMiddleware
 from fastapi.responses import FileResponse, JSONResponse, StreamingResponse
 from fastapi.staticfiles import StaticFiles
-from sqlmodel import Session, select
+from sqlmodel import Session, delete, select
 
 from ..db import (
     EventRow,
@@ -43,10 +48,30 @@ from ..manager import Manager, WorkerGone
 from ..robot.lynx import LynxCalibration
 from ..settings import ServiceSettings
 from . import schemas
+from .archive import SessionArchive
+from .archive import rows as archive_rows
+from .guard import SameOrigin, host_names
 
 ACTIVE = ("queued", "running")
+ESTOP_WAIT = 1.0  # s: how long the e-stop route waits for the worker to report the arm held
 DBInt = Annotated[int, Path(ge=0, le=2**62, description="an id or index")]
 ARCHIVE_FORMAT = "pilco-lab-session"
+
+
+async def _disconnected(websocket: WebSocket) -> None:
+    """Returns when the client closes or vanishes (the live loop only sends, so without this
+    a socket whose client is gone would poll the database for ever)."""
+    while (await websocket.receive())["type"] != "websocket.disconnect":
+        pass
+
+
+class Refused(Exception):
+    """A worker's refusal, answered with its status and its whole reply (``detail`` and, for a
+    move cut by e-stop, ``held``)."""
+
+    def __init__(self, status: int, data: dict):
+        super().__init__(data.get("detail"))
+        self.status, self.data = status, data
 
 
 def code_version() -> str:
@@ -62,6 +87,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     engine = make_engine(settings.db_path)
     manager = Manager(engine, str(settings.db_path), str(settings.data))
     token = settings.token or (secrets.token_urlsafe(24) if settings.needs_token else None)
+    safety_pool = ThreadPoolExecutor(2, thread_name_prefix="pilco-estop")  # not the web pool
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
@@ -80,18 +106,41 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         yield
         if view is not None:
             view.close()
-        manager.close()
+        manager.close(timeout=2.5)
+        safety_pool.shutdown(wait=False)
 
     app = FastAPI(title="pilco-lab", version="0.1.0", lifespan=lifespan,
-                  description="PILCO learning sessions on a low-cost arm (RSS 2011).")
+                  description="PILCO learning sessions on a low-cost arm (RSS 2011).",
+                  max_body_size=settings.max_body_bytes)
+    # outermost last: Host first, then the origin rules, then CORS for configured origins
+    if settings.allowed_origins:
+        app.add_middleware(CORSMiddleware, allow_origins=settings.allowed_origins,
+                           allow_methods=["*"], allow_headers=["*"])
+    app.add_middleware(SameOrigin, allowed_origins=settings.allowed_origins)
+    app.add_middleware(TrustedHostMiddleware,
+                       allowed_hosts=host_names(settings.host, settings.allowed_hosts))
     app.state.settings, app.state.engine, app.state.manager = settings, engine, manager
+    app.state.live_sockets = 0
 
-    def auth(request: Request) -> None:
-        if token is not None and request.headers.get("authorization") != f"Bearer {token}":
+    def token_ok(given: str | None, expected: str | None) -> bool:
+        return given is not None and expected is not None and secrets.compare_digest(
+            given.encode(), expected.encode())
+
+    async def auth(request: Request) -> None:  # async: e-stop never waits for the thread pool
+        if token is None:
+            return
+        if not token_ok(request.headers.get("authorization"), f"Bearer {token}"):
             raise HTTPException(status.HTTP_401_UNAUTHORIZED, "a bearer token is required",
                                 headers={"WWW-Authenticate": "Bearer"})
 
+    async def auth_or_query(request: Request) -> None:
+        """Images and the MJPEG stream also take ``?token=`` (an <img> sends no header)."""
+        if token is None or token_ok(request.query_params.get("token"), token):
+            return
+        await auth(request)
+
     def db():
+        manager.reap()  # before the read begins: every read sees a dead worker at once
         with Session(engine) as s:
             yield s
 
@@ -113,15 +162,31 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
             row = d.get(SessionRow, row.parent_id) if row.parent_id is not None else None
         return False
 
-    def ask(session_id: int, kind: str, args: dict | None = None, timeout: float = 60.0):
+    def start_worker(session_id: int):
+        """The session's worker (503 when none can start). An imported real session's worker
+        is never started before its hardware is confirmed: it would open the port and the
+        camera the archive names."""
+        with Session(engine) as d:
+            row = d.get(SessionRow, session_id)
+            if row is not None and not row.hardware_confirmed:
+                raise HTTPException(409, "confirm this imported session's serial port and "
+                                         f"camera first: POST /api/sessions/{session_id}/"
+                                         "hardware")
         try:
-            reply = manager.worker(session_id).request(kind, args, timeout)
+            return manager.worker(session_id)
+        except WorkerGone as e:
+            raise HTTPException(503, str(e)) from e
+
+    def ask(session_id: int, kind: str, args: dict | None = None, timeout: float = 60.0):
+        h = start_worker(session_id)
+        try:
+            reply = h.request(kind, args, timeout)
         except WorkerGone as e:
             raise HTTPException(503, str(e)) from e
         except TimeoutError as e:
             raise HTTPException(503, str(e)) from e
         if not reply.ok:
-            raise HTTPException(reply.status, reply.data.get("detail", "failed"))
+            raise Refused(reply.status, {"detail": "failed", **reply.data})
         return reply.data
 
     def public_session(d: Session, row: SessionRow) -> schemas.SessionPublic:
@@ -157,15 +222,17 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
             raise HTTPException(409, "confirm the workspace limits of the real arm first: "
                                      f"GET, then POST /api/sessions/{row.id}/limits/confirm")
 
-    @app.get("/api/config", tags=["service"], dependencies=deps)
+    @app.get("/api/config", tags=["service"])
     def config():
-        """What the dashboard needs to know: where the 3-D view is."""
+        """What the dashboard needs to know before it has a token: where the 3-D view is, and
+        whether the API needs a token."""
         return {"viser_port": settings.viser_port or None, "token_required": token is not None}
 
     @app.get("/api/health", tags=["service"])
     def health():
         manager.reap()
-        return {"status": "ok", "version": app.version, "workers": len(manager.handles)}
+        return {"status": "ok", "version": app.version, "workers": len(manager.handles),
+                "live_sockets": app.state.live_sockets}
 
     # -- sessions ------------------------------------------------------------------------------
     @app.post("/api/sessions", status_code=201, response_model=schemas.SessionPublic,
@@ -178,6 +245,8 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
                   "episode": episode.model_dump(mode="json"),
                   "tracker": TrackerSettings().model_dump(mode="json")}
         driver = body.driver or settings.driver
+        if driver == "sim":
+            config["sim"]["realtime"] = body.realtime
         if driver == "lynx":
             config["hardware"] = hardware_settings(body.hardware).model_dump(mode="json")
         row = SessionRow(name=body.name, driver=driver, block=body.task.block,
@@ -203,15 +272,21 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     @app.delete("/api/sessions/{session_id}", status_code=204, tags=["sessions"],
                 dependencies=deps)
     def delete_session(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
+        """The session and everything it owns, in one transaction (rows first, then the
+        session: the foreign keys hold at every statement)."""
         if active_job(d, row.id) is not None:
             raise HTTPException(409, "a job is queued or running: cancel it first")
+        child = d.exec(select(SessionRow.id).where(SessionRow.parent_id == row.id)).first()
+        if child is not None:
+            raise HTTPException(409, f"session {child} was transferred from this one and "
+                                     "learns from its trials: delete it first")
         manager.close(row.id)
         for table in (EventRow, JobRow, PredictionRow, ModelSnapshotRow, PolicySnapshotRow,
                       TrialRow):
-            for r in d.exec(select(table).where(table.session_id == row.id)):
-                d.delete(r)
-        d.delete(d.get(SessionRow, row.id))
+            d.exec(delete(table).where(table.session_id == row.id))
+        d.exec(delete(SessionRow).where(SessionRow.id == row.id))
         d.commit()
+        shutil.rmtree(settings.data / "sessions" / str(row.id), ignore_errors=True)
         return Response(status_code=204)
 
     @app.post("/api/sessions/{session_id}/transfer", status_code=201,
@@ -231,7 +306,8 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
                          driver=row.driver, block=block, setup=body.setup or row.setup,
                          seed=row.seed if body.seed is None else body.seed,
                          config=row.config, code_version=code_version(), parent_id=row.id,
-                         limits_confirmed=row.driver == "sim")  # a new start pose: confirm
+                         limits_confirmed=row.driver == "sim",  # a new start pose: confirm
+                         hardware_confirmed=row.hardware_confirmed)
         d.add(new)
         d.commit()
         d.refresh(new)
@@ -257,31 +333,42 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
             "Content-Disposition": f'attachment; filename="pilco-session-{row.id}.json"'})
 
     @app.post("/api/sessions/import", status_code=201, response_model=schemas.SessionPublic,
-              tags=["sessions"], dependencies=deps)
-    def import_session(body: schemas.SessionArchive, d: Session = Depends(db)):
-        try:
-            new = SessionRow.model_validate({**body.session, "estop": False,
-                                             "limits_confirmed": body.session.get("driver")
-                                             == "sim"})
-            d.add(new)
-            d.flush()
-            for table, items in ((TrialRow, body.trials), (PredictionRow, body.predictions),
-                                 (ModelSnapshotRow, body.models),
-                                 (PolicySnapshotRow, body.policies), (EventRow, body.events)):
-                for item in items:
-                    d.add(table.model_validate({**item, "session_id": new.id}))
-            for item in body.jobs:  # history only: nothing is left to run
-                job = JobRow.model_validate({**item, "session_id": new.id})
-                if job.status in ACTIVE:
-                    job.status = "interrupted"
-                d.add(job)
-            add_event(d, new.id, "session", imported=True)
-            d.commit()
-        except (ValueError, TypeError) as e:
-            d.rollback()
-            raise HTTPException(422, f"not a pilco-lab session archive: {e}") from e
+              tags=["sessions"], dependencies=deps, max_body_size=settings.max_import_bytes)
+    def import_session(body: SessionArchive, d: Session = Depends(db)):
+        """A session from its archive, checked whole first (server/api/archive.py). A real
+        arm's session opens no port or camera until ``POST .../hardware`` confirms them."""
+        real = body.session.driver != "sim"
+        taken = body.session.model_dump(exclude={"estop", "limits_confirmed",
+                                                  "hardware_confirmed"})
+        new = SessionRow(**taken, limits_confirmed=not real, hardware_confirmed=not real)
+        d.add(new)
+        d.flush()
+        for r in archive_rows(body, new.id):
+            d.add(r)
+        add_event(d, new.id, "session", imported=True)
+        d.commit()
         d.refresh(new)
         return public_session(d, new)
+
+    @app.post("/api/sessions/{session_id}/hardware", response_model=schemas.SessionPublic,
+              tags=["arm"], dependencies=deps)
+    def confirm_hardware(body: schemas.HardwareIn, row: SessionRow = Depends(session_row),
+                         d: Session = Depends(db)):
+        """Where this real session's arm and camera are on this machine (unset fields: the
+        service's settings); a session imported from another machine needs it first."""
+        if row.driver == "sim":
+            raise HTTPException(409, "a simulated session has no hardware")
+        if active_job(d, row.id) is not None:
+            raise HTTPException(409, "a job is queued or running")
+        manager.close(row.id)
+        r = d.get(SessionRow, row.id)
+        r.config = {**r.config, "hardware": hardware_settings(body).model_dump(mode="json")}
+        r.hardware_confirmed = True
+        d.add(r)
+        add_event(d, row.id, "hardware", confirmed=True, serial=body.serial, camera=body.camera)
+        d.commit()
+        d.refresh(r)
+        return public_session(d, r)
 
     # -- tracker, capture, arm -------------------------------------------------------------------
     @app.post("/api/sessions/{session_id}/tracker/seed", response_model=schemas.SeedPublic,
@@ -345,12 +432,15 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         slowly from its parked pose to the task's start pose."""
         if row.estop:
             raise HTTPException(409, "e-stop is active: clear it first")
+        if active_job(d, row.id) is not None:
+            raise HTTPException(409, "a job is queued or running")
+        sent = ask(row.id, "approach", timeout=120)  # stored only once the arm got there
         r = d.get(SessionRow, row.id)
         r.limits_confirmed = True
         d.add(r)
         add_event(d, row.id, "limits", confirmed=True)
         d.commit()
-        return {"confirmed": True, **ask(row.id, "approach", timeout=120)}
+        return {"confirmed": True, **sent}
 
     @app.get("/api/calibration", tags=["arm"], dependencies=deps)
     def get_calibration():
@@ -369,31 +459,54 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         manager.stop(row.id)
         return {"stopping": True}
 
-    @app.post("/api/sessions/{session_id}/estop", tags=["arm"], dependencies=deps)
-    def estop(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
-        r = d.get(SessionRow, row.id)
-        r.estop = True
-        d.add(r)
-        add_event(d, row.id, "estop", active=True)
-        d.commit()
-        manager.stop(row.id)
-        h = manager.running(row.id)
-        if h is not None:  # else the worker holds the arm when it sees the flag (a period)
-            with suppress(WorkerGone, TimeoutError):
-                h.request("estop", {}, timeout=5)
-        return {"estop": True}
+    def store_estop(session_id: int, active: bool) -> bool:
+        with Session(engine) as d:
+            r = d.get(SessionRow, session_id)
+            if r is None:
+                return False
+            r.estop = active
+            d.add(r)
+            add_event(d, session_id, "estop", active=active)
+            d.commit()
+            return True
+
+    @app.post("/api/sessions/{session_id}/estop", tags=["arm"], dependencies=deps,
+              response_model=schemas.EStopPublic)
+    async def estop(session_id: DBInt):
+        """Hold the arm now, cancel the job, refuse jobs, moves and captures until cleared.
+        Async and off the thread pool: the session's e-stop event reaches the worker's
+        watchdog directly (server/safety.py), not through the request pipe."""
+        loop = asyncio.get_running_loop()
+        with Session(engine) as d:  # a WAL read: never waits for a writer
+            if d.get(SessionRow, session_id) is None:
+                raise HTTPException(404, f"no session {session_id}")
+        t0 = time.monotonic()
+        line = manager.estop(session_id)
+        held = None
+        if manager.running(session_id) is not None:
+            while not line.held.is_set() and time.monotonic() - t0 < ESTOP_WAIT:
+                await asyncio.sleep(0.002)
+            held = line.held.is_set()
+        after = time.monotonic() - t0
+        await loop.run_in_executor(safety_pool, store_estop, session_id, True)
+        return {"estop": True, "held": held, "held_after_s": after if held else None}
 
     @app.post("/api/sessions/{session_id}/estop/clear", tags=["arm"], dependencies=deps)
     def clear_estop(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
+        """The worker releases the arm's e-stop latch first; only then is the flag cleared."""
         if active_job(d, row.id) is not None:
             raise HTTPException(409, "a job is still winding down")
-        r = d.get(SessionRow, row.id)
-        r.estop = False
-        d.add(r)
-        add_event(d, row.id, "estop", active=False)
-        d.commit()
-        if manager.running(row.id) is not None:
-            ask(row.id, "clear")
+        line = manager.line(row.id)
+        line.estop.clear()
+        try:
+            if manager.running(row.id) is not None:
+                ask(row.id, "clear")
+            else:
+                line.held.clear()
+        except Exception:
+            line.estop.set()
+            raise
+        store_estop(row.id, False)
         return {"estop": False}
 
     @app.post("/api/sessions/{session_id}/arm/move", tags=["arm"], dependencies=deps)
@@ -430,21 +543,11 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
             raise HTTPException(409, "the interrupted trial was committed: nothing to resume")
         if min(params.get("iterations", 1), params.get("runs", 1)) < 1:
             raise HTTPException(409, "the interrupted job had finished its trials")
-        job = JobRow(session_id=row.id, kind=last.kind,
-                     params={**params, "resumes": last.id})
-        d.add(job)
-        add_event(d, row.id, "job", status="queued", job=last.kind, resumes=last.id)
-        d.commit()
-        d.refresh(job)
-        try:
-            manager.worker(row.id)
-        except WorkerGone as e:
-            raise HTTPException(503, str(e)) from e
-        return job
+        return queue_job(d, row.id, last.kind, {**params, "resumes": last.id}, resumes=last.id)
 
     # -- camera --------------------------------------------------------------------------------
     @app.get("/api/sessions/{session_id}/camera/latest.jpg", tags=["camera"],
-             dependencies=deps, response_class=FileResponse)
+             dependencies=[Depends(auth_or_query)], response_class=FileResponse)
     def latest_jpeg(row: SessionRow = Depends(session_row)):
         path = settings.data / "sessions" / str(row.id) / "latest.jpg"
         h = manager.running(row.id)
@@ -453,7 +556,8 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         return FileResponse(path, media_type="image/jpeg",
                             headers={"Cache-Control": "no-store"})
 
-    @app.get("/api/sessions/{session_id}/camera/stream", tags=["camera"], dependencies=deps)
+    @app.get("/api/sessions/{session_id}/camera/stream", tags=["camera"],
+             dependencies=[Depends(auth_or_query)])
     def mjpeg(row: SessionRow = Depends(session_row),
               fps: Annotated[float, Query(gt=0, le=30)] = 10.0):
         """MJPEG: the latest frame whenever it changes, at most ``fps`` a second. Frames in
@@ -483,7 +587,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     async def live(websocket: WebSocket, session_id: DBInt, after: int = 0):
         """Live updates: every new event (trials, jobs, tracker, e-stop, errors) and the
         running job's progress, as JSON messages ``{"type": ..., ...}``."""
-        if token is not None and websocket.query_params.get("token") != token:
+        if token is not None and not token_ok(websocket.query_params.get("token"), token):
             await websocket.close(code=4401)
             return
         with Session(engine) as d:
@@ -491,9 +595,12 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
                 await websocket.close(code=4404)
                 return
         await websocket.accept()
+        app.state.live_sockets += 1
+        gone = asyncio.ensure_future(_disconnected(websocket))
         last_progress = None
         try:
-            while True:
+            while not gone.done():
+                manager.reap()
                 with Session(engine) as d:
                     new = d.exec(select(EventRow).where(EventRow.session_id == session_id,
                                                         EventRow.id > after)
@@ -510,9 +617,12 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
                                                "iterations": job.params.get("iterations", 1),
                                                **job.progress})
                 last_progress = progress
-                await asyncio.sleep(0.2)
-        except WebSocketDisconnect:
+                await asyncio.wait([gone], timeout=0.2)
+        except (WebSocketDisconnect, RuntimeError):  # the client went away mid-send
             return
+        finally:
+            gone.cancel()
+            app.state.live_sockets -= 1
 
     # -- jobs ----------------------------------------------------------------------------------
     @app.post("/api/sessions/{session_id}/jobs", status_code=201, response_model=schemas.JobPublic,
@@ -533,15 +643,17 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
             raise HTTPException(409, "run the random trial first")
         params = {"iterations": body.iterations} if body.kind == "learn" else (
             {"runs": body.runs} if body.kind == "test" else {})
-        job = JobRow(session_id=row.id, kind=body.kind, params=params)
+        return queue_job(d, row.id, body.kind, params)
+
+    def queue_job(d: Session, session_id: int, kind: str, params: dict, **event) -> JobRow:
+        """Start the session's worker (503 stores nothing), then queue the job: the worker
+        claims it itself."""
+        start_worker(session_id)
+        job = JobRow(session_id=session_id, kind=kind, params=params)
         d.add(job)
-        add_event(d, row.id, "job", status="queued", job=body.kind)
+        add_event(d, session_id, "job", status="queued", job=kind, **event)
         d.commit()
         d.refresh(job)
-        try:
-            manager.worker(row.id)  # starts it if needed; it claims the job itself
-        except WorkerGone as e:
-            raise HTTPException(503, str(e)) from e
         return job
 
     @app.get("/api/sessions/{session_id}/jobs", response_model=list[schemas.JobPublic],
@@ -653,6 +765,10 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         parts = [f"{'.'.join(str(p) for p in e['loc'] if p != 'body')}: {e['msg']}"
                  for e in exc.errors()]
         return JSONResponse({"detail": "; ".join(parts)}, status_code=422)
+
+    @app.exception_handler(Refused)
+    def refused(_request: Request, exc: Refused):
+        return JSONResponse(exc.data, status_code=exc.status)
 
     @app.exception_handler(ValueError)
     def value_error(_request: Request, exc: ValueError):

@@ -55,6 +55,15 @@ class SessionCreate(_In):
     seed: int = Field(0, ge=0, le=2**31 - 1)
     name: str = Field("", max_length=200)
     episode: EpisodeIn = EpisodeIn()
+    realtime: bool = Field(False, description="simulation: pace it to the wall clock, as the "
+                                              "real arm runs (the real arm always does)")
+
+
+class EStopPublic(BaseModel):
+    estop: bool
+    held: bool | None = Field(description="the worker reported the arm held (null: no worker "
+                                          "is running, so nothing drives the arm)")
+    held_after_s: float | None = Field(description="seconds from the request to the hold")
 
 
 class SessionPublic(BaseModel):
@@ -88,21 +97,6 @@ class TransferIn(_In):
     @classmethod
     def _block(cls, v):
         return None if v is None else block_number(v)
-
-
-class SessionArchive(BaseModel):
-    """``GET /api/sessions/{id}/export``'s document."""
-
-    model_config = ConfigDict(extra="forbid")
-    format: Literal["pilco-lab-session"]
-    version: Literal[1]
-    session: dict
-    trials: list[dict] = []
-    predictions: list[dict] = []
-    models: list[dict] = []
-    policies: list[dict] = []
-    jobs: list[dict] = []
-    events: list[dict] = []
 
 
 class PixelIn(_In):

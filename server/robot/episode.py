@@ -73,17 +73,22 @@ def run_trial(arm: Arm, camera: Camera, clock: Clock, tracker: Tracker, start_pu
     dt = 1.0 / settings.rate
     T = settings.horizon
     t_begin = clock.now()
-    arm.close_gripper()
-    arm.move_to(start_pulses, settings.ramp)
-    clock.sleep_until(clock.now() + settings.observe)
-    tracker.forget()
     states, s_times, trues, controls, c_times, lost = [], [], [], [], [], []
-    t0 = clock.now()
     complete = True
+    try:
+        arm.close_gripper()
+        arm.move_to(start_pulses, settings.ramp)
+        clock.sleep_until(clock.now() + settings.observe)
+    except DriverError as e:  # e-stopped (or gone) on the way to the start pose: keep step 0
+        lost.append(f"start: driver error: {e}")
+        complete = False
+    tracker.forget()
+    t0 = clock.now()
     last_index = None
     for k in range(T + 1):
-        clock.sleep_until(t0 + k * dt)
-        if stop.is_set():  # hold, and record where the last command left the block
+        if complete:
+            clock.sleep_until(t0 + k * dt)
+        if stop.is_set() or not complete:  # hold, and record where the last command left it
             complete = False
             arm.stop()
         frame = camera.latest()

@@ -7,11 +7,14 @@ import signal
 
 import pytest
 
+from .test_service_crash import wait_gone
+
 
 def _kill_worker(service, sid):
     pid = service.client.get(f"/api/sessions/{sid}").json()["worker_pid"]
     assert pid
     os.kill(pid, signal.SIGKILL)
+    return pid
 
 
 @pytest.mark.parametrize("where", ["trial", "policy"])
@@ -30,7 +33,10 @@ def test_killed_worker_loses_nothing_and_resumes(service, where):
         service.wait_progress(job["id"], lambda p: p.get("phase") == "policy"
                        and p.get("optimisation_iteration", 0) >= 2)
     before = c.get(f"/api/sessions/{sid}/trials").json()
-    _kill_worker(service, sid)
+    pid = _kill_worker(service, sid)
+    assert wait_gone(pid, 10)
+    view = c.get(f"/api/sessions/{sid}").json()  # the first read after the death says it
+    assert view["job"] is None and not view["worker"], view
     dead = service.wait_job(job["id"], timeout=30)
     assert dead["status"] == "interrupted"
     after = c.get(f"/api/sessions/{sid}/trials").json()

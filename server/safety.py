@@ -1,0 +1,93 @@
+"""The safety line between the web process and a session's worker, beside the request pipe.
+
+The pipe carries quick requests one at a time, and the worker reads it only between control
+steps and L-BFGS iterations, so nothing on it can be trusted to stop the arm at once. E-stop
+and stop therefore travel on process-shared events instead:
+
+- ``estop`` (set by the web process): the worker's watchdog thread (``Watchdog``) polls it every
+  ``POLL`` seconds, whatever the worker's main thread is doing (a ramp, an observe wait, a
+  trial, the GP fit, the policy search), and holds the arm: ``Arm.estop`` takes the driver's
+  lock, so it waits at most for the one command in flight, and every later command of the
+  main thread is refused (``EStopped``).
+- ``held`` (set by the worker): the arm is holding after that e-stop; the e-stop route waits
+  for it and reports the time.
+- ``stop``: end the current trial within one control period (the arm holds its pose).
+
+The watchdog also watches the web process itself: when it is gone (SIGKILL of uvicorn alone,
+the OOM killer's way), the worker holds the arm, ends the trial so that it is committed as
+incomplete, marks its job ``interrupted`` and exits (``Worker``), and if its main thread does
+not get there within ``ORPHAN_GRACE`` seconds (a long GP fit, with no trial at stake), the
+watchdog marks the job itself and ends the process.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+POLL = 0.01  # s: how often the watchdog looks at the e-stop event and the parent
+ORPHAN_GRACE = 20.0  # s: how long an orphaned worker's main thread has to wind down
+
+
+@dataclass
+class SafetyLine:
+    estop: object  # multiprocessing Events (spawn context): picklable into the worker
+    held: object
+    stop: object
+
+    @classmethod
+    def new(cls, estopped: bool = False) -> SafetyLine:
+        ctx = mp.get_context("spawn")
+        line = cls(ctx.Event(), ctx.Event(), ctx.Event())
+        if estopped:
+            line.estop.set()
+        return line
+
+    def wait_held(self, timeout: float) -> float | None:
+        """Seconds until the worker reported the arm held, or None after ``timeout``."""
+        t0 = time.monotonic()
+        return time.monotonic() - t0 if self.held.wait(timeout) else None
+
+
+class Watchdog(threading.Thread):
+    """The worker's thread that acts on the safety line (see the module's docstring).
+
+    ``arm()`` returns the connected arm or None (not opened yet); ``orphaned(reason)`` is
+    called once when the web process is gone; ``give_up()`` once, ``ORPHAN_GRACE`` seconds
+    later, if the process is still running."""
+
+    def __init__(self, line: SafetyLine, arm: Callable, orphaned: Callable[[str], None],
+                 give_up: Callable[[], None]):
+        super().__init__(name="pilco-watchdog", daemon=True)
+        self.line, self.arm, self.orphaned, self.give_up = line, arm, orphaned, give_up
+        self.parent = mp.parent_process()
+        self.orphan_since: float | None = None
+
+    def run(self) -> None:
+        while True:
+            if self.line.estop.is_set() and not self.line.held.is_set():
+                self.hold()
+            if self.orphan_since is None and self.parent is not None \
+                    and not self.parent.is_alive():
+                self.orphan_since = time.monotonic()
+                self.hold(estop=False)
+                self.line.stop.set()
+                self.orphaned("the service went away while the job ran")
+            elif self.orphan_since is not None \
+                    and time.monotonic() - self.orphan_since > ORPHAN_GRACE:
+                self.give_up()
+                return
+            time.sleep(POLL)
+
+    def hold(self, estop: bool = True) -> None:
+        arm = self.arm()
+        if arm is None:
+            return  # the worker checks the event itself right after it opens the arm
+        if estop:
+            arm.estop()
+            self.line.held.set()
+        else:
+            arm.stop()
