@@ -239,8 +239,8 @@ class Worker:
         frame = self.robot.camera.latest()
         try:
             obs = self.tracker.seed(frame, u, v)
-        except TrackerError as e:
-            return _error(422, str(e))
+        except TrackerError as e:  # a fact of the frame, not of the request's form
+            return _error(409, str(e))
         mask = np.zeros(frame.depth.shape, np.uint8)
         xs, ys = self.tracker.last_region
         mask[ys, xs] = 1
@@ -258,8 +258,8 @@ class Worker:
         try:
             target = Tracker(self.settings.block.edge, self.tracker.settings).seed(
                 self.robot.camera.latest(), u, v).position
-        except TrackerError as e:
-            return _error(422, str(e))
+        except TrackerError as e:  # a fact of the frame, not of the request's form
+            return _error(409, str(e))
         self._update_session(target=target.tolist())
         self._event("target", target=target.tolist(), pixel=[u, v])
         return Reply(True, {"target": target.tolist()})
@@ -274,7 +274,7 @@ class Worker:
         measured = self._session().target
         if not self.robot.ground_truth:
             if args.get("obstacles") is True:
-                return _error(422, "on the real arm give the obstacles as a list of centres "
+                return _error(409, "on the real arm give the obstacles as a list of centres "
                                    "(camera frame, m)")
             if args.get("target") is None and measured is None:
                 return _error(409, "measure the target first: put the block on the tower's "

@@ -47,10 +47,11 @@ from ..db import (
 from ..manager import Manager, WorkerGone
 from ..robot.lynx import LynxCalibration
 from ..settings import ServiceSettings
-from . import schemas
+from . import openapi, schemas
 from .archive import SessionArchive
 from .archive import rows as archive_rows
 from .guard import SameOrigin, host_names
+from .openapi import WebMount
 
 ACTIVE = ("queued", "running")
 ESTOP_WAIT = 1.0  # s: how long the e-stop route waits for the worker to report the arm held
@@ -376,7 +377,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     def seed_tracker(body: schemas.PixelIn, row: SessionRow = Depends(session_row)):
         cam = row.config["sim"]["camera"]  # a real camera's worker checks its own image size
         if row.driver == "sim" and not (0 <= body.u < cam["width"] and 0 <= body.v < cam["height"]):
-            raise HTTPException(422, f"pixel ({body.u}, {body.v}) is outside the "
+            raise HTTPException(409, f"pixel ({body.u}, {body.v}) is outside the "
                                      f"{cam['width']} x {cam['height']} image")
         return ask(row.id, "seed", body.model_dump())
 
@@ -774,6 +775,8 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     def value_error(_request: Request, exc: ValueError):
         return JSONResponse({"detail": str(exc)}, status_code=422)
 
+    openapi.install(app, token_required=token is not None)
     if settings.web.is_dir():
-        app.mount("/", StaticFiles(directory=settings.web, html=True), name="web")
+        app.router.routes.append(WebMount("/", StaticFiles(directory=settings.web, html=True),
+                                          name="web"))
     return app

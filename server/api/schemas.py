@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
@@ -12,6 +12,18 @@ from ..robot.config import Baud, Driver
 
 class _In(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_default=True)
+
+
+BlockName = Annotated[str, Field(pattern=r"^[Bb][2-6]$")] | Annotated[int, Field(ge=2, le=6)]
+Pulse = Annotated[float, Field(ge=0.75, le=2.25, description="pulse width (ms)")]
+Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+
+
+class Error(BaseModel):
+    """Every error answer: one readable message (``held``: where an e-stop cut a move)."""
+
+    detail: str
+    held: list[float] | None = None
 
 
 def block_number(v) -> int:
@@ -24,7 +36,7 @@ def block_number(v) -> int:
 
 
 class TaskIn(_In):
-    block: int | str = Field("B2", description="the block to stack: B2..B6")
+    block: BlockName = Field("B2", description="the block to stack: B2..B6")
     setup: Literal[1, 2] = Field(1, description="1: start above the tower's top; 2: below it")
 
     @field_validator("block")
@@ -88,7 +100,7 @@ class SessionPublic(BaseModel):
 
 
 class TransferIn(_In):
-    block: int | str | None = Field(None, description="the next block (default: one higher)")
+    block: BlockName | None = Field(None, description="the next block (default: one higher)")
     setup: Literal[1, 2] | None = None
     seed: int | None = Field(None, ge=0, le=2**31 - 1)
     name: str = Field("", max_length=200)
@@ -115,7 +127,7 @@ class CaptureIn(_In):
     target: list[float] | None = Field(None, min_length=3, max_length=3,
                                        description="the target (camera frame, m); default: "
                                                    "track the block placed on the tower's top")
-    obstacles: bool | list[list[float]] | None = Field(
+    obstacles: bool | list[Vec3] | None = Field(
         None, description="true: the tower's blocks; a list of centres (camera frame, m); "
                           "default: the tower for setup 2, none for setup 1")
 
@@ -146,16 +158,9 @@ class JobPublic(BaseModel):
 
 
 class MoveIn(_In):
-    pulses: list[float] = Field(min_length=4, max_length=4,
-                                description="four servo pulse widths (ms)")
+    pulses: list[Pulse] = Field(min_length=4, max_length=4,
+                                description="four servo pulse widths (ms), 0.75..2.25")
     duration: float = Field(1.0, gt=0, le=10, description="ramp duration (s)")
-
-    @field_validator("pulses")
-    @classmethod
-    def _range(cls, v):
-        if any(not 0.75 <= p <= 2.25 for p in v):
-            raise ValueError("pulse widths are between 0.75 and 2.25 ms")
-        return v
 
 
 class TrialSummary(BaseModel):

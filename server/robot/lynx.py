@@ -15,53 +15,42 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
+from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from . import ssc32
 from .base import Arm, DriverError, WallClock
 from .config import ServoLimits
+
+Channel = Annotated[int, Field(ge=0, le=31)]  # the SSC-32's 32 channels
+Offset = Annotated[int, Field(ge=-100, le=100)]  # us: the board's centre offset range
+Direction = Literal[-1, 1]
+PulseMs = Annotated[float, Field(ge=0.75, le=2.25)]
 
 
 class LynxCalibration(BaseModel):
     """Per-arm calibration (a JSON file per arm, edited through the API, never by prompts)."""
 
     model_config = ConfigDict(extra="forbid")
-    channels: tuple[int, int, int, int] = Field((0, 1, 2, 3), description="board channels of "
-                                                "base yaw, shoulder, elbow, wrist")
-    centre_offsets_us: tuple[int, int, int, int] = Field((0, 0, 0, 0), description="added to "
-                                                         "each pulse width, -100..100 us")
-    directions: tuple[int, int, int, int] = Field((1, 1, 1, 1), description="-1 mirrors a "
-                                                  "servo's pulse around 1.5 ms")
-    gripper_channel: int = 4
-    gripper_open_ms: float = 1.0
-    gripper_closed_ms: float = 2.0
-    rest_ms: tuple[float, float, float, float] = Field((1.5, 1.5, 1.5, 1.5), description=
-                                                      "where the arm is parked at power-up (ms)")
-
-    @field_validator("centre_offsets_us")
-    @classmethod
-    def _offsets(cls, v):
-        if any(abs(o) > 100 for o in v):
-            raise ValueError("the board's centre offsets are -100..100 us")
-        return v
-
-    @field_validator("directions")
-    @classmethod
-    def _directions(cls, v):
-        if any(d not in (-1, 1) for d in v):
-            raise ValueError("a direction is 1 or -1")
-        return v
+    channels: tuple[Channel, Channel, Channel, Channel] = Field(
+        (0, 1, 2, 3), description="board channels of base yaw, shoulder, elbow, wrist")
+    centre_offsets_us: tuple[Offset, Offset, Offset, Offset] = Field(
+        (0, 0, 0, 0), description="added to each pulse width, -100..100 us")
+    directions: tuple[Direction, Direction, Direction, Direction] = Field(
+        (1, 1, 1, 1), description="-1 mirrors a servo's pulse around 1.5 ms")
+    gripper_channel: Channel = 4
+    gripper_open_ms: PulseMs = 1.0
+    gripper_closed_ms: PulseMs = 2.0
+    rest_ms: tuple[PulseMs, PulseMs, PulseMs, PulseMs] = Field(
+        (1.5, 1.5, 1.5, 1.5), description="where the arm is parked at power-up (ms)")
 
     @model_validator(mode="after")
     def _channels(self):
         chans = (*self.channels, self.gripper_channel)
-        if len(set(chans)) != len(chans) or not all(0 <= c < 32 for c in chans):
-            raise ValueError("the five channels are distinct, 0..31")
-        if not all(0.75 <= u <= 2.25 for u in (*self.rest_ms, self.gripper_open_ms,
-                                                self.gripper_closed_ms)):
-            raise ValueError("pulse widths are 0.75..2.25 ms")
+        if len(set(chans)) != len(chans):
+            raise ValueError("the five channels are distinct")
         return self
 
     @classmethod
