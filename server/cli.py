@@ -13,7 +13,7 @@
   to ``data/runs/<block>-setup<k>-seed<s>-<time>/``.
 - ``pilco-lab reproduce independent|sequential|collision|all|report``: the paper's experiments
   on the simulation (server/reproduce.py), report under ``data/reports/rss2011/``.
-- ``pilco-lab bench learner|robot|service``: benchmark tables (``data/bench/<what>.json``).
+- ``pilco-lab bench learner|robot|service|safety``: benchmark tables (``data/bench/<what>.json``).
 """
 
 from __future__ import annotations
@@ -143,8 +143,13 @@ def reproduce(args) -> int:
     return 0
 
 
-def bench(what: str, cpu: int | None) -> int:
+def bench(what: str, cpu: int | None, tries: int = 5) -> int:
     _setup_numerics()
+    if what == "safety":
+        from server.bench_safety import run as run_safety
+
+        run_safety(DATA / "bench", tries)
+        return 0
     if what == "service":
         from server.bench_service import run as run_service
 
@@ -206,9 +211,10 @@ def main(argv: list[str] | None = None) -> int:
     rp.add_argument("--sequential-trials", type=int, default=2)
     rp.add_argument("--collision-trials", type=int, default=10)
     rp.add_argument("--processes", type=int, default=None, help="default: all cores")
-    b = sub.add_parser("bench", help="benchmarks: learner, robot, service")
-    b.add_argument("what", choices=["learner", "robot", "service"])
+    b = sub.add_parser("bench", help="benchmarks: learner, robot, service, safety")
+    b.add_argument("what", choices=["learner", "robot", "service", "safety"])
     b.add_argument("--cpu", type=int, default=None, help="pin to this CPU")
+    b.add_argument("--tries", type=int, default=5, help="safety: e-stops per state")
     args = parser.parse_args(argv)
     if args.command == "serve":
         return serve(args)
@@ -218,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
         return run(args)
     if args.command == "reproduce":
         return reproduce(args)
-    return bench(args.what, args.cpu)
+    return bench(args.what, args.cpu, args.tries)
 
 
 if __name__ == "__main__":

@@ -265,12 +265,13 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     def list_sessions(d: Session = Depends(db)):
         return [public_session(d, r) for r in d.exec(select(SessionRow).order_by(SessionRow.id))]
 
-    @app.get("/api/sessions/{session_id}", response_model=schemas.SessionPublic, tags=["sessions"],
+    @app.get("/api/sessions/{session_id:int}",
+             response_model=schemas.SessionPublic, tags=["sessions"],
              dependencies=deps)
     def get_session(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
         return public_session(d, row)
 
-    @app.delete("/api/sessions/{session_id}", status_code=204, tags=["sessions"],
+    @app.delete("/api/sessions/{session_id:int}", status_code=204, tags=["sessions"],
                 dependencies=deps)
     def delete_session(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
         """The session and everything it owns, in one transaction (rows first, then the
@@ -290,7 +291,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         shutil.rmtree(settings.data / "sessions" / str(row.id), ignore_errors=True)
         return Response(status_code=204)
 
-    @app.post("/api/sessions/{session_id}/transfer", status_code=201,
+    @app.post("/api/sessions/{session_id:int}/transfer", status_code=201,
               response_model=schemas.SessionPublic, tags=["sessions"], dependencies=deps)
     def transfer(body: schemas.TransferIn, row: SessionRow = Depends(session_row),
                  d: Session = Depends(db)):
@@ -316,7 +317,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         d.commit()
         return public_session(d, new)
 
-    @app.get("/api/sessions/{session_id}/export", tags=["sessions"], dependencies=deps)
+    @app.get("/api/sessions/{session_id:int}/export", tags=["sessions"], dependencies=deps)
     def export(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
         """The whole session as one JSON document (config, trials with their arrays,
         predictions, model and policy snapshots, jobs, events); ``POST /api/sessions/import``
@@ -351,7 +352,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         d.refresh(new)
         return public_session(d, new)
 
-    @app.post("/api/sessions/{session_id}/hardware", response_model=schemas.SessionPublic,
+    @app.post("/api/sessions/{session_id:int}/hardware", response_model=schemas.SessionPublic,
               tags=["arm"], dependencies=deps)
     def confirm_hardware(body: schemas.HardwareIn, row: SessionRow = Depends(session_row),
                          d: Session = Depends(db)):
@@ -372,7 +373,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         return public_session(d, r)
 
     # -- tracker, capture, arm -------------------------------------------------------------------
-    @app.post("/api/sessions/{session_id}/tracker/seed", response_model=schemas.SeedPublic,
+    @app.post("/api/sessions/{session_id:int}/tracker/seed", response_model=schemas.SeedPublic,
               tags=["tracker"], dependencies=deps)
     def seed_tracker(body: schemas.PixelIn, row: SessionRow = Depends(session_row)):
         cam = row.config["sim"]["camera"]  # a real camera's worker checks its own image size
@@ -381,14 +382,14 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
                                      f"{cam['width']} x {cam['height']} image")
         return ask(row.id, "seed", body.model_dump())
 
-    @app.get("/api/sessions/{session_id}/tracker/suggest", tags=["tracker"], dependencies=deps)
+    @app.get("/api/sessions/{session_id:int}/tracker/suggest", tags=["tracker"], dependencies=deps)
     def suggest_pixel(row: SessionRow = Depends(session_row)):
         """The block's pixel in the current frame, where the driver knows it (simulation)."""
         if row.driver != "sim":
             raise HTTPException(409, "only the simulation knows where the block is")
         return ask(row.id, "suggest")
 
-    @app.post("/api/sessions/{session_id}/capture", response_model=schemas.CapturePublic,
+    @app.post("/api/sessions/{session_id:int}/capture", response_model=schemas.CapturePublic,
               tags=["tracker"], dependencies=deps)
     def capture(body: schemas.CaptureIn | None = None, row: SessionRow = Depends(session_row),
                 d: Session = Depends(db)):
@@ -402,7 +403,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
             raise HTTPException(409, "a job is queued or running")
         return ask(row.id, "capture", body.model_dump(), timeout=120)
 
-    @app.post("/api/sessions/{session_id}/target", response_model=schemas.TargetPublic,
+    @app.post("/api/sessions/{session_id:int}/target", response_model=schemas.TargetPublic,
               tags=["tracker"], dependencies=deps)
     def measure_target(body: schemas.PixelIn, row: SessionRow = Depends(session_row),
                        d: Session = Depends(db)):
@@ -411,7 +412,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
             raise HTTPException(409, "a job is queued or running")
         return ask(row.id, "target", body.model_dump())
 
-    @app.get("/api/sessions/{session_id}/limits", response_model=schemas.LimitsPublic,
+    @app.get("/api/sessions/{session_id:int}/limits", response_model=schemas.LimitsPublic,
              tags=["arm"], dependencies=deps)
     def get_limits(row: SessionRow = Depends(session_row)):
         """The workspace limits a real session's operator confirms before the first move."""
@@ -427,7 +428,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
             start_pulses_ms=Task(row.block, row.setup).start_pulses(sim).tolist(),
             rest_pulses_ms=list(rest), hardware=hw)
 
-    @app.post("/api/sessions/{session_id}/limits/confirm", tags=["arm"], dependencies=deps)
+    @app.post("/api/sessions/{session_id:int}/limits/confirm", tags=["arm"], dependencies=deps)
     def confirm_limits(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
         """The operator has checked the limits and that the workspace is clear: the arm ramps
         slowly from its parked pose to the task's start pose."""
@@ -455,7 +456,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         body.save(settings.calibration_path)
         return body.model_dump(mode="json")
 
-    @app.post("/api/sessions/{session_id}/stop", tags=["arm"], dependencies=deps)
+    @app.post("/api/sessions/{session_id:int}/stop", tags=["arm"], dependencies=deps)
     def stop(row: SessionRow = Depends(session_row)):
         manager.stop(row.id)
         return {"stopping": True}
@@ -471,7 +472,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
             d.commit()
             return True
 
-    @app.post("/api/sessions/{session_id}/estop", tags=["arm"], dependencies=deps,
+    @app.post("/api/sessions/{session_id:int}/estop", tags=["arm"], dependencies=deps,
               response_model=schemas.EStopPublic)
     async def estop(session_id: DBInt):
         """Hold the arm now, cancel the job, refuse jobs, moves and captures until cleared.
@@ -492,7 +493,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         await loop.run_in_executor(safety_pool, store_estop, session_id, True)
         return {"estop": True, "held": held, "held_after_s": after if held else None}
 
-    @app.post("/api/sessions/{session_id}/estop/clear", tags=["arm"], dependencies=deps)
+    @app.post("/api/sessions/{session_id:int}/estop/clear", tags=["arm"], dependencies=deps)
     def clear_estop(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
         """The worker releases the arm's e-stop latch first; only then is the flag cleared."""
         if active_job(d, row.id) is not None:
@@ -510,7 +511,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         store_estop(row.id, False)
         return {"estop": False}
 
-    @app.post("/api/sessions/{session_id}/arm/move", tags=["arm"], dependencies=deps)
+    @app.post("/api/sessions/{session_id:int}/arm/move", tags=["arm"], dependencies=deps)
     def move_arm(body: schemas.MoveIn, row: SessionRow = Depends(session_row),
                  d: Session = Depends(db)):
         """Ramp the arm to the given pulse widths (jogging between jobs)."""
@@ -521,7 +522,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         confirmed(row)
         return ask(row.id, "move", body.model_dump())
 
-    @app.post("/api/sessions/{session_id}/resume", status_code=201,
+    @app.post("/api/sessions/{session_id:int}/resume", status_code=201,
               response_model=schemas.JobPublic, tags=["jobs"], dependencies=deps)
     def resume(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
         """Continue the last interrupted job from the last committed trial: a learn job gets
@@ -547,7 +548,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         return queue_job(d, row.id, last.kind, {**params, "resumes": last.id}, resumes=last.id)
 
     # -- camera --------------------------------------------------------------------------------
-    @app.get("/api/sessions/{session_id}/camera/latest.jpg", tags=["camera"],
+    @app.get("/api/sessions/{session_id:int}/camera/latest.jpg", tags=["camera"],
              dependencies=[Depends(auth_or_query)], response_class=FileResponse)
     def latest_jpeg(row: SessionRow = Depends(session_row)):
         path = settings.data / "sessions" / str(row.id) / "latest.jpg"
@@ -557,7 +558,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         return FileResponse(path, media_type="image/jpeg",
                             headers={"Cache-Control": "no-store"})
 
-    @app.get("/api/sessions/{session_id}/camera/stream", tags=["camera"],
+    @app.get("/api/sessions/{session_id:int}/camera/stream", tags=["camera"],
              dependencies=[Depends(auth_or_query)])
     def mjpeg(row: SessionRow = Depends(session_row),
               fps: Annotated[float, Query(gt=0, le=30)] = 10.0):
@@ -584,7 +585,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
 
         return StreamingResponse(frames(), media_type="multipart/x-mixed-replace; boundary=frame")
 
-    @app.websocket("/api/sessions/{session_id}/ws")
+    @app.websocket("/api/sessions/{session_id:int}/ws")
     async def live(websocket: WebSocket, session_id: DBInt, after: int = 0):
         """Live updates: every new event (trials, jobs, tracker, e-stop, errors) and the
         running job's progress, as JSON messages ``{"type": ..., ...}``."""
@@ -626,7 +627,8 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
             app.state.live_sockets -= 1
 
     # -- jobs ----------------------------------------------------------------------------------
-    @app.post("/api/sessions/{session_id}/jobs", status_code=201, response_model=schemas.JobPublic,
+    @app.post("/api/sessions/{session_id:int}/jobs", status_code=201,
+              response_model=schemas.JobPublic,
               tags=["jobs"], dependencies=deps)
     def create_job(body: schemas.JobCreate, row: SessionRow = Depends(session_row),
                    d: Session = Depends(db)):
@@ -657,7 +659,7 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         d.refresh(job)
         return job
 
-    @app.get("/api/sessions/{session_id}/jobs", response_model=list[schemas.JobPublic],
+    @app.get("/api/sessions/{session_id:int}/jobs", response_model=list[schemas.JobPublic],
              tags=["jobs"], dependencies=deps)
     def list_jobs(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
         return d.exec(select(JobRow).where(JobRow.session_id == row.id).order_by(JobRow.id)).all()
@@ -669,12 +671,12 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
             raise HTTPException(404, f"no job {job_id}")
         return job
 
-    @app.get("/api/jobs/{job_id}",
+    @app.get("/api/jobs/{job_id:int}",
              response_model=schemas.JobPublic, tags=["jobs"], dependencies=deps)
     def get_job(job: JobRow = Depends(job_row)):
         return job
 
-    @app.post("/api/jobs/{job_id}/cancel", response_model=schemas.JobPublic, tags=["jobs"],
+    @app.post("/api/jobs/{job_id:int}/cancel", response_model=schemas.JobPublic, tags=["jobs"],
               dependencies=deps)
     def cancel_job(job: JobRow = Depends(job_row), d: Session = Depends(db)):
         if job.status not in ACTIVE:
@@ -702,14 +704,15 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
             raise HTTPException(404, f"session {session_id} has no trial {index}")
         return t
 
-    @app.get("/api/sessions/{session_id}/trials", response_model=list[schemas.TrialSummary],
+    @app.get("/api/sessions/{session_id:int}/trials", response_model=list[schemas.TrialSummary],
              tags=["trials"], dependencies=deps)
     def list_trials(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
         rows = d.exec(select(TrialRow).where(TrialRow.session_id == row.id)
                       .order_by(TrialRow.index))
         return [summary(t) for t in rows]
 
-    @app.get("/api/sessions/{session_id}/trials/{index}", response_model=schemas.TrialPublic,
+    @app.get("/api/sessions/{session_id:int}/trials/{index:int}",
+             response_model=schemas.TrialPublic,
              tags=["trials"], dependencies=deps)
     def get_trial(index: DBInt, row: SessionRow = Depends(session_row), d: Session = Depends(db)):
         t = trial_row(d, row.id, index)
@@ -717,7 +720,8 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
                 "state_times": t.state_times, "control_times": t.control_times,
                 "true_states": t.true_states, "lost": t.lost}
 
-    @app.patch("/api/sessions/{session_id}/trials/{index}", response_model=schemas.TrialSummary,
+    @app.patch("/api/sessions/{session_id:int}/trials/{index:int}",
+               response_model=schemas.TrialSummary,
                tags=["trials"], dependencies=deps)
     def patch_trial(index: DBInt, body: schemas.TrialPatch, row: SessionRow = Depends(session_row),
                     d: Session = Depends(db)):
@@ -732,27 +736,28 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
         manager.close(row.id)  # the learner is rebuilt from the database with the change
         return summary(t)
 
-    @app.get("/api/sessions/{session_id}/predictions",
+    @app.get("/api/sessions/{session_id:int}/predictions",
              response_model=list[schemas.PredictionPublic],
              tags=["trials"], dependencies=deps)
     def predictions(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
         return d.exec(select(PredictionRow).where(PredictionRow.session_id == row.id)
                       .order_by(PredictionRow.trial_index)).all()
 
-    @app.get("/api/sessions/{session_id}/models", response_model=list[schemas.ModelSnapshotPublic],
+    @app.get("/api/sessions/{session_id:int}/models",
+             response_model=list[schemas.ModelSnapshotPublic],
              tags=["trials"], dependencies=deps)
     def models(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
         return d.exec(select(ModelSnapshotRow).where(ModelSnapshotRow.session_id == row.id)
                       .order_by(ModelSnapshotRow.trial_index)).all()
 
-    @app.get("/api/sessions/{session_id}/policies",
+    @app.get("/api/sessions/{session_id:int}/policies",
              response_model=list[schemas.PolicySnapshotPublic],
              tags=["trials"], dependencies=deps)
     def policies(row: SessionRow = Depends(session_row), d: Session = Depends(db)):
         return d.exec(select(PolicySnapshotRow).where(PolicySnapshotRow.session_id == row.id)
                       .order_by(PolicySnapshotRow.trial_index)).all()
 
-    @app.get("/api/sessions/{session_id}/events", response_model=list[schemas.EventPublic],
+    @app.get("/api/sessions/{session_id:int}/events", response_model=list[schemas.EventPublic],
              tags=["sessions"], dependencies=deps)
     def events(after: Annotated[int, Query(ge=0, le=2**62)] = 0,
                row: SessionRow = Depends(session_row), d: Session = Depends(db)):

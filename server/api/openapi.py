@@ -78,14 +78,13 @@ def install(app: FastAPI, token_required: bool) -> None:
 
 
 def allowed_methods(app: FastAPI, scope) -> list[str]:
-    methods: set[str] = set()
-    for route in app.router.routes:
-        if isinstance(route, Mount):
-            continue
-        match, _ = route.matches({**scope, "method": "GET"})
-        if match != Match.NONE and getattr(route, "methods", None):
-            methods |= set(route.methods)
-    return sorted(methods)
+    """The methods of every route of this path; a literal path (``/api/sessions/import``)
+    outranks a pattern that also matches it (``/api/sessions/{session_id}``)."""
+    matched = [r for r in app.router.routes if not isinstance(r, Mount)
+               and getattr(r, "methods", None)
+               and r.matches({**scope, "method": "GET"})[0] != Match.NONE]
+    literal = [r for r in matched if r.path == scope["path"]]
+    return sorted({m for r in literal or matched for m in r.methods})
 
 
 class WebMount(Mount):

@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, WithJsonSchema
 
 from ..robot.config import Baud, Driver
 
@@ -14,7 +14,6 @@ class _In(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_default=True)
 
 
-BlockName = Annotated[str, Field(pattern=r"^[Bb][2-6]$")] | Annotated[int, Field(ge=2, le=6)]
 Pulse = Annotated[float, Field(ge=0.75, le=2.25, description="pulse width (ms)")]
 Vec3 = Annotated[list[float], Field(min_length=3, max_length=3)]
 
@@ -27,22 +26,26 @@ class Error(BaseModel):
 
 
 def block_number(v) -> int:
-    """"B3", "b3" or 3 -> 3, for the blocks that can be learned (B2..B6)."""
-    text = str(v).upper().removeprefix("B")
-    k = int(text) if text.isdigit() else -1
+    """"B3", "b3", "3" or 3 -> 3, for the blocks that can be learned (B2..B6)."""
+    if isinstance(v, int | float) and not isinstance(v, bool) and float(v).is_integer():
+        k = int(v)
+    else:
+        text = str(v).upper().removeprefix("B")
+        k = int(text) if text.isdigit() else -1
     if not 2 <= k <= 6:
         raise ValueError("the block is one of B2..B6")
     return k
 
 
+BlockName = Annotated[int, BeforeValidator(block_number), WithJsonSchema({
+    "anyOf": [{"type": "string", "pattern": "^[Bb]?0*[2-6]$"},
+              {"type": "integer", "minimum": 2, "maximum": 6}],
+    "description": "the block: B2..B6 (or 2..6)"})]
+
+
 class TaskIn(_In):
     block: BlockName = Field("B2", description="the block to stack: B2..B6")
     setup: Literal[1, 2] = Field(1, description="1: start above the tower's top; 2: below it")
-
-    @field_validator("block")
-    @classmethod
-    def _block(cls, v):
-        return block_number(v)
 
 
 class EpisodeIn(_In):
@@ -104,11 +107,6 @@ class TransferIn(_In):
     setup: Literal[1, 2] | None = None
     seed: int | None = Field(None, ge=0, le=2**31 - 1)
     name: str = Field("", max_length=200)
-
-    @field_validator("block")
-    @classmethod
-    def _block(cls, v):
-        return None if v is None else block_number(v)
 
 
 class PixelIn(_In):

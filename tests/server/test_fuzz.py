@@ -90,3 +90,16 @@ def test_schema_holds_and_refusals_store_nothing(service):
           f"{len(failures)} check failures")
     assert not failures, "\n\n".join(failures[:10])
     assert tally["calls"] >= 1000 and tally["refused"] > 0
+
+
+def test_unsupported_methods_answer_405_with_allow(service):
+    """Every path of the document: a method it does not list answers 405, and ``Allow`` names
+    exactly the methods the document lists for that path."""
+    doc = service.client.get("/openapi.json").json()
+    for path, ops in doc["paths"].items():
+        url = path.replace("{session_id}", "1").replace("{job_id}", "1").replace("{index}", "0")
+        documented = {m.upper() for m in ops}
+        for method in ({"OPTIONS", "PUT", "PATCH", "DELETE", "POST"} - documented):
+            r = service.client.request(method, url)
+            assert r.status_code == 405, (method, path, r.status_code)
+            assert set(r.headers["allow"].split(", ")) == documented, (method, path)
