@@ -37,22 +37,30 @@ def rows(db, sql):
         return conn.execute(sql).fetchall()
 
 
-def test_uvicorn_killed_alone_mid_trial_keeps_the_trial_and_resumes(tmp_path):
-    s = Service(tmp_path)
+def kill_uvicorn_while_learning(s: Service, seed: int, iterations: int, when) -> tuple:
+    """A random trial, then a learn job; SIGKILL uvicorn alone (the worker is its child and
+    survives it) when the job's progress satisfies ``when``; the orphaned worker must exit."""
     try:
         c = s.client
-        sid = s.ready_session(seed=3)
+        sid = s.ready_session(seed=seed)
         first = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "random_trial"}).json()
         assert s.wait_job(first["id"])["status"] == "done"
-        job = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "learn", "iterations": 3}).json()
-        s.wait_progress(job["id"], lambda p: p.get("iteration") == 1 and p.get("phase")
-                        == "trial" and p.get("step", 0) >= 2)
+        job = c.post(f"/api/sessions/{sid}/jobs",
+                     json={"kind": "learn", "iterations": iterations}).json()
+        s.wait_progress(job["id"], when)
         pid = c.get(f"/api/sessions/{sid}").json()["worker_pid"]
-        s.proc.kill()  # uvicorn only: the worker is its child and survives it
+        s.proc.kill()
         s.proc.wait()
         assert wait_gone(pid, 30), "the orphaned worker did not exit"
     finally:
         s.close()
+    return sid, job
+
+
+def test_uvicorn_killed_alone_mid_trial_keeps_the_trial_and_resumes(tmp_path):
+    s = Service(tmp_path)
+    sid, job = kill_uvicorn_while_learning(s, 3, 3, lambda p: p.get("iteration") == 1 and p.get(
+        "phase") == "trial" and p.get("step", 0) >= 2)
     status, error = rows(s.db, f"SELECT status, error FROM jobs WHERE id = {job['id']}")[0]
     assert status == "interrupted" and "service" in error
     trials = rows(s.db, f"SELECT \"index\", complete FROM trials WHERE session_id = {sid} "
@@ -73,19 +81,8 @@ def test_uvicorn_killed_alone_mid_trial_keeps_the_trial_and_resumes(tmp_path):
 
 def test_uvicorn_killed_alone_in_the_policy_search_interrupts_the_job(tmp_path):
     s = Service(tmp_path)
-    try:
-        c = s.client
-        sid = s.ready_session(seed=4)
-        first = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "random_trial"}).json()
-        assert s.wait_job(first["id"])["status"] == "done"
-        job = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "learn", "iterations": 2}).json()
-        s.wait_progress(job["id"], lambda p: p.get("optimisation_iteration", 0) >= 2)
-        pid = c.get(f"/api/sessions/{sid}").json()["worker_pid"]
-        s.proc.kill()
-        s.proc.wait()
-        assert wait_gone(pid, 30)
-    finally:
-        s.close()
+    sid, job = kill_uvicorn_while_learning(s, 4, 2,
+                                           lambda p: p.get("optimisation_iteration", 0) >= 2)
     assert rows(s.db, f"SELECT status FROM jobs WHERE id = {job['id']}") == [("interrupted",)]
     assert len(rows(s.db, f"SELECT id FROM trials WHERE session_id = {sid}")) == 1
 
