@@ -314,7 +314,11 @@ function connect(sid) {
       renderProgress();
       return;
     }
-    if (m.kind === "trial") log(`trial ${m.index} (${m.trial_kind}): ${m.distance_cm.toFixed(2)} cm, collisions ${m.collisions}, deposit ${m.deposit}`);
+    if (m.kind === "trial") {  // the real arm knows no true distance, collisions or deposit
+      const known = m.distance_cm !== null && m.distance_cm !== undefined;
+      log(`trial ${m.index} (${m.trial_kind})` + (known ? `: ${m.distance_cm.toFixed(2)} cm, ` +
+        `collisions ${m.collisions}, deposit ${m.deposit}` : ": tracked only (no ground truth)"));
+    }
     else if (m.kind === "job") log(`job ${m.id ?? ""} ${m.status}${m.error ? ": " + m.error : ""}${m.job ? " " + m.job : ""}`, m.error ? "error" : "");
     else if (m.kind === "estop") log(m.active ? "E-STOP" : "e-stop cleared", "error");
     else log(`${m.kind}`);

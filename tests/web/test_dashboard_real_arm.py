@@ -54,3 +54,12 @@ def test_real_arm_path_in_the_browser(rig, frames, page):
     page.click("#capture")
     expect(page.locator("#random")).to_be_enabled(timeout=60_000)
     shot(page, "lynx-2-captured")
+
+    # a trial on the real arm: its event has no distance, and the live view still shows it
+    errors = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.click("#random")
+    expect(page.locator("#log")).to_contain_text("trial 0 (random): tracked only",
+                                                 timeout=120_000)
+    expect(page.locator("#trials tbody tr")).to_have_count(1, timeout=30_000)
+    assert not errors, errors
