@@ -34,9 +34,8 @@ class ServiceSettings(BaseSettings):
     allowed_origins: list[str] = Field([], description="origins besides the service's own whose "
                                        "pages may call the API (CORS), e.g. "
                                        "http://localhost:8888 for a notebook")
-    max_body_bytes: int = Field(1 << 20, ge=1024, description="largest request body (413)")
-    max_import_bytes: int = Field(256 << 20, ge=1024,
-                                  description="largest session archive to import (413)")
+    max_body_bytes: int = Field(1 << 20, ge=1024, description="largest request body (413); "
+                                "imports take up to 256 MiB")
     web: Path = Field(Path(__file__).resolve().parent.parent / "web",
                       description="the dashboard's static files")
 

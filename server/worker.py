@@ -30,11 +30,12 @@ import numpy as np
 from learner.loop import jsonable
 
 from .robot.base import EStopped
+from .rules import Action, Facts, blocked
 from .safety import SafetyLine, Watchdog
 from .transport import Reply
 from .transport import error as _error
 
-DONE_STATES = ("done", "failed", "cancelled", "interrupted")
+MOVES = {"move": Action.move, "approach": Action.confirm_limits, "capture": Action.capture}
 
 
 class JobCancelled(Exception):
@@ -200,17 +201,17 @@ class Worker:
                 return Reply(True, {"u": u, "v": v})
             if self.job_id is not None:
                 return _error(409, f"job {self.job_id} is running; wait for it or cancel it")
+            if kind in MOVES:  # the session's rules again, on the worker's own state
+                reason = blocked(MOVES[kind], self._facts(args))
+                if reason is not None:
+                    return _error(409, reason)
             if kind == "seed":
                 return self._seed(int(args["u"]), int(args["v"]))
             if kind == "capture":
                 return self._capture(args)
-            if kind in ("move", "approach"):
-                if self.robot.arm.estopped:
-                    return _error(409, "e-stop is active")
-                if kind == "approach":  # the web process stores the confirmation after this
-                    return Reply(True, {"sent": self._approach()})
-                if not self._session().limits_confirmed:
-                    return _error(409, "confirm the workspace limits first")
+            if kind == "approach":  # the web process stores the confirmation after this
+                return Reply(True, {"sent": self._approach()})
+            if kind == "move":
                 sent = self.robot.arm.move_to(args["pulses"], float(args["duration"]))
                 return Reply(True, {"sent": sent.tolist()})
             if kind == "target":
@@ -224,6 +225,15 @@ class Worker:
             return self._cut()
         except Exception as e:  # a reply, never a dead worker
             return _error(500, f"{type(e).__name__}: {e}")
+
+    def _facts(self, args: dict) -> Facts:
+        row = self._session()
+        return Facts(estop=self.robot.arm.estopped or self.line.estop.is_set(),
+                     job=None if self.job_id is None else f"job {self.job_id} is running",
+                     real=not self.robot.ground_truth, limits_confirmed=row.limits_confirmed,
+                     seeded=self.tracker.seeded,
+                     target=row.target is not None or args.get("target") is not None,
+                     captured=True, has_data=True)
 
     def _cut(self) -> Reply:
         """409 for a move or capture that e-stop cut: where the arm holds now."""
@@ -272,15 +282,9 @@ class Worker:
         from .robot.tracker import Tracker, TrackerError
 
         measured = self._session().target
-        if not self.robot.ground_truth:
-            if args.get("obstacles") is True:
-                return _error(409, "on the real arm give the obstacles as a list of centres "
-                                   "(camera frame, m)")
-            if args.get("target") is None and measured is None:
-                return _error(409, "measure the target first: put the block on the tower's "
-                                   "top and click it (POST .../target), or give 'target'")
-        if not self.tracker.seeded:
-            return _error(409, "the tracker is not seeded: seed it on the block first")
+        if not self.robot.ground_truth and args.get("obstacles") is True:
+            return _error(409, "on the real arm give the obstacles as a list of centres "
+                               "(camera frame, m)")
         r, arm = self.robot, self.robot.arm
         arm.close_gripper()
         arm.move_to(self.task.start_pulses(self.settings), self.episode.ramp)

@@ -135,26 +135,13 @@ function drawOutline(outline, pixel) {
 }
 
 // -- controls: enabled only when the API would accept them, with the reason shown ------------
+// Why each button is disabled: the service's own rules (server/rules.py), sent with the session.
 function reasons() {
   const s = state.session;
   if (!s) return { all: "create or open a session" };
-  const job = s.job, estop = s.estop, lastJob = state.jobs[state.jobs.length - 1];
-  const busy = job ? `job ${job.id} (${job.kind}) is ${job.status}` : null;
-  const hasData = s.trials > 0 || s.parent_id !== null;
-  const why = {};
-  const real = s.driver === "lynx";
-  why.capture = estop ? "e-stop is active" : busy ||
-    (real && !s.limits_confirmed ? "confirm the workspace limits first" : null) ||
-    (real && !s.target ? "measure the target: put the block on the tower, press 'measure target', click it" : null) ||
-    (!s.tracker_seeded ? "seed the tracker: click the block" : null);
-  why.random = why.capture || (!s.start_state ? "capture the start state and target first" : null);
-  why.learn = why.random || (!hasData ? "run the random trial first" : null);
-  why.test = why.learn;
-  why.stop = job ? null : "no job is running";
-  why.cancel = why.stop;
-  why.resume = busy || (lastJob && lastJob.status === "interrupted" ? null : "no interrupted job");
-  why.transfer = busy || (s.trials === 0 ? "the session has no trials" : s.task.block === "B6" ? "B6 is the top" : null);
-  return why;
+  const b = s.blocked;
+  return { capture: b.capture, random: b.random_trial, learn: b.learn, test: b.test, stop: b.stop,
+    cancel: b.cancel, resume: b.resume, transfer: b.transfer };
 }
 
 function render() {

@@ -20,6 +20,9 @@ from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validat
 from ..robot.config import Driver, EpisodeSettings, SimSettings, TrackerSettings
 from .schemas import block_number
 
+ARCHIVE_FORMAT = "pilco-lab-session"
+MAX_IMPORT_BYTES = 256 << 20  # an archive holds every array of every trial: generous, bounded
+
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Vec3 = Annotated[list[Finite], Field(min_length=3, max_length=3)]
 Vec4 = Annotated[list[Finite], Field(min_length=4, max_length=4)]
@@ -172,7 +175,7 @@ class ArchivedEvent(_Row):
 class SessionArchive(_Row):
     """``GET /api/sessions/{id}/export``'s document."""
 
-    format: Literal["pilco-lab-session"]
+    format: Literal[ARCHIVE_FORMAT]
     version: Literal[1]
     session: ArchivedSession
     trials: list[ArchivedTrial] = []

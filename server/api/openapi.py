@@ -10,10 +10,12 @@ errors it can give:
 - session and job routes: 409 (the session's state refuses it) and 503 (no worker could start
   or answer).
 
-Unsupported methods answer 405 with the ``Allow`` header of every route of that path.
+Unsupported methods answer 405 with ``Allow``: the methods the document lists for the path.
 """
 
 from __future__ import annotations
+
+import re
 
 from fastapi import FastAPI, Request
 from fastapi.openapi.utils import get_openapi
@@ -72,19 +74,18 @@ def install(app: FastAPI, token_required: bool) -> None:
     async def http_error(request: Request, exc: StarletteHTTPException):
         headers = dict(exc.headers or {})
         if exc.status_code == 405:  # Starlette names the first route's methods only
-            headers["Allow"] = ", ".join(allowed_methods(app, request.scope))
+            headers["Allow"] = ", ".join(allowed_methods(app, request.url.path))
         return JSONResponse({"detail": str(exc.detail)}, status_code=exc.status_code,
                             headers=headers)
 
 
-def allowed_methods(app: FastAPI, scope) -> list[str]:
-    """The methods of every route of this path; a literal path (``/api/sessions/import``)
-    outranks a pattern that also matches it (``/api/sessions/{session_id}``)."""
-    matched = [r for r in app.router.routes if not isinstance(r, Mount)
-               and getattr(r, "methods", None)
-               and r.matches({**scope, "method": "GET"})[0] != Match.NONE]
-    literal = [r for r in matched if r.path == scope["path"]]
-    return sorted({m for r in literal or matched for m in r.methods})
+def allowed_methods(app: FastAPI, path: str) -> list[str]:
+    """The methods the document lists for this path: a literal path (``/api/sessions/import``)
+    outranks a template (``/api/sessions/{session_id}``; every path parameter is an integer)."""
+    paths = app.openapi()["paths"]
+    ops = paths.get(path) or next((ops for template, ops in paths.items() if re.fullmatch(
+        re.sub(r"\{[^}]+\}", "[0-9]+", template), path)), {})
+    return sorted(m.upper() for m in ops)
 
 
 class WebMount(Mount):

@@ -96,10 +96,14 @@ class SessionPublic(BaseModel):
     obstacles: list[list[float]] | None
     estop: bool
     limits_confirmed: bool
+    hardware_confirmed: bool
     trials: int
     job: dict | None  # the queued or running job, if any
     worker: bool  # a worker process is running
     worker_pid: int | None
+    blocked: dict[str, str | None] = Field(description="for each operator action (capture, "
+                                         "random_trial, learn, test, move, ...), why the "
+                                         "session's state refuses it now, or null")
 
 
 class TransferIn(_In):

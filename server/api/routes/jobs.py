@@ -1,0 +1,83 @@
+"""Jobs: the random trial, learning iterations and test runs; their progress, cancel and
+resume."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, HTTPException
+from sqlmodel import Session, select
+
+from ...db import JobRow, TrialRow, add_event
+from ...rules import ACTIVE, Action, JobKind, JobStatus
+from .. import schemas
+from ..deps import DB, Ctx, Row, auth, job_row, refuse_if_blocked, start_worker
+
+router = APIRouter(prefix="/api", tags=["jobs"], dependencies=[Depends(auth)])
+
+
+def queue_job(ctx, d: Session, session_id: int, kind: JobKind, params: dict,
+              **event) -> JobRow:
+    """Start the session's worker (503 stores nothing), then queue the job: the worker claims
+    it itself."""
+    start_worker(ctx, session_id)
+    job = JobRow(session_id=session_id, kind=kind, params=params)
+    d.add(job)
+    add_event(d, session_id, "job", status="queued", job=kind, **event)
+    d.commit()
+    d.refresh(job)
+    return job
+
+
+@router.post("/sessions/{session_id:int}/jobs", status_code=201,
+             response_model=schemas.JobPublic)
+def create_job(body: schemas.JobCreate, row: Row, ctx: Ctx, d: DB):
+    refuse_if_blocked(Action(body.kind), d, row)
+    params = {"iterations": body.iterations} if body.kind == JobKind.learn else (
+        {"runs": body.runs} if body.kind == JobKind.test else {})
+    return queue_job(ctx, d, row.id, JobKind(body.kind), params)
+
+
+@router.get("/sessions/{session_id:int}/jobs", response_model=list[schemas.JobPublic])
+def list_jobs(row: Row, d: DB):
+    return d.exec(select(JobRow).where(JobRow.session_id == row.id).order_by(JobRow.id)).all()
+
+
+@router.get("/jobs/{job_id:int}", response_model=schemas.JobPublic)
+def get_job(job: JobRow = Depends(job_row)):
+    return job
+
+
+@router.post("/jobs/{job_id:int}/cancel", response_model=schemas.JobPublic)
+def cancel_job(ctx: Ctx, d: DB, job: JobRow = Depends(job_row)):
+    if job.status not in ACTIVE:
+        raise HTTPException(409, f"job {job.id} is already {job.status}")
+    if job.status == JobStatus.queued:
+        job.status = JobStatus.cancelled
+    job.params = {**job.params, "cancel": True}
+    d.add(job)
+    d.commit()
+    d.refresh(job)
+    ctx.manager.stop(job.session_id)
+    return job
+
+
+@router.post("/sessions/{session_id:int}/resume", status_code=201,
+             response_model=schemas.JobPublic)
+def resume(row: Row, ctx: Ctx, d: DB):
+    """Continue the last interrupted job from the last committed trial: a learn job gets the
+    iterations it had left, a trial job runs again if its trial was not committed."""
+    refuse_if_blocked(Action.resume, d, row)
+    last = d.exec(select(JobRow).where(JobRow.session_id == row.id)
+                  .order_by(JobRow.id.desc())).first()
+    done = len(d.exec(select(TrialRow.id).where(TrialRow.job_id == last.id)).all())
+    params = dict(last.params)
+    params.pop("cancel", None)
+    if last.kind == JobKind.learn:
+        params["iterations"] = int(params.get("iterations", 1)) - done
+    elif last.kind == JobKind.test:
+        params["runs"] = int(params.get("runs", 1)) - done
+    elif done:
+        raise HTTPException(409, "the interrupted trial was committed: nothing to resume")
+    if min(params.get("iterations", 1), params.get("runs", 1)) < 1:
+        raise HTTPException(409, "the interrupted job had finished its trials")
+    return queue_job(ctx, d, row.id, JobKind(last.kind), {**params, "resumes": last.id},
+                     resumes=last.id)

@@ -1,0 +1,45 @@
+"""The tracker: seed it by a click, the block's pixel (simulation), capture start and target,
+measure the target (real arm)."""
+
+from __future__ import annotations
+
+from fastapi import APIRouter, Depends, HTTPException
+
+from ...rules import Action
+from .. import schemas
+from ..deps import DB, Ctx, Row, ask, auth, refuse_if_blocked
+
+router = APIRouter(prefix="/api/sessions/{session_id:int}", tags=["tracker"],
+                   dependencies=[Depends(auth)])
+
+
+@router.post("/tracker/seed", response_model=schemas.SeedPublic)
+def seed_tracker(body: schemas.PixelIn, row: Row, ctx: Ctx):
+    cam = row.config["sim"]["camera"]  # a real camera's worker checks its own image size
+    if row.driver == "sim" and not (0 <= body.u < cam["width"] and 0 <= body.v < cam["height"]):
+        raise HTTPException(409, f"pixel ({body.u}, {body.v}) is outside the "
+                                 f"{cam['width']} x {cam['height']} image")
+    return ask(ctx, row.id, "seed", body.model_dump())
+
+
+@router.get("/tracker/suggest")
+def suggest_pixel(row: Row, ctx: Ctx):
+    """The block's pixel in the current frame, where the driver knows it (simulation)."""
+    if row.driver != "sim":
+        raise HTTPException(409, "only the simulation knows where the block is")
+    return ask(ctx, row.id, "suggest")
+
+
+@router.post("/capture", response_model=schemas.CapturePublic)
+def capture(row: Row, ctx: Ctx, d: DB, body: schemas.CaptureIn | None = None):
+    body = body or schemas.CaptureIn()
+    refuse_if_blocked(Action.capture, d, row, target=row.target is not None
+                      or body.target is not None)
+    return ask(ctx, row.id, "capture", body.model_dump(), timeout=120)
+
+
+@router.post("/target", response_model=schemas.TargetPublic)
+def measure_target(body: schemas.PixelIn, row: Row, ctx: Ctx, d: DB):
+    """Measure the target: the operator puts the block on the tower's top and clicks it."""
+    refuse_if_blocked(Action.target, d, row)
+    return ask(ctx, row.id, "target", body.model_dump())
