@@ -9,7 +9,7 @@ STAMP  := $(VENV)/.installed
 export OPENBLAS_NUM_THREADS := 1
 export MUJOCO_GL := egl
 
-.PHONY: serve test bench lint clean system-deps test-deps
+.PHONY: serve test test-fast bench lint clean system-deps test-deps
 
 # System libraries the project needs beyond Python packages: EGL/Mesa for MuJoCo's offscreen
 # rendering (osmesa as the fallback). Installed with apt-get where they are missing.
@@ -47,6 +47,11 @@ serve: $(STAMP)
 test: $(STAMP) test-deps
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest
+
+# Everything but the slow and the browser tests (CI runs everything).
+test-fast: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest -m "not slow and not browser"
 
 bench: $(STAMP)
 	taskset -c 0 $(BIN)/pilco-lab bench learner

@@ -122,12 +122,6 @@ class Learner:
         return predict_costs(self.model, self.policy, self.cost, self.m0, self.S0,
                              self.config.horizon)
 
-    def learn(self, progress: Progress | None = None):
-        """One learning iteration without the robot: fit, improve, predict."""
-        self.fit_model()
-        result = self.improve_policy(progress)
-        return result, self.predict()
-
     # -- transfer ----------------------------------------------------------------------------
     def transfer(self, cost: Cost | None = None, m0=None, S0=None,
                  config: LearnerConfig | None = None) -> Learner:

@@ -23,6 +23,9 @@ import os
 import sys
 import time
 from pathlib import Path
+from typing import get_args
+
+from server.robot.config import Baud, Driver  # pydantic only: the CLI's choices are the types'
 
 DATA = Path(os.environ.get("PILCO_DATA", "data"))
 
@@ -177,10 +180,10 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--db", type=Path, help="SQLite file (default data/pilco.db)")
     s.add_argument("--viser-port", type=int, help="3-D view port (default 8080)")
     s.add_argument("--token", help="bearer token (required off loopback; generated if absent)")
-    s.add_argument("--driver", choices=["sim", "lynx"], help="default driver of new sessions: "
+    s.add_argument("--driver", choices=get_args(Driver), help="default driver of new sessions: "
                    "sim (MuJoCo, the default) or lynx (the real arm)")
     s.add_argument("--serial", help="the SSC-32's serial port (default /dev/ttyUSB0)")
-    s.add_argument("--baud", type=int, choices=[9600, 38400, 115200],
+    s.add_argument("--baud", type=int, choices=get_args(Baud),
                    help="the SSC-32's baud rate (default 9600)")
     s.add_argument("--camera", help="the real arm's camera: openni[:uri or file.oni] (default),"
                    " realsense[:serial] or replay:<frames.npz>")

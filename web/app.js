@@ -326,7 +326,8 @@ $("create-form").addEventListener("submit", (ev) => {
   const f = new FormData(ev.target);
   act("create", async () => {
     const s = await api("POST", "/api/sessions", { driver: f.get("driver"),
-      task: { block: f.get("block"), setup: Number(f.get("setup")) }, seed: Number(f.get("seed")) });
+      task: { block: f.get("block"), setup: Number(f.get("setup")) }, seed: Number(f.get("seed")),
+      realtime: f.get("driver") === "sim" && f.get("realtime") === "on" });
     state.obstacles = f.get("obstacles");
     log(`session ${s.id} created`);
     await loadSessions(s.id);

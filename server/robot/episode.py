@@ -40,10 +40,6 @@ class TrialRecord:
     collisions: int | None = None  # arm or held block hitting the tower (simulation)
     deposit: bool | None = None  # the released block rests on the tower (simulation)
 
-    @property
-    def horizon(self) -> int:
-        return len(self.controls)
-
 
 def random_walk(start, rng: np.random.Generator, step: float, lo: float, hi: float) -> Policy:
     u = np.array(start, float)

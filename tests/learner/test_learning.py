@@ -1,9 +1,12 @@
 """A real learning run (fixed seed) on the toy arm: 3-D state, 4 servo controls, ~1 cm noise."""
 
 import numpy as np
+import pytest
 
 from learner import Learner
 from learner.toy import ToyArm, learn_toy
+
+pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
 
 
 def test_learner_reaches_the_target_within_noise_in_ten_trials(tmp_path):

@@ -15,6 +15,8 @@ from learner import GP
 from server.headless import run_session
 from server.robot.tasks import Task
 
+pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
+
 SEEDS = (0, 1, 2)
 
 

@@ -1,5 +1,8 @@
 """Stop, cancel and e-stop while jobs run."""
 
+import pytest
+
+pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
 
 
 def test_stop_ends_the_trial_and_keeps_it(service):

@@ -9,6 +9,8 @@ import pytest
 
 from .test_service_crash import wait_gone
 
+pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
+
 
 def _kill_worker(service, sid):
     pid = service.client.get(f"/api/sessions/{sid}").json()["worker_pid"]

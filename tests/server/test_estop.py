@@ -7,6 +7,9 @@ import time
 
 import httpx
 import numpy as np
+import pytest
+
+pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
 
 GOAL = [1.2, 1.8, 1.2, 1.6]
 HOLD_WITHIN = 0.15  # s: one poll of the watchdog plus the command in flight, with margin

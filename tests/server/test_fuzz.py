@@ -12,6 +12,7 @@ schema-valid request must not get 4xx) is not run on them: an archive's cross-fi
 
 import random
 
+import pytest
 import schemathesis
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -20,6 +21,8 @@ from schemathesis import GenerationMode
 from schemathesis.specs.openapi.checks import positive_data_acceptance
 
 from tests.web.test_security import fingerprint
+
+pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
 
 EXAMPLES = 20  # per operation and mode: about 1200 calls in all
 CROSS_FIELD = ("/api/sessions/import", "/api/calibration")

@@ -8,6 +8,8 @@ import pytest
 
 from server.reproduce import Plan, aggregate, execute, run_name, write_report
 
+pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
+
 PLAN = Plan(blocks=(2,), seeds=(0, 1), iterations=2, test_runs=2, sequential_trials=1,
             collision_trials=2)
 

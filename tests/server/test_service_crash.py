@@ -10,7 +10,11 @@ import sqlite3
 import struct
 import time
 
+import pytest
+
 from .conftest import Service
+
+pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
 
 
 def gone(pid: int) -> bool:

@@ -7,6 +7,8 @@ import numpy as np
 import pytest
 from websockets.sync.client import connect
 
+pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
+
 
 @pytest.fixture(scope="module")
 def learned(service):

@@ -33,3 +33,9 @@ def shot(page, name: str) -> Path:
     return path
 
 
+
+
+def pytest_collection_modifyitems(items):
+    for item in items:
+        if "tests/web/" in str(item.path):
+            item.add_marker(pytest.mark.browser)
