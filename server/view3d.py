@@ -159,8 +159,8 @@ class SceneView:
     def _draw(self, row, trials, preds) -> None:
         from learner import Cost, block_widths
 
+        from .robot import kinematics
         from .robot.config import SimSettings
-        from .robot.sim import kinematics
         from .robot.tasks import Task
 
         sc = self.server.scene

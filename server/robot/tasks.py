@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import kinematics
 from .config import SimSettings
-from .sim import kinematics
 
 #: Start position relative to the target (arm frame, m) per setup.
 START_OFFSETS = {1: (-0.03, -0.06, 0.06), 2: (-0.06, -0.06, -0.05)}

@@ -5,8 +5,9 @@ import time
 import numpy as np
 import pytest
 
+from server.robot import kinematics
 from server.robot.config import CameraSettings, ServoModel, SimSettings
-from server.robot.sim import SimRobot, kinematics
+from server.robot.sim import SimRobot
 from server.robot.sim.camera import degrade_depth
 from server.robot.tasks import Task
 

@@ -2,7 +2,7 @@
 
 import pytest
 
-from server.robot.sim import kinematics
+from server.robot import kinematics
 
 from .contract import DriverContract, Rig
 

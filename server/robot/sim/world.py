@@ -22,8 +22,8 @@ from string import Template
 import mujoco
 import numpy as np
 
+from .. import kinematics
 from ..config import SimSettings
-from . import kinematics
 
 SERVO_DT = 0.01  # s between servo-model updates
 SWAY_DT = 0.1  # s between random torque pulses

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..config import ArmGeometry, ServoModel
+from .config import ArmGeometry, ServoModel
 
 
 def pulses_to_degrees(u, servo: ServoModel) -> np.ndarray:
