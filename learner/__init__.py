@@ -1,6 +1,6 @@
 """pilco-lab's learner: PILCO (Deisenroth & Rasmussen 2011) as applied to the low-cost arm
 (Deisenroth, Rasmussen & Fox, RSS 2011). Pure numerics (numpy, scipy, jax in float64): no I/O
-beyond ``Learner.save``/``load``, no web, no robot. See ../shared/PILCO-CONVENTIONS.md.
+beyond ``Learner.save``/``load``, no web, no robot. The math and its conventions: docs/learner.md.
 """
 
 from ._jax import enable_compilation_cache

@@ -149,22 +149,22 @@ def reproduce(args) -> int:
 def bench(what: str, cpu: int | None, tries: int = 5) -> int:
     _setup_numerics()
     if what == "safety":
-        from server.bench_safety import run as run_safety
+        from server.bench.safety import run as run_safety
 
         run_safety(DATA / "bench", tries)
         return 0
     if what == "service":
-        from server.bench_service import run as run_service
+        from server.bench.service import run as run_service
 
         run_service(DATA / "bench")
         return 0
     if what == "robot":
         os.environ.setdefault("MUJOCO_GL", "egl")
-        from server.bench_robot import run as run_robot
+        from server.bench.robot import run as run_robot
 
         run_robot(DATA / "bench", cpu=cpu)
         return 0
-    from server.bench import run as run_learner
+    from server.bench.learner import run as run_learner
 
     run_learner(DATA / "bench", cpu=cpu)
     return 0

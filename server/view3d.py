@@ -18,21 +18,10 @@ import numpy as np
 from sqlmodel import Session, select
 
 from .db import PredictionRow, SessionRow, TrialRow
+from .robot.kinematics import camera_pose
 
 CHI2_3_95 = 7.814727903251178  # 95% quantile of chi^2 with 3 degrees of freedom
 TABLE = ((0.2, 0.0, -0.01), (1.2, 1.0, 0.02))  # centre, dimensions (al5d.xml)
-
-
-def camera_pose(cam: dict) -> tuple[np.ndarray, np.ndarray]:
-    """(R, c): the OpenCV camera axes (columns) and centre in the arm's frame, the same
-    look-at construction as the MJCF camera."""
-    c = np.asarray(cam["position"], float)
-    f = np.asarray(cam["look_at"], float) - c
-    f /= np.linalg.norm(f)
-    x = np.cross(f, [0.0, 0.0, 1.0])
-    x /= np.linalg.norm(x)
-    up = np.cross(x, f)
-    return np.stack([x, -up, f], 1), c
 
 
 def _unit_sphere(subdivisions: int = 2) -> tuple[np.ndarray, np.ndarray]:

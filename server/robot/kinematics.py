@@ -63,3 +63,15 @@ def chain(q_deg, arm: ArmGeometry) -> np.ndarray:
         pts.append(pts[-1] + length * np.array([np.sin(a), np.cos(a)]))
     rz = np.array(pts)
     return np.stack([rz[:, 0] * np.cos(q[0]), rz[:, 0] * np.sin(q[0]), rz[:, 1]], -1)
+
+
+def camera_pose(cam: dict) -> tuple[np.ndarray, np.ndarray]:
+    """(R, c): the OpenCV camera axes (columns) and centre in the arm's frame, the same
+    look-at construction as the MJCF camera."""
+    c = np.asarray(cam["position"], float)
+    f = np.asarray(cam["look_at"], float) - c
+    f /= np.linalg.norm(f)
+    x = np.cross(f, [0.0, 0.0, 1.0])
+    x /= np.linalg.norm(x)
+    up = np.cross(x, f)
+    return np.stack([x, -up, f], 1), c

@@ -4,8 +4,9 @@ the chi-square contour of a Gaussian."""
 import numpy as np
 
 from server.robot.config import SimSettings
+from server.robot.kinematics import camera_pose
 from server.robot.sim import SimRobot
-from server.view3d import CHI2_3_95, SPHERE, camera_pose, cost_colours, ellipsoid
+from server.view3d import CHI2_3_95, SPHERE, cost_colours, ellipsoid
 
 
 def test_camera_pose_is_the_simulations():

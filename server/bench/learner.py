@@ -86,7 +86,7 @@ def _compile_seconds(n: int, problem=None) -> float:
 def _cached_compile_seconds(n: int, cache: str) -> float:
     """The same in a new process that finds the shape in the persistent cache."""
     code = ("import sys; from learner import enable_compilation_cache as e; e(sys.argv[1]);"
-            "from server.bench import _compile_seconds as c; print(c(int(sys.argv[2])))")
+            "from server.bench.learner import _compile_seconds as c; print(c(int(sys.argv[2])))")
     out = subprocess.run([sys.executable, "-c", code, cache, str(n)], check=True,
                          capture_output=True, text=True, env={**os.environ})
     return float(out.stdout.strip().splitlines()[-1])

@@ -30,7 +30,7 @@ class Rig:
     def __init__(self, data: Path):
         import httpx
 
-        from .bench_service import _port
+        from .service import _port
 
         port = _port()
         self.url = f"http://127.0.0.1:{port}"

@@ -1,0 +1,24 @@
+"""``pilco-lab reproduce``: the paper's experiments on the simulated arm (Tables I-III, Fig. 5).
+
+Runs (each one process, stored as JSON the moment it finishes, so an interrupted reproduction
+resumes; spread over the machine's cores):
+
+- independent (block, seed), setup 1: the seed's shared random trial, then ``iterations``
+  learning iterations; after each, ``test_runs`` test runs of the current policy;
+- sequential (seed): B2 as above, then each next block starts from the previous block's data,
+  model and policy (``Learner.transfer``) with ``sequential_trials`` more trials; test runs of
+  each block's final policy;
+- collision (block, seed, with/without obstacles), setup 2: the shared random trial, then
+  ``collision_trials`` training trials, planning with or without the tower's Gaussian penalties;
+  test runs of the final policy.
+
+The shared random trial of a seed is the random trial at B2's start pose of the setup, the same
+data for every block. Interaction time counts 5 s per trial, as the paper does.
+"""
+
+from .plan import EXPERIMENTS, Plan, run_name
+from .report import aggregate, main, write_report
+from .runs import execute, run_one
+
+__all__ = ["EXPERIMENTS", "Plan", "aggregate", "execute", "main", "run_name", "run_one",
+           "write_report"]

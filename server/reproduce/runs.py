@@ -1,0 +1,166 @@
+"""Running the plan: one headless run per process, each stored as JSON the moment it ends."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from .plan import Plan, run_name
+
+
+def _outcome(record, true_target) -> dict:
+    return {"distance_cm": 100 * float(np.linalg.norm(record.true_states[-1] - true_target)),
+            "collisions": int(record.collisions), "deposit": bool(record.deposit),
+            "lost_steps": len(record.lost)}
+
+
+def _shared_random(seed: int, setup: int):
+    from ..headless import start_run
+    from ..robot.episode import run_trial
+    from ..robot.tasks import Task
+
+    run = start_run(Task(2, setup), seed)
+    r = run.robot
+    rec = run_trial(r.arm, r.camera, r.clock, run.tracker, run.task.start_pulses(r.settings),
+                    run.episode, None, rng=run.rng, truth=r)
+    r.__exit__(None, None, None)
+    return rec
+
+
+class _Session:
+    """A learner on one task's simulated world (tracker seeded, start and target captured)."""
+
+    def __init__(self, block: int, setup: int, seed: int, obstacles: bool | None = None,
+                 learner=None):
+        from ..headless import start_run
+        from ..robot.tasks import Task
+
+        self.run = start_run(Task(block, setup), seed, obstacles=obstacles)
+        if learner is not None:  # transfer: this task's cost and p(x0), the old data and model
+            new = self.run.learner
+            self.run.learner = learner.transfer(cost=new.cost, m0=new.m0, S0=new.S0)
+            self.run.learner.policy = learner.policy
+
+    def trial(self, policy, kind: str):
+        from ..robot.episode import run_trial
+
+        r, run = self.run.robot, self.run
+        return run_trial(r.arm, r.camera, r.clock, run.tracker,
+                         run.task.start_pulses(r.settings), run.episode, policy, kind=kind,
+                         rng=run.rng, truth=r)
+
+    def learn(self) -> dict:
+        """One learning iteration: fit, improve, one training trial (added to the data)."""
+        learner = self.run.learner
+        t0 = time.perf_counter()
+        learner.fit_model()
+        learner.improve_policy()
+        seconds = time.perf_counter() - t0
+        predicted = float(np.sum(learner.predict()[2]))
+        rec = self.trial(learner.policy, "policy")
+        learner.add_trial(rec.states, rec.controls)
+        from ..db import arr
+
+        return {**_outcome(rec, self.run.true_target), "learn_seconds": seconds,
+                "predicted_cost": predicted, "n": int(len(learner.model.X)),
+                "states": arr(rec.states)}
+
+    def tests(self, n: int) -> list[dict]:
+        return [_outcome(self.trial(self.run.learner.policy, "test"), self.run.true_target)
+                for _ in range(n)]
+
+    def close(self) -> None:
+        self.run.robot.__exit__(None, None, None)
+
+
+def run_one(spec: tuple, plan: Plan) -> dict:
+    t0 = time.perf_counter()
+    kind = spec[0]
+    if kind == "independent":
+        _, block, seed = spec
+        shared = _shared_random(seed, 1)
+        s = _Session(block, 1, seed)
+        s.run.learner.add_trial(shared.states, shared.controls)
+        iterations = []
+        for _ in range(plan.iterations):
+            it = s.learn()
+            it["tests"] = s.tests(plan.test_runs)
+            iterations.append(it)
+        s.close()
+        out = {"block": block, "seed": seed, "random": _outcome(shared, s.run.true_target),
+               "iterations": iterations, "trials": 1 + plan.iterations}
+    elif kind == "sequential":
+        _, seed = spec
+        shared = _shared_random(seed, 1)
+        blocks, learner, trials = [], None, 1
+        for block in plan.blocks:
+            s = _Session(block, 1, seed, learner=learner)
+            if learner is None:
+                s.run.learner.add_trial(shared.states, shared.controls)
+            n = plan.iterations if learner is None else plan.sequential_trials
+            its = [s.learn() for _ in range(n)]
+            trials += n
+            blocks.append({"block": block, "iterations": its, "tests": s.tests(plan.test_runs),
+                           "trials_so_far": trials})
+            learner = s.run.learner
+            s.close()
+        out = {"seed": seed, "blocks": blocks, "trials": trials}
+    else:
+        _, block, seed, with_obstacles = spec
+        shared = _shared_random(seed, 2)
+        s = _Session(block, 2, seed, obstacles=with_obstacles)
+        s.run.learner.add_trial(shared.states, shared.controls)
+        training = [s.learn() for _ in range(plan.collision_trials)]
+        out = {"block": block, "seed": seed, "obstacles": with_obstacles,
+               "training": training, "tests": s.tests(plan.test_runs),
+               "trials": 1 + plan.collision_trials}
+        s.close()
+    return {"kind": kind, "name": run_name(spec), **out,
+            "wall_seconds": time.perf_counter() - t0}
+
+
+def _worker(args):
+    spec, plan_dict, runs_dir = args
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from learner import enable_compilation_cache
+
+    enable_compilation_cache(os.environ.get("PILCO_JAX_CACHE", "data/jax-cache"))
+    plan = Plan(**{k: tuple(v) if isinstance(v, list) else v for k, v in plan_dict.items()})
+    result = run_one(tuple(spec), plan)
+    path = Path(runs_dir) / f"{run_name(tuple(spec))}.json"
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(result))
+    os.replace(tmp, path)  # a run is stored whole or not at all
+    return result["name"], result["wall_seconds"]
+
+
+def execute(plan: Plan, out: Path, processes: int | None = None, progress=None) -> list[str]:
+    """Run what is not stored yet, in parallel; returns the names of the runs done now."""
+    import multiprocessing as mp
+
+    runs_dir = out / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    (out / "plan.json").write_text(json.dumps(asdict(plan)))
+    todo = [s for s in plan.runs() if not (runs_dir / f"{run_name(s)}.json").exists()]
+    done_before = len(plan.runs()) - len(todo)
+    finished = []
+    if progress:
+        progress(done_before, len(plan.runs()), None)
+    if todo:
+        ctx = mp.get_context("spawn")
+        with ctx.Pool(processes or os.cpu_count() or 1, maxtasksperchild=1) as pool:
+            for name, seconds in pool.imap_unordered(
+                    _worker, [(list(s), asdict(plan), str(runs_dir)) for s in todo]):
+                finished.append(name)
+                if progress:
+                    progress(done_before + len(finished), len(plan.runs()), (name, seconds))
+    return finished
+
+
+# -- aggregation and the report ----------------------------------------------------------------
