@@ -12,7 +12,7 @@
   object per trial with ``--json``), a progress bar on stderr; trials and the learner state go
   to ``data/runs/<block>-setup<k>-seed<s>-<time>/``.
 - ``pilco-lab reproduce independent|sequential|collision|all|report``: the paper's experiments
-  on the simulation (server/reproduce.py), report under ``data/reports/rss2011/``.
+  on the simulation (server/reproduce/), report under ``data/reports/rss2011/``.
 - ``pilco-lab bench learner|robot|service|safety``: benchmark tables (``data/bench/<what>.json``).
 """
 
