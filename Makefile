@@ -46,11 +46,13 @@ serve: $(STAMP)
 
 test: $(STAMP) test-deps
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 	$(BIN)/python -m pytest
 
 # Everything but the slow and the browser tests (CI runs everything).
 test-fast: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 	$(BIN)/python -m pytest -m "not slow and not browser"
 
 bench: $(STAMP)

@@ -13,8 +13,21 @@ from .sparse import SparseGP, fit_dynamics
 from .trajectory import expected_return, predict_costs, predict_trajectory
 
 __all__ = [
-    "GP", "SparseGP", "LinearPolicy", "RBFPolicy", "Policy", "Cost", "block_widths",
+    "GP",
+    "SparseGP",
+    "LinearPolicy",
+    "RBFPolicy",
+    "Policy",
+    "Cost",
+    "block_widths",
     "start_covariance",
-    "predict_trajectory", "predict_costs", "expected_return", "optimize_policy",
-    "PolicySearchResult", "fit_dynamics", "Learner", "LearnerConfig", "enable_compilation_cache",
+    "predict_trajectory",
+    "predict_costs",
+    "expected_return",
+    "optimize_policy",
+    "PolicySearchResult",
+    "fit_dynamics",
+    "Learner",
+    "LearnerConfig",
+    "enable_compilation_cache",
 ]

@@ -76,10 +76,13 @@ class Cost:
         if np.any(self.widths <= 0):
             raise ValueError("cost widths must be positive")
         D = len(self.target)
-        self.obstacles = [(np.asarray(c, float).reshape(D), np.asarray(S, float).reshape(D, D),
-                           float(w)) for c, S, w in obstacles]
+        self.obstacles = [
+            (np.asarray(c, float).reshape(D), np.asarray(S, float).reshape(D, D), float(w))
+            for c, S, w in obstacles
+        ]
         self.arrays = CostArrays(
-            jnp.asarray(self.target), jnp.asarray(self.widths),
+            jnp.asarray(self.target),
+            jnp.asarray(self.widths),
             jnp.asarray(np.array([o[0] for o in self.obstacles]).reshape(-1, D)),
             jnp.asarray(np.array([o[1] for o in self.obstacles]).reshape(-1, D, D)),
             jnp.asarray(np.array([o[2] for o in self.obstacles], dtype=float)),
@@ -100,13 +103,18 @@ class Cost:
         return Cost(target, self.widths, self.obstacles)
 
     def to_dict(self) -> dict:
-        return {"target": self.target, "widths": self.widths,
-                "obstacles": [(c.tolist(), S.tolist(), w) for c, S, w in self.obstacles]}
+        return {
+            "target": self.target,
+            "widths": self.widths,
+            "obstacles": [(c.tolist(), S.tolist(), w) for c, S, w in self.obstacles],
+        }
 
     @classmethod
     def from_dict(cls, d: dict) -> Cost:
         return cls(d["target"], d["widths"], d.get("obstacles", ()))
 
     def __repr__(self) -> str:
-        return (f"Cost(target={np.round(self.target, 4).tolist()}, "
-                f"widths={self.widths.tolist()}, obstacles={len(self.obstacles)})")
+        return (
+            f"Cost(target={np.round(self.target, 4).tolist()}, "
+            f"widths={self.widths.tolist()}, obstacles={len(self.obstacles)})"
+        )

@@ -143,8 +143,9 @@ def minimize_lbfgsb(fun_and_grad, x0: np.ndarray, bounds=None, maxiter: int = 30
     def f(x):
         return finite_or_penalty(*fun_and_grad(jnp.asarray(x)))
 
-    return sopt.minimize(f, x0, jac=True, method="L-BFGS-B", bounds=bounds,
-                         options={"maxiter": maxiter})
+    return sopt.minimize(
+        f, x0, jac=True, method="L-BFGS-B", bounds=bounds, options={"maxiter": maxiter}
+    )
 
 
 def noise_floor_array(Y: np.ndarray, noise_floor) -> np.ndarray:
@@ -155,8 +156,16 @@ def noise_floor_array(Y: np.ndarray, noise_floor) -> np.ndarray:
     return np.broadcast_to(np.asarray(noise_floor, dtype=float), (E,)).copy()
 
 
-def fit_log_hyp(X, Y, *, init=None, noise_floor=None, curb: Curb = DEFAULT_CURB, maxiter: int = 300,
-                bucket: int | None = DEFAULT_BUCKET) -> np.ndarray:
+def fit_log_hyp(
+    X,
+    Y,
+    *,
+    init=None,
+    noise_floor=None,
+    curb: Curb = DEFAULT_CURB,
+    maxiter: int = 300,
+    bucket: int | None = DEFAULT_BUCKET,
+) -> np.ndarray:
     """Evidence maximisation: L-BFGS-B from the original code's start, from a noise-dominated
     start and from ``init`` if given, keeping the result with the best penalised evidence."""
     X, Y = np.asarray(X, float), np.asarray(Y, float)
@@ -176,8 +185,9 @@ def fit_log_hyp(X, Y, *, init=None, noise_floor=None, curb: Curb = DEFAULT_CURB,
     # noise; a noise-dominated start (sn = sf / 2) often finds a better one. The best wins.
     noisy = initial_log_hyp(X, Y)
     noisy[D + 1] = noisy[D] - np.log(2.0)
-    starts = [initial_log_hyp(X, Y), noisy] + ([np.asarray(init, float)] if init is not None
-                                               else [])
+    starts = [initial_log_hyp(X, Y), noisy] + (
+        [np.asarray(init, float)] if init is not None else []
+    )
     best, best_f = None, np.inf
     for lh0 in starts:
         lh0 = lh0.copy()
@@ -224,11 +234,21 @@ class GP:
             self.beta[:, e] = sla.cho_solve((L, True), self.Y[:, e])
 
     @classmethod
-    def fit(cls, X, Y, *, init=None, noise_floor=None, curb: Curb = DEFAULT_CURB,
-            maxiter: int = 300, bucket: int | None = DEFAULT_BUCKET) -> GP:
+    def fit(
+        cls,
+        X,
+        Y,
+        *,
+        init=None,
+        noise_floor=None,
+        curb: Curb = DEFAULT_CURB,
+        maxiter: int = 300,
+        bucket: int | None = DEFAULT_BUCKET,
+    ) -> GP:
         """Fit the hyperparameters by evidence maximisation and return the trained GP."""
-        lh = fit_log_hyp(X, Y, init=init, noise_floor=noise_floor, curb=curb, maxiter=maxiter,
-                         bucket=bucket)
+        lh = fit_log_hyp(
+            X, Y, init=init, noise_floor=noise_floor, curb=curb, maxiter=maxiter, bucket=bucket
+        )
         return cls(X, Y, lh, bucket=bucket)
 
     # -- properties --------------------------------------------------------------------------
@@ -293,9 +313,12 @@ class GP:
         size = bucket_size(n, self._moment_bucket())
         iKp = np.zeros((iK.shape[0], size, size))
         iKp[:, :n, :n] = iK
-        return MMArrays(jnp.asarray(pad_rows(centres, size, centres[0])),
-                        jnp.asarray(pad_rows(beta, size)), jnp.asarray(iKp),
-                        jnp.asarray(self.log_hyp))
+        return MMArrays(
+            jnp.asarray(pad_rows(centres, size, centres[0])),
+            jnp.asarray(pad_rows(beta, size)),
+            jnp.asarray(iKp),
+            jnp.asarray(self.log_hyp),
+        )
 
     def moments(self, m, s):
         """Moment matching at x ~ N(m, s): mean M (E), covariance S (E, E), C = cov[x, f] (D, E).
@@ -308,5 +331,7 @@ class GP:
         return np.asarray(M), np.asarray(S), np.asarray(C)
 
     def __repr__(self) -> str:
-        return (f"{type(self).__name__}(n={len(self.X)}, D={self.input_dim}, "
-                f"E={self.output_dim}, noise_std={np.round(self.noise_std, 5).tolist()})")
+        return (
+            f"{type(self).__name__}(n={len(self.X)}, D={self.input_dim}, "
+            f"E={self.output_dim}, noise_std={np.round(self.noise_std, 5).tolist()})"
+        )

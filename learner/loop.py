@@ -98,9 +98,17 @@ class Learner:
             raise ValueError("need at least one trial with two steps to fit a model")
         c = self.config
         init = self.model.log_hyp if self.model is not None else None
-        self.model = fit_dynamics(X, Y, sparse_threshold=c.sparse_threshold,
-                                  n_inducing=c.n_inducing, init=init, noise_floor=c.noise_floor,
-                                  maxiter=c.gp_maxiter, seed=c.seed, bucket=c.bucket)
+        self.model = fit_dynamics(
+            X,
+            Y,
+            sparse_threshold=c.sparse_threshold,
+            n_inducing=c.n_inducing,
+            init=init,
+            noise_floor=c.noise_floor,
+            maxiter=c.gp_maxiter,
+            seed=c.seed,
+            bucket=c.bucket,
+        )
         return self.model
 
     def improve_policy(self, progress: Progress | None = None) -> PolicySearchResult:
@@ -109,9 +117,18 @@ class Learner:
             raise RuntimeError("fit the model before improving the policy")
         c = self.config
         self.last_search = optimize_policy(
-            self.model, self.policy, self.cost, self.m0, self.S0, c.horizon,
-            maxiter=c.policy_maxiter, restarts=c.restarts, restart_scale=c.restart_scale,
-            seed=c.seed + len(self.trials), progress=progress)
+            self.model,
+            self.policy,
+            self.cost,
+            self.m0,
+            self.S0,
+            c.horizon,
+            maxiter=c.policy_maxiter,
+            restarts=c.restarts,
+            restart_scale=c.restart_scale,
+            seed=c.seed + len(self.trials),
+            progress=progress,
+        )
         self.policy = self.last_search.policy
         return self.last_search
 
@@ -119,15 +136,22 @@ class Learner:
         """Predicted p(x_1..x_T) under the current policy and model: means, covs, E[c(x_t)]."""
         if self.model is None:
             raise RuntimeError("no model yet")
-        return predict_costs(self.model, self.policy, self.cost, self.m0, self.S0,
-                             self.config.horizon)
+        return predict_costs(
+            self.model, self.policy, self.cost, self.m0, self.S0, self.config.horizon
+        )
 
     # -- transfer ----------------------------------------------------------------------------
-    def transfer(self, cost: Cost | None = None, m0=None, S0=None,
-                 config: LearnerConfig | None = None) -> Learner:
+    def transfer(
+        self, cost: Cost | None = None, m0=None, S0=None, config: LearnerConfig | None = None
+    ) -> Learner:
         """A learner for a related task that starts from this one's data, model and policy."""
-        new = Learner(self.policy, cost or self.cost, self.m0 if m0 is None else m0,
-                      self.S0 if S0 is None else S0, config or self.config)
+        new = Learner(
+            self.policy,
+            cost or self.cost,
+            self.m0 if m0 is None else m0,
+            self.S0 if S0 is None else S0,
+            config or self.config,
+        )
         new.trials = [Trial(t.states.copy(), t.controls.copy(), t.excluded) for t in self.trials]
         new.model = self.model
         return new
@@ -135,11 +159,15 @@ class Learner:
     # -- persistence -------------------------------------------------------------------------
     def save(self, path: str | os.PathLike[str]) -> None:
         """The whole state (settings, trials, model, policy, cost, p(x0)) in one .npz file."""
-        meta = {"format": FORMAT_VERSION, "config": asdict(self.config),
-                "cost": jsonable(self.cost.to_dict()),
-                "policy_kind": self.policy.kind, "control_dim": self.policy.control_dim,
-                "excluded": [t.excluded for t in self.trials],
-                "model": None if self.model is None else type(self.model).__name__}
+        meta = {
+            "format": FORMAT_VERSION,
+            "config": asdict(self.config),
+            "cost": jsonable(self.cost.to_dict()),
+            "policy_kind": self.policy.kind,
+            "control_dim": self.policy.control_dim,
+            "excluded": [t.excluded for t in self.trials],
+            "model": None if self.model is None else type(self.model).__name__,
+        }
         arrays = {"m0": self.m0, "S0": self.S0}
         for i, t in enumerate(self.trials):
             arrays[f"trial{i}_states"], arrays[f"trial{i}_controls"] = t.states, t.controls
@@ -148,8 +176,9 @@ class Learner:
             if pol[k] is not None:
                 arrays[f"policy_{k}"] = pol[k]
         if self.model is not None:
-            arrays.update(model_X=self.model.X, model_Y=self.model.Y,
-                          model_log_hyp=self.model.log_hyp)
+            arrays.update(
+                model_X=self.model.X, model_Y=self.model.Y, model_log_hyp=self.model.log_hyp
+            )
             if isinstance(self.model, SparseGP):
                 arrays["model_inducing"] = self.model.inducing
         with open(path, "wb") as f:
@@ -163,19 +192,26 @@ class Learner:
                 raise ValueError(f"unsupported learner file format {meta['format']}")
             a = {k: z[k] for k in z.files}
         config = replace(LearnerConfig(), **meta["config"])
-        pol = {"kind": meta["policy_kind"], "control_dim": meta["control_dim"],
-               "u_min": a.get("policy_u_min"), "u_max": a.get("policy_u_max")}
-        pol.update({k[len("policy_"):]: v for k, v in a.items() if k.startswith("policy_")})
-        learner = cls(policy_from_dict(pol), Cost.from_dict(meta["cost"]), a["m0"], a["S0"],
-                      config)
+        pol = {
+            "kind": meta["policy_kind"],
+            "control_dim": meta["control_dim"],
+            "u_min": a.get("policy_u_min"),
+            "u_max": a.get("policy_u_max"),
+        }
+        pol.update({k[len("policy_") :]: v for k, v in a.items() if k.startswith("policy_")})
+        learner = cls(policy_from_dict(pol), Cost.from_dict(meta["cost"]), a["m0"], a["S0"], config)
         for i, excluded in enumerate(meta["excluded"]):
             learner.add_trial(a[f"trial{i}_states"], a[f"trial{i}_controls"], excluded)
         if meta["model"] == "SparseGP":
-            learner.model = SparseGP(a["model_X"], a["model_Y"], a["model_log_hyp"],
-                                     a["model_inducing"], bucket=config.bucket)
+            learner.model = SparseGP(
+                a["model_X"],
+                a["model_Y"],
+                a["model_log_hyp"],
+                a["model_inducing"],
+                bucket=config.bucket,
+            )
         elif meta["model"] == "GP":
-            learner.model = GP(a["model_X"], a["model_Y"], a["model_log_hyp"],
-                               bucket=config.bucket)
+            learner.model = GP(a["model_X"], a["model_Y"], a["model_log_hyp"], bucket=config.bucket)
         return learner
 
 

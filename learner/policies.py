@@ -51,10 +51,16 @@ class Policy:
         self.params = {k: np.asarray(params[k], dtype=float) for k in self.param_names}
         if (u_min is None) != (u_max is None):
             raise ValueError("give both u_min and u_max, or neither")
-        self.u_min = None if u_min is None else np.broadcast_to(
-            np.asarray(u_min, float), (control_dim,)).copy()
-        self.u_max = None if u_max is None else np.broadcast_to(
-            np.asarray(u_max, float), (control_dim,)).copy()
+        self.u_min = (
+            None
+            if u_min is None
+            else np.broadcast_to(np.asarray(u_min, float), (control_dim,)).copy()
+        )
+        self.u_max = (
+            None
+            if u_max is None
+            else np.broadcast_to(np.asarray(u_max, float), (control_dim,)).copy()
+        )
         if self.u_min is not None and np.any(self.u_max <= self.u_min):
             raise ValueError("u_max must exceed u_min")
         self.control_dim = control_dim
@@ -73,28 +79,39 @@ class Policy:
     def with_params(self, params: dict) -> Policy:
         new = object.__new__(type(self))
         new.__dict__.update(self.__dict__)
-        new.params = {k: np.asarray(params[k], dtype=float).reshape(self.params[k].shape)
-                      for k in self.param_names}
+        new.params = {
+            k: np.asarray(params[k], dtype=float).reshape(self.params[k].shape)
+            for k in self.param_names
+        }
         return new
 
     def perturbed(self, rng: np.random.Generator, scale: float = 0.5) -> Policy:
         """A copy with N(0, scale^2) added to every parameter (restarts of the policy search)."""
-        return self.with_params({k: v + scale * rng.standard_normal(v.shape)
-                                 for k, v in self.params.items()})
+        return self.with_params(
+            {k: v + scale * rng.standard_normal(v.shape) for k, v in self.params.items()}
+        )
 
     def moments(self, m, s):
         """Exact moments of u for x ~ N(m, s): mean (U), covariance (U, U), cov[x, u] (D, U)."""
         m = np.asarray(m, float).reshape(-1)
         s = np.asarray(s, float).reshape(len(m), len(m))
-        out = _moments_jit(type(self).raw_moments, self.squashed, self.jax_params(),
-                           self.bounds, m, s)
+        out = _moments_jit(
+            type(self).raw_moments, self.squashed, self.jax_params(), self.bounds, m, s
+        )
         return tuple(np.asarray(a) for a in out)
 
     def __call__(self, x) -> np.ndarray:
         """The control at state x (D,) or at a batch of states (N, D)."""
         x = np.asarray(x, float)
-        u = np.asarray(_points_jit(type(self).raw_point, self.squashed, self.jax_params(),
-                                   self.bounds, np.atleast_2d(x)))
+        u = np.asarray(
+            _points_jit(
+                type(self).raw_point,
+                self.squashed,
+                self.jax_params(),
+                self.bounds,
+                np.atleast_2d(x),
+            )
+        )
         return u[0] if x.ndim == 1 else u
 
     def jax_params(self) -> dict:
@@ -102,8 +119,13 @@ class Policy:
 
     def to_dict(self) -> dict:
         """Everything needed to rebuild the policy (see ``policy_from_dict``)."""
-        return {"kind": self.kind, "u_min": self.u_min, "u_max": self.u_max,
-                "control_dim": self.control_dim, **self.params}
+        return {
+            "kind": self.kind,
+            "u_min": self.u_min,
+            "u_max": self.u_max,
+            "control_dim": self.control_dim,
+            **self.params,
+        }
 
     def __repr__(self) -> str:
         shapes = {k: v.shape for k, v in self.params.items()}
@@ -111,8 +133,9 @@ class Policy:
 
 
 _moments_jit = _jax.jit(policy_moments, static_argnums=(0, 1))
-_points_jit = _jax.jit(jax.vmap(policy_point, in_axes=(None, None, None, None, 0)),
-                       static_argnums=(0, 1))
+_points_jit = _jax.jit(
+    jax.vmap(policy_point, in_axes=(None, None, None, None, 0)), static_argnums=(0, 1)
+)
 
 
 class LinearPolicy(Policy):
@@ -123,8 +146,9 @@ class LinearPolicy(Policy):
 
     def __init__(self, A, b, u_min=None, u_max=None):
         A = np.atleast_2d(np.asarray(A, float))
-        super().__init__({"A": A, "b": np.asarray(b, float).reshape(A.shape[0])},
-                         A.shape[0], u_min, u_max)
+        super().__init__(
+            {"A": A, "b": np.asarray(b, float).reshape(A.shape[0])}, A.shape[0], u_min, u_max
+        )
 
     @classmethod
     def zeros(cls, state_dim: int, control_dim: int, u_min=None, u_max=None) -> LinearPolicy:
@@ -162,20 +186,33 @@ class RBFPolicy(Policy):
         if log_ell is None:
             log_ell = np.zeros((centres.shape[1], targets.shape[1]))
         log_ell = np.asarray(log_ell, float).reshape(centres.shape[1], targets.shape[1])
-        super().__init__({"centres": centres, "targets": targets, "log_ell": log_ell},
-                         targets.shape[1], u_min, u_max)
+        super().__init__(
+            {"centres": centres, "targets": targets, "log_ell": log_ell},
+            targets.shape[1],
+            u_min,
+            u_max,
+        )
 
     @classmethod
-    def random(cls, m0, S0, n_basis: int, control_dim: int, rng: np.random.Generator,
-               u_min=None, u_max=None) -> RBFPolicy:
+    def random(
+        cls,
+        m0,
+        S0,
+        n_basis: int,
+        control_dim: int,
+        rng: np.random.Generator,
+        u_min=None,
+        u_max=None,
+    ) -> RBFPolicy:
         """The original code's start: centres drawn from p(x0), targets 0.1 N(0, 1), and
         length-scales the initial state std."""
         m0 = np.asarray(m0, float)
         centres = rng.multivariate_normal(m0, np.asarray(S0, float), size=n_basis)
         ell = np.sqrt(np.maximum(np.diag(S0), 1e-12))
         log_ell = np.repeat(np.log(ell)[:, None], control_dim, 1)
-        return cls(centres, 0.1 * rng.standard_normal((n_basis, control_dim)), log_ell,
-                   u_min, u_max)
+        return cls(
+            centres, 0.1 * rng.standard_normal((n_basis, control_dim)), log_ell, u_min, u_max
+        )
 
     @staticmethod
     def _mm_arrays(params) -> MMArrays:
@@ -205,6 +242,11 @@ def policy_from_dict(d: dict) -> Policy:
     """Inverse of ``Policy.to_dict``."""
     cls = POLICY_KINDS[str(d["kind"])]
     policy = object.__new__(cls)
-    Policy.__init__(policy, {k: d[k] for k in cls.param_names}, int(d["control_dim"]),
-                    d.get("u_min"), d.get("u_max"))
+    Policy.__init__(
+        policy,
+        {k: d[k] for k in cls.param_names},
+        int(d["control_dim"]),
+        d.get("u_min"),
+        d.get("u_max"),
+    )
     return policy

@@ -13,8 +13,7 @@ import numpy as np
 
 
 def _maha(a, b, Q):
-    return (np.sum((a @ Q) * a, 1)[:, None] + np.sum((b @ Q) * b, 1)[None, :]
-            - 2 * a @ Q @ b.T)
+    return np.sum((a @ Q) * a, 1)[:, None] + np.sum((b @ Q) * b, 1)[None, :] - 2 * a @ Q @ b.T
 
 
 def gp0(X, Y, hyp, m, s):
@@ -63,8 +62,9 @@ def gp_moments_from(centres, beta, iK, hyp, m, s):
             R = s @ np.diag(np.exp(-2 * hyp[:D, i]) + np.exp(-2 * hyp[:D, j])) + np.eye(D)
             t = 1 / np.sqrt(np.linalg.det(R))
             ij = inp / np.exp(2 * hyp[:D, j])
-            L = np.exp(k[:, i][:, None] + k[:, j][None, :]
-                       + _maha(ii, -ij, np.linalg.solve(R, s) / 2))
+            L = np.exp(
+                k[:, i][:, None] + k[:, j][None, :] + _maha(ii, -ij, np.linalg.solve(R, s) / 2)
+            )
             if i == j:
                 S[i, i] = t * (beta[:, i] @ L @ beta[:, i] - np.sum(iK[i] * L))
             else:
@@ -83,8 +83,9 @@ def gsat(m, v, max_u):
     M2 = e * np.exp(-vii / 2) * np.sin(ma)
     lq = -(vii[:, None] + vii[None, :]) / 2
     q = np.exp(lq)
-    S2 = ((np.exp(lq + va) - q) * np.cos(ma[:, None] - ma[None, :])
-          - (np.exp(lq - va) - q) * np.cos(ma[:, None] + ma[None, :]))
+    S2 = (np.exp(lq + va) - q) * np.cos(ma[:, None] - ma[None, :]) - (np.exp(lq - va) - q) * np.cos(
+        ma[:, None] + ma[None, :]
+    )
     S2 = np.outer(e, e) * S2 / 2
     C2 = np.diag(e * np.exp(-vii / 2) * np.cos(ma))
     Pc, Q = np.hstack([np.eye(d), np.eye(d)]), np.hstack([np.eye(d), 3 * np.eye(d)])
@@ -106,8 +107,11 @@ def loss_sat_mixture(target, widths, obstacles, m, s):
         W = np.eye(D) / w**2
         SW = s @ W
         iSpW = W @ np.linalg.inv(np.eye(D) + SW)
-        L -= np.exp(-(m - target) @ iSpW @ (m - target) / 2) / np.sqrt(
-            np.linalg.det(np.eye(D) + SW)) / len(widths)
+        L -= (
+            np.exp(-(m - target) @ iSpW @ (m - target) / 2)
+            / np.sqrt(np.linalg.det(np.eye(D) + SW))
+            / len(widths)
+        )
     for c, Sigma, nu in obstacles:
         W = np.linalg.inv(Sigma)
         SW = s @ W

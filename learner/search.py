@@ -72,8 +72,9 @@ def _run(f, x0: np.ndarray, maxiter: int, progress: Progress | None, restart: in
             raise _Stop
 
     try:
-        res = sopt.minimize(fun, x0, jac=True, method="L-BFGS-B", callback=cb,
-                            options={"maxiter": maxiter})
+        res = sopt.minimize(
+            fun, x0, jac=True, method="L-BFGS-B", callback=cb, options={"maxiter": maxiter}
+        )
         if res.fun <= best["J"]:
             best.update(x=res.x, J=float(res.fun))
         return best["x"], SearchRun(history, best["J"], evals[0], str(res.message))
@@ -81,9 +82,20 @@ def _run(f, x0: np.ndarray, maxiter: int, progress: Progress | None, restart: in
         return best["x"], SearchRun(history, best["J"], evals[0], "stopped by caller", True)
 
 
-def optimize_policy(gp: GP, policy: Policy, cost: Cost, m0, S0, horizon: int, *,
-                    maxiter: int = 150, restarts: int = 0, restart_scale: float = 0.5,
-                    seed: int = 0, progress: Progress | None = None) -> PolicySearchResult:
+def optimize_policy(
+    gp: GP,
+    policy: Policy,
+    cost: Cost,
+    m0,
+    S0,
+    horizon: int,
+    *,
+    maxiter: int = 150,
+    restarts: int = 0,
+    restart_scale: float = 0.5,
+    seed: int = 0,
+    progress: Progress | None = None,
+) -> PolicySearchResult:
     """Minimise J(psi) = sum_t E[c(x_t)] over the policy parameters, starting from ``policy``.
 
     ``restarts`` extra runs start from ``policy.perturbed(rng, restart_scale)``; the policy
@@ -96,9 +108,11 @@ def optimize_policy(gp: GP, policy: Policy, cost: Cost, m0, S0, horizon: int, *,
     model, carr, m0j = gp.mm_arrays(), cost.arrays, jnp.asarray(m0)
 
     def f(x):
-        return finite_or_penalty(*objective_and_grad(kind, squash, spec, int(horizon),
-                                                     jnp.asarray(x), bounds, model, carr, m0j,
-                                                     S0))
+        return finite_or_penalty(
+            *objective_and_grad(
+                kind, squash, spec, int(horizon), jnp.asarray(x), bounds, model, carr, m0j, S0
+            )
+        )
 
     rng = np.random.default_rng(seed)
     starts = [policy] + [policy.perturbed(rng, restart_scale) for _ in range(restarts)]
@@ -113,5 +127,6 @@ def optimize_policy(gp: GP, policy: Policy, cost: Cost, m0, S0, horizon: int, *,
     sizes = [int(np.prod(s)) for _, s in spec]
     parts = np.split(best_x, np.cumsum(sizes)[:-1])
     best = policy.with_params({name: p.reshape(shape) for (name, shape), p in zip(spec, parts)})
-    return PolicySearchResult(best, runs[best_i].history, runs[best_i].J, runs[0].history[0],
-                              runs, best_i)
+    return PolicySearchResult(
+        best, runs[best_i].history, runs[best_i].J, runs[0].history[0], runs, best_i
+    )

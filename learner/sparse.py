@@ -50,8 +50,9 @@ def _fitc_nle_one(lh_e, Zu, X, y, mask):
     m = Zu.shape[0]
     Lm = jnp.linalg.cholesky(_se(Zu, Zu, lh_e) + RIDGE * jnp.eye(m))
     Vm = jax.scipy.linalg.solve_triangular(Lm, _se(Zu, X, lh_e) * mask[None, :], lower=True)
-    lam = jnp.where(mask > 0, jnp.exp(2 * lh_e[D]) - jnp.sum(Vm**2, 0)
-                    + jnp.exp(2 * lh_e[D + 1]), 1.0)
+    lam = jnp.where(
+        mask > 0, jnp.exp(2 * lh_e[D]) - jnp.sum(Vm**2, 0) + jnp.exp(2 * lh_e[D + 1]), 1.0
+    )
     Vl = Vm / jnp.sqrt(lam)
     La = jnp.linalg.cholesky(jnp.eye(m) + Vl @ Vl.T)
     ys = y * mask / jnp.sqrt(lam)
@@ -67,8 +68,7 @@ def fitc_neg_log_evidence(log_hyp, inducing, X, Y, mask):
     One output at a time, not ``vmap``, for the reason in ``gp.neg_log_evidence``: with m = 200
     pseudo-inputs the batched triangular solves deadlocked every unpinned two-core fit.
     """
-    return sum(_fitc_nle_one(log_hyp[:, e], inducing, X, Y[:, e], mask)
-               for e in range(Y.shape[1]))
+    return sum(_fitc_nle_one(log_hyp[:, e], inducing, X, Y[:, e], mask) for e in range(Y.shape[1]))
 
 
 @partial(_jax.jit, static_argnames=("curb", "m"))
@@ -121,13 +121,25 @@ class SparseGP(GP):
     def log_evidence(self) -> float:
         """log of the FITC evidence, summed over outputs."""
         mask = np.ones(len(self.X))
-        return -float(fitc_neg_log_evidence(jnp.asarray(self.log_hyp), self.inducing,
-                                            self.X, self.Y, mask))
+        return -float(
+            fitc_neg_log_evidence(jnp.asarray(self.log_hyp), self.inducing, self.X, self.Y, mask)
+        )
 
     @classmethod
-    def fit(cls, X, Y, *, n_inducing: int = 200, init=None, inducing=None, noise_floor=None,
-            curb: Curb = DEFAULT_CURB, maxiter: int = 300, seed: int = 0,
-            bucket: int | None = DEFAULT_BUCKET) -> SparseGP:
+    def fit(
+        cls,
+        X,
+        Y,
+        *,
+        n_inducing: int = 200,
+        init=None,
+        inducing=None,
+        noise_floor=None,
+        curb: Curb = DEFAULT_CURB,
+        maxiter: int = 300,
+        seed: int = 0,
+        bucket: int | None = DEFAULT_BUCKET,
+    ) -> SparseGP:
         """Hyperparameters from a full GP on a random subset (unless ``init`` is given), then
         hyperparameters and pseudo-inputs together on the FITC evidence (as the original
         code's train.m)."""
@@ -141,32 +153,60 @@ class SparseGP(GP):
         m = len(inducing)
         if init is None:
             subset = rng.choice(n, size=min(n, max(m, 2 * D)), replace=False)
-            init = fit_log_hyp(X[subset], Y[subset], noise_floor=noise_floor_array(Y, noise_floor),
-                               curb=curb, maxiter=maxiter, bucket=bucket)
+            init = fit_log_hyp(
+                X[subset],
+                Y[subset],
+                noise_floor=noise_floor_array(Y, noise_floor),
+                curb=curb,
+                maxiter=maxiter,
+                bucket=bucket,
+            )
         size = bucket_size(n, bucket)
         Xp, Yp, mask = pad_rows(X, size, X[0]), pad_rows(Y, size), pad_rows(np.ones(n), size)
         log_std_x = np.log(np.maximum(np.std(X, axis=0, ddof=1), 1e-6))
         floor = np.log(noise_floor_array(Y, noise_floor))
         lh0 = np.asarray(init, float).copy()
         lh0[D + 1] = np.maximum(lh0[D + 1], floor + 1e-6)
-        bounds = ([(None, None)] * ((D + 1) * E) + [(f, None) for f in floor]
-                  + [(None, None)] * (m * D))
+        bounds = (
+            [(None, None)] * ((D + 1) * E) + [(f, None) for f in floor] + [(None, None)] * (m * D)
+        )
 
         def objective(flat):
             return _fitc_objective(flat, Xp, Yp, mask, log_std_x, curb, m)
 
-        res = minimize_lbfgsb(objective, np.concatenate([lh0.ravel(), inducing.ravel()]),
-                              bounds=bounds, maxiter=maxiter)
+        res = minimize_lbfgsb(
+            objective,
+            np.concatenate([lh0.ravel(), inducing.ravel()]),
+            bounds=bounds,
+            maxiter=maxiter,
+        )
         lh = res.x[: (D + 2) * E].reshape(D + 2, E)
         return cls(X, Y, lh, res.x[(D + 2) * E :].reshape(m, D), bucket=bucket)
 
 
-def fit_dynamics(X, Y, *, sparse_threshold: int = 400, n_inducing: int = 200, init=None,
-                 noise_floor=None, maxiter: int = 300, seed: int = 0,
-                 bucket: int | None = DEFAULT_BUCKET) -> GP:
+def fit_dynamics(
+    X,
+    Y,
+    *,
+    sparse_threshold: int = 400,
+    n_inducing: int = 200,
+    init=None,
+    noise_floor=None,
+    maxiter: int = 300,
+    seed: int = 0,
+    bucket: int | None = DEFAULT_BUCKET,
+) -> GP:
     """A full GP below ``sparse_threshold`` training points, FITC from there on (the paper:
     sparse for n >= 400)."""
     if len(X) >= sparse_threshold:
-        return SparseGP.fit(X, Y, n_inducing=n_inducing, init=init, noise_floor=noise_floor,
-                            maxiter=maxiter, seed=seed, bucket=bucket)
+        return SparseGP.fit(
+            X,
+            Y,
+            n_inducing=n_inducing,
+            init=init,
+            noise_floor=noise_floor,
+            maxiter=maxiter,
+            seed=seed,
+            bucket=bucket,
+        )
     return GP.fit(X, Y, init=init, noise_floor=noise_floor, maxiter=maxiter, bucket=bucket)

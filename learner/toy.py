@@ -78,9 +78,15 @@ class ToySession:
     predicted_final: list[np.ndarray]  # predicted mean of x_T before each policy trial
 
 
-def learn_toy(trials: int = 10, seed: int = 0, u_start=(1.5, 1.5, 1.5, 1.5),
-              u_target=(1.8, 1.7, 1.3, 1.5), edge: float = 0.04, config=None,
-              on_trial=None) -> ToySession:
+def learn_toy(
+    trials: int = 10,
+    seed: int = 0,
+    u_start=(1.5, 1.5, 1.5, 1.5),
+    u_target=(1.8, 1.7, 1.3, 1.5),
+    edge: float = 0.04,
+    config=None,
+    on_trial=None,
+) -> ToySession:
     """Algorithm 1 on the toy arm: one random trial, then learning iterations up to ``trials``
     trials in all. ``on_trial(index, distance)`` is called after each trial."""
     from .cost import Cost, block_widths, start_covariance
@@ -94,8 +100,7 @@ def learn_toy(trials: int = 10, seed: int = 0, u_start=(1.5, 1.5, 1.5, 1.5),
     true_target = arm.forward(np.asarray(u_target))
     m0 = arm.step(np.asarray(u_start), rng)[1]  # one noisy measurement at the start pose
     policy = LinearPolicy.zeros(3, 4, U_MIN * np.ones(4), U_MAX * np.ones(4))
-    learner = Learner(policy, Cost(target, block_widths(edge)), m0, start_covariance(edge),
-                      config)
+    learner = Learner(policy, Cost(target, block_widths(edge)), m0, start_covariance(edge), config)
     session = ToySession(learner, [], [])
 
     def record(states, controls, trues):

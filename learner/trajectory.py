@@ -53,7 +53,7 @@ def unflatten(flat, spec):
     out, i = {}, 0
     for name, shape in spec:
         size = int(np.prod(shape))
-        out[name] = flat[i:i + size].reshape(shape)
+        out[name] = flat[i : i + size].reshape(shape)
         i += size
     return out
 
@@ -72,8 +72,9 @@ def _objective(raw_moments, squash, spec, horizon, flat, bounds, model, cost, m0
 
 
 _rollout_jit = _jax.jit(rollout, static_argnums=(0, 1, 7))
-objective_and_grad = _jax.jit(jax.value_and_grad(_objective, argnums=4),
-                              static_argnums=(0, 1, 2, 3))
+objective_and_grad = _jax.jit(
+    jax.value_and_grad(_objective, argnums=4), static_argnums=(0, 1, 2, 3)
+)
 
 
 @partial(_jax.jit, static_argnums=(0, 1, 7))
@@ -86,26 +87,43 @@ def _check(gp: GP, policy: Policy, m0) -> tuple[np.ndarray, int]:
     m0 = np.asarray(m0, float).reshape(-1)
     D = len(m0)
     if gp.output_dim != D or gp.input_dim != D + policy.control_dim:
-        raise ValueError(f"the GP must map (state, control) of dimension {D + policy.control_dim}"
-                         f" to {D} state differences; it maps {gp.input_dim} to {gp.output_dim}")
+        raise ValueError(
+            f"the GP must map (state, control) of dimension {D + policy.control_dim}"
+            f" to {D} state differences; it maps {gp.input_dim} to {gp.output_dim}"
+        )
     return m0, D
 
 
 def predict_trajectory(gp: GP, policy: Policy, m0, S0, horizon: int):
     """Predicted state distributions p(x_1), ..., p(x_T): means (T, D), covariances (T, D, D)."""
     m0, D = _check(gp, policy, m0)
-    ms, Ss = _rollout_jit(type(policy).raw_moments, policy.squashed, policy.jax_params(),
-                          policy.bounds, gp.mm_arrays(), m0,
-                          np.asarray(S0, float).reshape(D, D), int(horizon))
+    ms, Ss = _rollout_jit(
+        type(policy).raw_moments,
+        policy.squashed,
+        policy.jax_params(),
+        policy.bounds,
+        gp.mm_arrays(),
+        m0,
+        np.asarray(S0, float).reshape(D, D),
+        int(horizon),
+    )
     return np.asarray(ms), np.asarray(Ss)
 
 
 def predict_costs(gp: GP, policy: Policy, cost: Cost, m0, S0, horizon: int):
     """Means, covariances and expected costs E[c(x_t)] (T,) of the predicted trajectory."""
     m0, D = _check(gp, policy, m0)
-    ms, Ss, cs = _rollout_costs(type(policy).raw_moments, policy.squashed, policy.jax_params(),
-                                policy.bounds, gp.mm_arrays(), m0,
-                                np.asarray(S0, float).reshape(D, D), int(horizon), cost.arrays)
+    ms, Ss, cs = _rollout_costs(
+        type(policy).raw_moments,
+        policy.squashed,
+        policy.jax_params(),
+        policy.bounds,
+        gp.mm_arrays(),
+        m0,
+        np.asarray(S0, float).reshape(D, D),
+        int(horizon),
+        cost.arrays,
+    )
     return np.asarray(ms), np.asarray(Ss), np.asarray(cs)
 
 

@@ -42,18 +42,24 @@ def demo(trials: int, seed: int) -> int:
     from learner.toy import learn_toy
 
     t0 = time.perf_counter()
-    print(f"PILCO on the toy arm: 1 random trial + {trials - 1} learning iterations "
-          f"(seed {seed}); distance of the block to the target at T:")
+    print(
+        f"PILCO on the toy arm: 1 random trial + {trials - 1} learning iterations "
+        f"(seed {seed}); distance of the block to the target at T:"
+    )
 
     def report(i: int, d: float) -> None:
         kind = "random" if i == 0 else "policy"
-        print(f"  trial {i:2d} ({kind}): {100 * d:6.2f} cm   [{time.perf_counter() - t0:5.1f} s]",
-              flush=True)
+        print(
+            f"  trial {i:2d} ({kind}): {100 * d:6.2f} cm   [{time.perf_counter() - t0:5.1f} s]",
+            flush=True,
+        )
 
     session = learn_toy(trials, seed=seed, on_trial=report)
     model = session.learner.model
-    print(f"GP noise std (cm): {[round(100 * float(v), 2) for v in model.noise_std]}, "
-          f"signal-to-noise: {[round(float(v), 1) for v in model.snr]}")
+    print(
+        f"GP noise std (cm): {[round(100 * float(v), 2) for v in model.noise_std]}, "
+        f"signal-to-noise: {[round(float(v), 1) for v in model.snr]}"
+    )
     out = DATA / "demo" / "learner.npz"
     out.parent.mkdir(parents=True, exist_ok=True)
     session.learner.save(out)
@@ -69,19 +75,37 @@ def serve(args) -> int:
     from server.api.app import create_app
     from server.settings import ServiceSettings
 
-    flags = {k: v for k, v in (("host", args.host), ("port", args.port), ("db", args.db),
-                               ("viser_port", args.viser_port), ("token", args.token),
-                               ("driver", args.driver), ("serial", args.serial),
-                               ("baud", args.baud), ("camera", args.camera),
-                               ("calibration", args.calibration))
-             if v is not None}
+    flags = {
+        k: v
+        for k, v in (
+            ("host", args.host),
+            ("port", args.port),
+            ("db", args.db),
+            ("viser_port", args.viser_port),
+            ("token", args.token),
+            ("driver", args.driver),
+            ("serial", args.serial),
+            ("baud", args.baud),
+            ("camera", args.camera),
+            ("calibration", args.calibration),
+        )
+        if v is not None
+    }
     settings = ServiceSettings(**flags)
-    print(f"pilco-lab: http://{settings.host}:{settings.port} (API docs at /docs), "
-          f"database {settings.db_path}", flush=True)
+    print(
+        f"pilco-lab: http://{settings.host}:{settings.port} (API docs at /docs), "
+        f"database {settings.db_path}",
+        flush=True,
+    )
     # the graceful wait is short: open WebSockets and MJPEG streams never end by themselves,
     # and the workers hold the arm and commit their trials on their own (server/worker.py)
-    uvicorn.run(create_app(settings), host=settings.host, port=settings.port,
-                log_level="warning", timeout_graceful_shutdown=2)
+    uvicorn.run(
+        create_app(settings),
+        host=settings.host,
+        port=settings.port,
+        log_level="warning",
+        timeout_graceful_shutdown=2,
+    )
     return 0
 
 
@@ -111,8 +135,10 @@ def run(args) -> int:
     started = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
     out = DATA / "runs" / f"B{task.block}-setup{task.setup}-seed{args.seed}-{started}"
     if not args.json:
-        print(f"PILCO on the simulated arm: {task.name}, {args.iterations} trials "
-              f"(1 random + {args.iterations - 1} learning iterations), seed {args.seed}")
+        print(
+            f"PILCO on the simulated arm: {task.name}, {args.iterations} trials "
+            f"(1 random + {args.iterations - 1} learning iterations), seed {args.seed}"
+        )
     session = start_run(task, args.seed, settings=settings, obstacles=args.obstacles)
     for i in range(args.iterations):
         print(f"\r{_bar(i, args.iterations)} trial {i}...", end="", file=sys.stderr, flush=True)
@@ -124,8 +150,10 @@ def run(args) -> int:
     session.robot.__exit__(None, None, None)
     if not args.json:
         model = session.learner.model
-        print(f"GP noise std (cm): {[round(100 * float(v), 2) for v in model.noise_std]}, "
-              f"signal-to-noise: {[round(float(v), 1) for v in model.snr]}")
+        print(
+            f"GP noise std (cm): {[round(100 * float(v), 2) for v in model.noise_std]}, "
+            f"signal-to-noise: {[round(float(v), 1) for v in model.snr]}"
+        )
         print(f"trials and learner saved to {out}")
     return 0
 
@@ -137,9 +165,14 @@ def reproduce(args) -> int:
     from server.reproduce import Plan
     from server.reproduce import main as run_reproduction
 
-    plan = Plan(blocks=tuple(args.blocks), seeds=tuple(args.seeds), iterations=args.iterations,
-                test_runs=args.test_runs, sequential_trials=args.sequential_trials,
-                collision_trials=args.collision_trials)
+    plan = Plan(
+        blocks=tuple(args.blocks),
+        seeds=tuple(args.seeds),
+        iterations=args.iterations,
+        test_runs=args.test_runs,
+        sequential_trials=args.sequential_trials,
+        collision_trials=args.collision_trials,
+    )
     out = args.out or DATA / "reports" / "rss2011"
     report = run_reproduction(args.what, out, plan, args.processes)
     print(f"report: {report} (raw results: {out / 'results.json'})")
@@ -173,40 +206,65 @@ def bench(what: str, cpu: int | None, tries: int = 5) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="pilco-lab", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
-    s = sub.add_parser("serve", help="the web service (API, dashboard) on the simulated "
-                                            "or the real arm")
+    s = sub.add_parser(
+        "serve", help="the web service (API, dashboard) on the simulated or the real arm"
+    )
     s.add_argument("--host", help="bind address (default 127.0.0.1)")
     s.add_argument("--port", type=int, help="API and dashboard port (default 8000)")
     s.add_argument("--db", type=Path, help="SQLite file (default data/pilco.db)")
     s.add_argument("--viser-port", type=int, help="3-D view port (default 8080)")
     s.add_argument("--token", help="bearer token (required off loopback; generated if absent)")
-    s.add_argument("--driver", choices=get_args(Driver), help="default driver of new sessions: "
-                   "sim (MuJoCo, the default) or lynx (the real arm)")
+    s.add_argument(
+        "--driver",
+        choices=get_args(Driver),
+        help="default driver of new sessions: sim (MuJoCo, the default) or lynx (the real arm)",
+    )
     s.add_argument("--serial", help="the SSC-32's serial port (default /dev/ttyUSB0)")
-    s.add_argument("--baud", type=int, choices=get_args(Baud),
-                   help="the SSC-32's baud rate (default 9600)")
-    s.add_argument("--camera", help="the real arm's camera: openni[:uri or file.oni] (default),"
-                   " realsense[:serial] or replay:<frames.npz>")
-    s.add_argument("--calibration", type=Path,
-                   help="the arm's calibration JSON (default data/calibration/lynx.json)")
+    s.add_argument(
+        "--baud", type=int, choices=get_args(Baud), help="the SSC-32's baud rate (default 9600)"
+    )
+    s.add_argument(
+        "--camera",
+        help="the real arm's camera: openni[:uri or file.oni] (default),"
+        " realsense[:serial] or replay:<frames.npz>",
+    )
+    s.add_argument(
+        "--calibration",
+        type=Path,
+        help="the arm's calibration JSON (default data/calibration/lynx.json)",
+    )
     p = sub.add_parser("demo", help="the headless learner demo on the toy arm")
     p.add_argument("--trials", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     r = sub.add_parser("run", help="a headless PILCO session on the simulated arm")
     r.add_argument("--block", type=_block, default=2, help="B2..B6 (default B2)")
-    r.add_argument("--setup", type=int, choices=[1, 2], default=1,
-                   help="1: start above the tower's top; 2: below it")
-    r.add_argument("--iterations", type=int, default=10,
-                   help="trials in all, the random one included (default 10)")
+    r.add_argument(
+        "--setup",
+        type=int,
+        choices=[1, 2],
+        default=1,
+        help="1: start above the tower's top; 2: below it",
+    )
+    r.add_argument(
+        "--iterations",
+        type=int,
+        default=10,
+        help="trials in all, the random one included (default 10)",
+    )
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--json", action="store_true", help="one JSON object per trial")
-    r.add_argument("--obstacles", action=argparse.BooleanOptionalAction, default=None,
-                   help="plan with the tower as Gaussian obstacles (default: setup 2 only)")
+    r.add_argument(
+        "--obstacles",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="plan with the tower as Gaussian obstacles (default: setup 2 only)",
+    )
     r.add_argument("--realtime", action="store_true", help="pace the simulation to real time")
     rp = sub.add_parser("reproduce", help="the paper's experiments in simulation (Tables I-III)")
     rp.add_argument("what", choices=["independent", "sequential", "collision", "all", "report"])
-    rp.add_argument("--out", type=Path, default=None, help="report folder "
-                                                            "(default data/reports/rss2011)")
+    rp.add_argument(
+        "--out", type=Path, default=None, help="report folder (default data/reports/rss2011)"
+    )
     rp.add_argument("--blocks", type=int, nargs="+", default=[2, 3, 4, 5, 6])
     rp.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
     rp.add_argument("--iterations", type=int, default=9)

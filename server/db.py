@@ -148,8 +148,11 @@ def make_engine(path: Path):
     path.parent.mkdir(parents=True, exist_ok=True)
     # No pool: SQLite connections are cheap, and a pool's fixed size let requests that wait
     # on a busy worker starve every other route (the e-stop included) of connections.
-    engine = create_engine(f"sqlite:///{path}", poolclass=NullPool,
-                           connect_args={"check_same_thread": False, "timeout": 30})
+    engine = create_engine(
+        f"sqlite:///{path}",
+        poolclass=NullPool,
+        connect_args={"check_same_thread": False, "timeout": 30},
+    )
 
     @event.listens_for(engine, "connect")
     def _pragmas(dbapi_conn, _record):
@@ -177,10 +180,15 @@ def _add_new_columns(engine) -> None:
                     value = col.default.arg if col.default is not None else None
                     if isinstance(value, bool):
                         value = int(value)  # SQLite's booleans
-                    clause = (f" DEFAULT {value!r}" if isinstance(value, int | float | str)
-                              else "")  # none, or a factory: NULL in the old rows
-                    conn.execute(text(f'ALTER TABLE {table.name} ADD COLUMN "{col.name}" '
-                                      f"{col.type.compile(engine.dialect)}{clause}"))
+                    clause = (
+                        f" DEFAULT {value!r}" if isinstance(value, int | float | str) else ""
+                    )  # none, or a factory: NULL in the old rows
+                    conn.execute(
+                        text(
+                            f'ALTER TABLE {table.name} ADD COLUMN "{col.name}" '
+                            f"{col.type.compile(engine.dialect)}{clause}"
+                        )
+                    )
 
 
 def add_event(db: Session, session_id: int, kind: str, **payload) -> None:

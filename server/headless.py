@@ -46,8 +46,10 @@ def holding_policy(pulses, state_dim: int, u_min, u_max) -> LinearPolicy:
     def sat(v):
         return (9 * np.sin(v) + np.sin(3 * v)) / 8
 
-    b = [brentq(lambda v, r=r: sat(v) - r, -np.pi / 2, np.pi / 2)
-         for r in np.clip((np.asarray(pulses) - centre) / half, -0.999, 0.999)]
+    b = [
+        brentq(lambda v, r=r: sat(v) - r, -np.pi / 2, np.pi / 2)
+        for r in np.clip((np.asarray(pulses) - centre) / half, -0.999, 0.999)
+    ]
     return LinearPolicy(np.zeros((len(b), state_dim)), b, u_min, u_max)
 
 
@@ -66,10 +68,12 @@ class TrialReport:
     def line(self) -> str:
         pred = "   -  " if self.predicted_cost is None else f"{self.predicted_cost:6.2f}"
         dep = {True: "yes", False: "no", None: "-"}[self.deposit]
-        return (f"trial {self.trial:2d} {self.kind:6s}  distance {self.distance_cm:5.2f} cm  "
-                f"collisions {self.collisions:3d}  deposit {dep:3s}  cost predicted {pred}  "
-                f"observed {self.observed_cost:6.2f}  lost {self.lost_steps}  "
-                f"[{self.seconds:5.1f} s]")
+        return (
+            f"trial {self.trial:2d} {self.kind:6s}  distance {self.distance_cm:5.2f} cm  "
+            f"collisions {self.collisions:3d}  deposit {dep:3s}  cost predicted {pred}  "
+            f"observed {self.observed_cost:6.2f}  lost {self.lost_steps}  "
+            f"[{self.seconds:5.1f} s]"
+        )
 
 
 @dataclass
@@ -88,23 +92,34 @@ def _observe(robot: SimRobot, seconds: float):
     return robot.camera.latest()
 
 
-def make_learner(task: Task, settings: SimSettings, x0, target, obstacle_centres, seed: int,
-                 episode: EpisodeSettings, config: LearnerConfig | None = None) -> Learner:
+def make_learner(
+    task: Task,
+    settings: SimSettings,
+    x0,
+    target,
+    obstacle_centres,
+    seed: int,
+    episode: EpisodeSettings,
+    config: LearnerConfig | None = None,
+) -> Learner:
     """The learner of a task: the holding policy, the saturating cost around ``target`` with a
     Gaussian penalty of covariance (3/4 edge)^2 I per obstacle centre (the paper's tower
     blocks), p(x_0) = N(x0, (edge/4)^2 I)."""
     edge = settings.block.edge
-    obstacles = [(np.asarray(c, float), (0.75 * edge) ** 2 * np.eye(3), 1.0)
-                 for c in obstacle_centres]
+    obstacles = [
+        (np.asarray(c, float), (0.75 * edge) ** 2 * np.eye(3), 1.0) for c in obstacle_centres
+    ]
     lim = settings.limits
     policy = holding_policy(task.start_pulses(settings), 3, [lim.u_min] * 4, [lim.u_max] * 4)
     config = config or LearnerConfig(horizon=episode.horizon, noise_floor=NOISE_FLOOR, seed=seed)
-    return Learner(policy, Cost(target, block_widths(edge), obstacles), x0,
-                   start_covariance(edge), config)
+    return Learner(
+        policy, Cost(target, block_widths(edge), obstacles), x0, start_covariance(edge), config
+    )
 
 
-def capture_start_and_target(robot: SimRobot, task: Task, tracker: Tracker,
-                             episode: EpisodeSettings) -> tuple[np.ndarray, np.ndarray]:
+def capture_start_and_target(
+    robot: SimRobot, task: Task, tracker: Tracker, episode: EpisodeSettings
+) -> tuple[np.ndarray, np.ndarray]:
     """Seed the tracker at the start pose (x_0), then measure the target with the block
     placed on the tower's top; the block goes back into the gripper afterwards."""
     settings = robot.settings
@@ -119,9 +134,14 @@ def capture_start_and_target(robot: SimRobot, task: Task, tracker: Tracker,
     return x0, target.position
 
 
-def start_run(task: Task, seed: int = 0, settings: SimSettings | None = None,
-              config: LearnerConfig | None = None, episode: EpisodeSettings | None = None,
-              obstacles: bool | None = None) -> HeadlessRun:
+def start_run(
+    task: Task,
+    seed: int = 0,
+    settings: SimSettings | None = None,
+    config: LearnerConfig | None = None,
+    episode: EpisodeSettings | None = None,
+    obstacles: bool | None = None,
+) -> HeadlessRun:
     settings = settings or SimSettings()
     episode = episode or EpisodeSettings()
     robot = SimRobot(settings, task.n_tower, seed).__enter__()
@@ -148,17 +168,32 @@ def next_trial(run: HeadlessRun) -> TrialReport:
     else:
         policy = None
     start = run.task.start_pulses(robot.settings)
-    record = run_trial(robot.arm, robot.camera, robot.clock, run.tracker, start, run.episode,
-                       policy, rng=run.rng, truth=robot)
+    record = run_trial(
+        robot.arm,
+        robot.camera,
+        robot.clock,
+        run.tracker,
+        start,
+        run.episode,
+        policy,
+        rng=run.rng,
+        truth=robot,
+    )
     learner.add_trial(record.states, record.controls)
     run.trials.append(record)
     seen = record.states[1:][np.all(np.isfinite(record.states[1:]), 1)]
     costs = learner.cost(seen) if len(seen) else np.zeros(0)
     report = TrialReport(
-        len(run.trials) - 1, record.kind,
+        len(run.trials) - 1,
+        record.kind,
         100 * float(np.linalg.norm(record.true_states[-1] - run.true_target)),
-        int(record.collisions), record.deposit, predicted, float(np.sum(costs)),
-        len(record.lost), time.perf_counter() - t0)
+        int(record.collisions),
+        record.deposit,
+        predicted,
+        float(np.sum(costs)),
+        len(record.lost),
+        time.perf_counter() - t0,
+    )
     run.reports.append(report)
     return report
 
@@ -166,18 +201,33 @@ def next_trial(run: HeadlessRun) -> TrialReport:
 def save_run(run: HeadlessRun, out: Path) -> Path:
     out.mkdir(parents=True, exist_ok=True)
     run.learner.save(out / "learner.npz")
-    trials = [{k: (v.tolist() if isinstance(v, np.ndarray) else v)
-               for k, v in vars(t).items()} for t in run.trials]
-    (out / "trials.json").write_text(json.dumps({
-        "task": {"block": run.task.block, "setup": run.task.setup},
-        "target": run.target.tolist(), "true_target": run.true_target.tolist(),
-        "settings": run.robot.settings.model_dump(), "trials": trials,
-        "reports": [vars(r) for r in run.reports]}, indent=1))
+    trials = [
+        {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in vars(t).items()}
+        for t in run.trials
+    ]
+    (out / "trials.json").write_text(
+        json.dumps(
+            {
+                "task": {"block": run.task.block, "setup": run.task.setup},
+                "target": run.target.tolist(),
+                "true_target": run.true_target.tolist(),
+                "settings": run.robot.settings.model_dump(),
+                "trials": trials,
+                "reports": [vars(r) for r in run.reports],
+            },
+            indent=1,
+        )
+    )
     return out
 
 
-def run_session(task: Task, iterations: int, seed: int = 0,
-                on_trial: Callable[[TrialReport], None] | None = None, **kw) -> HeadlessRun:
+def run_session(
+    task: Task,
+    iterations: int,
+    seed: int = 0,
+    on_trial: Callable[[TrialReport], None] | None = None,
+    **kw,
+) -> HeadlessRun:
     run = start_run(task, seed, **kw)
     for _ in range(iterations):
         report = next_trial(run)

@@ -28,9 +28,12 @@ class WorkerHandle:
         self.session_id, self.line = session_id, line
         self.conn, child = ctx.Pipe()
         # by name, so that the web process never imports the worker (jax, MuJoCo)
-        self.process = ctx.Process(target=_worker_main, name=f"pilco-worker-{session_id}",
-                                   args=(session_id, db_path, data_dir, child, line),
-                                   daemon=True)
+        self.process = ctx.Process(
+            target=_worker_main,
+            name=f"pilco-worker-{session_id}",
+            args=(session_id, db_path, data_dir, child, line),
+            daemon=True,
+        )
         self.process.start()
         self._lock = threading.Lock()
         self._ids = itertools.count(1)
@@ -51,8 +54,9 @@ class WorkerHandle:
                 got, reply = self.conn.recv()
                 if got == rid:
                     return reply
-        raise TimeoutError(f"the worker of session {self.session_id} did not answer in "
-                           f"{timeout:.0f} s")
+        raise TimeoutError(
+            f"the worker of session {self.session_id} did not answer in {timeout:.0f} s"
+        )
 
     def request(self, kind: str, args: dict | None = None, timeout: float = 60.0) -> Reply:
         with self._lock:
@@ -135,8 +139,11 @@ class Manager:
 
     def _make_room(self) -> None:
         with Session(self.engine) as db:
-            busy = set(db.exec(select(JobRow.session_id).where(
-                JobRow.status.in_(("queued", "running")))).all())
+            busy = set(
+                db.exec(
+                    select(JobRow.session_id).where(JobRow.status.in_(("queued", "running")))
+                ).all()
+            )
         idle = sorted((self._used.get(sid, 0.0), sid) for sid in self.handles if sid not in busy)
         while len(self.handles) >= self.max_workers and idle:
             _, sid = idle.pop(0)
@@ -171,8 +178,9 @@ class Manager:
                 if job.status == "running" or session_id is None:
                     job.status, job.error, job.finished = "interrupted", reason, utcnow()
                     db.add(job)
-                    add_event(db, job.session_id, "job", id=job.id, status="interrupted",
-                              error=reason)
+                    add_event(
+                        db, job.session_id, "job", id=job.id, status="interrupted", error=reason
+                    )
             db.commit()
             return len(jobs)
 

@@ -65,13 +65,21 @@ def blocked(action: Action, f: Facts) -> str | None:
     if action == Action.target:  # the operator holds the block on the tower: no arm motion
         return f.job
     if action == Action.resume:  # a new job: e-stop refuses it too
-        return f.job or ("e-stop is active: clear it first" if f.estop else None) or (
-            None if f.last_job_interrupted else "the last job was not interrupted: nothing "
-                                                "to resume")
+        return (
+            f.job
+            or ("e-stop is active: clear it first" if f.estop else None)
+            or (
+                None
+                if f.last_job_interrupted
+                else "the last job was not interrupted: nothing to resume"
+            )
+        )
     if action == Action.transfer:
-        return f.job or (None if f.has_data else "nothing to transfer: the session has no "
-                                                 "trials") or \
-            ("B6 is the top of the tower: no next block" if f.top_block else None)
+        return (
+            f.job
+            or (None if f.has_data else "nothing to transfer: the session has no trials")
+            or ("B6 is the top of the tower: no next block" if f.top_block else None)
+        )
     if f.estop:
         return "e-stop is active: clear it first"
     if f.job:
@@ -79,13 +87,16 @@ def blocked(action: Action, f: Facts) -> str | None:
     if action == Action.confirm_limits:
         return None
     if f.real and not f.limits_confirmed:
-        return "confirm the workspace limits of the real arm first: GET, then POST " \
-               ".../limits/confirm"
+        return (
+            "confirm the workspace limits of the real arm first: GET, then POST .../limits/confirm"
+        )
     if action == Action.move:
         return None
     if f.real and not f.target:  # the operator's first step on the real arm
-        return "measure the target first: put the block on the tower's top, press 'measure " \
-               "target' and click it (POST .../target), or give 'target'"
+        return (
+            "measure the target first: put the block on the tower's top, press 'measure "
+            "target' and click it (POST .../target), or give 'target'"
+        )
     if not f.seeded:
         return "the tracker is not seeded: seed the tracker by clicking the block"
     if action == Action.capture:

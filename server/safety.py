@@ -59,8 +59,13 @@ class Watchdog(threading.Thread):
     called once when the web process is gone; ``give_up()`` once, ``ORPHAN_GRACE`` seconds
     later, if the process is still running."""
 
-    def __init__(self, line: SafetyLine, arm: Callable, orphaned: Callable[[str], None],
-                 give_up: Callable[[], None]):
+    def __init__(
+        self,
+        line: SafetyLine,
+        arm: Callable,
+        orphaned: Callable[[str], None],
+        give_up: Callable[[], None],
+    ):
         super().__init__(name="pilco-watchdog", daemon=True)
         self.line, self.arm, self.orphaned, self.give_up = line, arm, orphaned, give_up
         self.parent = mp.parent_process()
@@ -70,14 +75,15 @@ class Watchdog(threading.Thread):
         while True:
             if self.line.estop.is_set() and not self.line.held.is_set():
                 self.hold()
-            if self.orphan_since is None and self.parent is not None \
-                    and not self.parent.is_alive():
+            if self.orphan_since is None and self.parent is not None and not self.parent.is_alive():
                 self.orphan_since = time.monotonic()
                 self.hold(estop=False)
                 self.line.stop.set()
                 self.orphaned("the service went away while the job ran")
-            elif self.orphan_since is not None \
-                    and time.monotonic() - self.orphan_since > ORPHAN_GRACE:
+            elif (
+                self.orphan_since is not None
+                and time.monotonic() - self.orphan_since > ORPHAN_GRACE
+            ):
                 self.give_up()
                 return
             time.sleep(POLL)

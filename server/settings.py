@@ -23,21 +23,33 @@ class ServiceSettings(BaseSettings):
     driver: Driver = Field("sim", description="default driver of new sessions")
     serial: str = Field("/dev/ttyUSB0", description="the SSC-32's serial port (real arm)")
     baud: Baud = Field(9600, description="the SSC-32's baud rate")
-    camera: str = Field("openni", description="the real arm's depth camera: realsense[:serial],"
-                                              " openni[:uri or file.oni], replay:<frames.npz>")
-    calibration: Path | None = Field(None, description="the arm's calibration file (default: "
-                                                       "<data>/calibration/lynx.json)")
+    camera: str = Field(
+        "openni",
+        description="the real arm's depth camera: realsense[:serial],"
+        " openni[:uri or file.oni], replay:<frames.npz>",
+    )
+    calibration: Path | None = Field(
+        None, description="the arm's calibration file (default: <data>/calibration/lynx.json)"
+    )
     token: str | None = Field(None, description="bearer token; required when not on loopback")
-    allowed_hosts: list[str] = Field([], description="Host names the service answers to "
-                                     "besides its bound address (and, on loopback, localhost); "
-                                     "bound to 0.0.0.0 with none given, any name")
-    allowed_origins: list[str] = Field([], description="origins besides the service's own whose "
-                                       "pages may call the API (CORS), e.g. "
-                                       "http://localhost:8888 for a notebook")
-    max_body_bytes: int = Field(1 << 20, ge=1024, description="largest request body (413); "
-                                "imports take up to 256 MiB")
-    web: Path = Field(Path(__file__).resolve().parent.parent / "web",
-                      description="the dashboard's static files")
+    allowed_hosts: list[str] = Field(
+        [],
+        description="Host names the service answers to "
+        "besides its bound address (and, on loopback, localhost); "
+        "bound to 0.0.0.0 with none given, any name",
+    )
+    allowed_origins: list[str] = Field(
+        [],
+        description="origins besides the service's own whose "
+        "pages may call the API (CORS), e.g. "
+        "http://localhost:8888 for a notebook",
+    )
+    max_body_bytes: int = Field(
+        1 << 20, ge=1024, description="largest request body (413); imports take up to 256 MiB"
+    )
+    web: Path = Field(
+        Path(__file__).resolve().parent.parent / "web", description="the dashboard's static files"
+    )
 
     @property
     def db_path(self) -> Path:

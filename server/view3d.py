@@ -26,12 +26,44 @@ TABLE = ((0.2, 0.0, -0.01), (1.2, 1.0, 0.02))  # centre, dimensions (al5d.xml)
 
 def _unit_sphere(subdivisions: int = 2) -> tuple[np.ndarray, np.ndarray]:
     t = (1 + 5**0.5) / 2
-    v = [(-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0), (0, -1, t), (0, 1, t), (0, -1, -t),
-         (0, 1, -t), (t, 0, -1), (t, 0, 1), (-t, 0, -1), (-t, 0, 1)]
-    f = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4),
-         (11, 10, 2), (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8),
-         (3, 8, 9), (4, 9, 5), (2, 4, 11), (6, 2, 10), (8, 6, 7), (9, 8, 1)]
+    v = [
+        (-1, t, 0),
+        (1, t, 0),
+        (-1, -t, 0),
+        (1, -t, 0),
+        (0, -1, t),
+        (0, 1, t),
+        (0, -1, -t),
+        (0, 1, -t),
+        (t, 0, -1),
+        (t, 0, 1),
+        (-t, 0, -1),
+        (-t, 0, 1),
+    ]
+    f = [
+        (0, 11, 5),
+        (0, 5, 1),
+        (0, 1, 7),
+        (0, 7, 10),
+        (0, 10, 11),
+        (1, 5, 9),
+        (5, 11, 4),
+        (11, 10, 2),
+        (10, 7, 6),
+        (7, 1, 8),
+        (3, 9, 4),
+        (3, 4, 2),
+        (3, 2, 6),
+        (3, 6, 8),
+        (3, 8, 9),
+        (4, 9, 5),
+        (2, 4, 11),
+        (6, 2, 10),
+        (8, 6, 7),
+        (9, 8, 1),
+    ]
     verts = [np.array(p, float) / np.linalg.norm(p) for p in v]
+
     def mid(cache, a, b):
         key = (min(a, b), max(a, b))
         if key not in cache:
@@ -64,7 +96,8 @@ def cost_colours(c: np.ndarray) -> np.ndarray:
     t = np.clip(c / max(1.0, float(np.max(c))), 0, 1)[:, None]
     lo, mid, hi = np.array([40, 80, 220]), np.array([250, 220, 60]), np.array([220, 30, 30])
     return np.where(t < 0.5, lo + (mid - lo) * (2 * t), mid + (hi - mid) * (2 * t - 1)).astype(
-        np.uint8)
+        np.uint8
+    )
 
 
 class SceneView:
@@ -79,12 +112,21 @@ class SceneView:
         def _(client) -> None:  # look at the tower from beside the camera
             client.camera.position = (0.55, -0.5, 0.38)
             client.camera.look_at = (0.12, 0.0, 0.06)
+
         gui = self.server.gui
         self.session = gui.add_dropdown("session", ["-"], initial_value="-")
         self.trial = gui.add_dropdown("trial", ["latest"], initial_value="latest")
-        self.layers = {name: gui.add_checkbox(name, on) for name, on in (
-            ("predictions", True), ("trajectories", True), ("cost slice", True),
-            ("cost cloud", False), ("arm", True), ("camera", True))}
+        self.layers = {
+            name: gui.add_checkbox(name, on)
+            for name, on in (
+                ("predictions", True),
+                ("trajectories", True),
+                ("cost slice", True),
+                ("cost cloud", False),
+                ("arm", True),
+                ("camera", True),
+            )
+        }
         self.status = gui.add_markdown("no session yet")
         for handle in (self.session, self.trial, *self.layers.values()):
             handle.on_update(self._on_gui)
@@ -127,8 +169,9 @@ class SceneView:
                     self.session.options = ids
                     self.session.value = keep
                 row = db.get(SessionRow, int(self.session.value))
-                trials = db.exec(select(TrialRow).where(TrialRow.session_id == row.id)
-                                 .order_by(TrialRow.index)).all()
+                trials = db.exec(
+                    select(TrialRow).where(TrialRow.session_id == row.id).order_by(TrialRow.index)
+                ).all()
                 options = ["latest"] + [str(t.index) for t in trials]
                 if tuple(self.trial.options) != tuple(options):
                     keep = self.trial.value if self.trial.value in options else "latest"
@@ -140,8 +183,10 @@ class SceneView:
             if signature == self._signature and not force:
                 return
             self._signature = signature
-            preds = {p.trial_index: p for p in db.exec(
-                select(PredictionRow).where(PredictionRow.session_id == row.id))}
+            preds = {
+                p.trial_index: p
+                for p in db.exec(select(PredictionRow).where(PredictionRow.session_id == row.id))
+            }
             self._draw(row, trials, preds)
 
     # -- drawing -----------------------------------------------------------------------------
@@ -168,18 +213,33 @@ class SceneView:
         show = {k: v.value for k, v in self.layers.items()}
         from viser import transforms as tf
 
-        sc.add_camera_frustum("/camera", fov=2 * np.arctan(cam["height"] / 2 / cam["focal"]),
-                              aspect=cam["width"] / cam["height"], scale=0.08,
-                              wxyz=tf.SO3.from_matrix(R).wxyz, position=c,
-                              visible=show["camera"])
-        chosen = trials[-1] if trials and self.trial.value == "latest" else next(
-            (t for t in trials if str(t.index) == self.trial.value), None)
-        pulses = (np.asarray(chosen.controls[-1]) if chosen is not None and chosen.controls
-                  else task.start_pulses(settings))
-        pts = kinematics.chain(kinematics.pulses_to_degrees(pulses, settings.servo),
-                               settings.arm)
-        sc.add_line_segments("/arm", np.stack([pts[:-1], pts[1:]], 1), (120, 120, 130),
-                             thickness=0.012, visible=show["arm"])
+        sc.add_camera_frustum(
+            "/camera",
+            fov=2 * np.arctan(cam["height"] / 2 / cam["focal"]),
+            aspect=cam["width"] / cam["height"],
+            scale=0.08,
+            wxyz=tf.SO3.from_matrix(R).wxyz,
+            position=c,
+            visible=show["camera"],
+        )
+        chosen = (
+            trials[-1]
+            if trials and self.trial.value == "latest"
+            else next((t for t in trials if str(t.index) == self.trial.value), None)
+        )
+        pulses = (
+            np.asarray(chosen.controls[-1])
+            if chosen is not None and chosen.controls
+            else task.start_pulses(settings)
+        )
+        pts = kinematics.chain(kinematics.pulses_to_degrees(pulses, settings.servo), settings.arm)
+        sc.add_line_segments(
+            "/arm",
+            np.stack([pts[:-1], pts[1:]], 1),
+            (120, 120, 130),
+            thickness=0.012,
+            visible=show["arm"],
+        )
         text = [f"**session {row.id}**: B{row.block}, setup {row.setup}, {len(trials)} trials"]
         if row.target is None:
             self.status.content = "\n\n".join(text + ["capture the start state and target"])
@@ -187,20 +247,23 @@ class SceneView:
         target, m0 = world(row.target), world(row.start_state)
         sc.add_icosphere("/target", edge / 4, (30, 170, 60), position=target)
         S0 = (edge / 4) ** 2 * np.eye(3)
-        sc.add_mesh_simple("/x0", ellipsoid(m0, R @ S0 @ R.T), SPHERE[1], color=(60, 160, 255),
-                           opacity=0.35)
+        sc.add_mesh_simple(
+            "/x0", ellipsoid(m0, R @ S0 @ R.T), SPHERE[1], color=(60, 160, 255), opacity=0.35
+        )
         # observed trajectories: the chosen one highlighted
         for t in trials:
-            states = np.array([s if s[0] is not None else [np.nan] * 3 for s in t.states],
-                              float)
+            states = np.array([s if s[0] is not None else [np.nan] * 3 for s in t.states], float)
             ok = np.all(np.isfinite(states), 1)
             w = world(states[ok])
             hot = chosen is not None and t.index == chosen.index
             if len(w) >= 2:
-                sc.add_line_segments(f"/trials/{t.index}", np.stack([w[:-1], w[1:]], 1),
-                                     (255, 140, 0) if hot else (150, 150, 150),
-                                     thickness=0.004 if hot else 0.0015,
-                                     visible=show["trajectories"])
+                sc.add_line_segments(
+                    f"/trials/{t.index}",
+                    np.stack([w[:-1], w[1:]], 1),
+                    (255, 140, 0) if hot else (150, 150, 150),
+                    thickness=0.004 if hot else 0.0015,
+                    visible=show["trajectories"],
+                )
         # predicted state distribution of the chosen trial's policy
         pred = preds.get(chosen.index) if chosen is not None else None
         for handle in self._predictions:
@@ -209,32 +272,46 @@ class SceneView:
         if pred is not None:
             for k, (m, S) in enumerate(zip(pred.means, pred.covs)):
                 shade = int(255 * (k + 1) / len(pred.means))
-                self._predictions.append(sc.add_mesh_simple(
-                    f"/prediction/{k}", ellipsoid(world(m), R @ np.array(S) @ R.T), SPHERE[1],
-                    color=(255, 255 - shade // 2, 60), opacity=0.3, visible=show["predictions"]))
-            text.append(f"prediction of trial {chosen.index}: {len(pred.means)} steps, "
-                        f"J = {sum(pred.costs):.2f}")
+                self._predictions.append(
+                    sc.add_mesh_simple(
+                        f"/prediction/{k}",
+                        ellipsoid(world(m), R @ np.array(S) @ R.T),
+                        SPHERE[1],
+                        color=(255, 255 - shade // 2, 60),
+                        opacity=0.3,
+                        visible=show["predictions"],
+                    )
+                )
+            text.append(
+                f"prediction of trial {chosen.index}: {len(pred.means)} steps, "
+                f"J = {sum(pred.costs):.2f}"
+            )
         # the cost function: slice at the target's height, and optionally a cloud
-        obstacles = [(np.asarray(o, float), (0.75 * edge) ** 2 * np.eye(3), 1.0)
-                     for o in (row.obstacles or [])]
+        obstacles = [
+            (np.asarray(o, float), (0.75 * edge) ** 2 * np.eye(3), 1.0)
+            for o in (row.obstacles or [])
+        ]
         cost = Cost(row.target, block_widths(edge), obstacles)
         g = np.linspace(-0.15, 0.15, 61)
         X, Y = np.meshgrid(g, g)
-        plane = np.stack([X.ravel() + target[0], Y.ravel() + target[1],
-                          np.full(X.size, target[2])], 1)
+        plane = np.stack(
+            [X.ravel() + target[0], Y.ravel() + target[1], np.full(X.size, target[2])], 1
+        )
         values = cost((plane - c) @ R)
-        sc.add_point_cloud("/cost/slice", plane, cost_colours(values), point_size=0.005,
-                           visible=show["cost slice"])
+        sc.add_point_cloud(
+            "/cost/slice", plane, cost_colours(values), point_size=0.005, visible=show["cost slice"]
+        )
         if show["cost cloud"]:
             g3 = np.linspace(-0.12, 0.12, 17)
             cloud = np.stack(np.meshgrid(g3, g3, g3 / 1.5), -1).reshape(-1, 3) + target
             v = cost((cloud - c) @ R)
             keep = v > 0.5
-            sc.add_point_cloud("/cost/cloud", cloud[keep], cost_colours(v[keep]),
-                               point_size=0.006)
+            sc.add_point_cloud("/cost/cloud", cloud[keep], cost_colours(v[keep]), point_size=0.006)
         else:
             sc.add_point_cloud("/cost/cloud", np.zeros((1, 3)), (0, 0, 0), visible=False)
         if chosen is not None:
-            text.append(f"trial {chosen.index} ({chosen.kind}): "
-                        f"{chosen.distance_cm:.2f} cm from the target at T")
+            text.append(
+                f"trial {chosen.index} ({chosen.kind}): "
+                f"{chosen.distance_cm:.2f} cm from the target at T"
+            )
         self.status.content = "\n\n".join(text)

@@ -54,8 +54,7 @@ class Worker:
 
         from .db import SessionRow, make_engine
 
-        enable_compilation_cache(os.environ.get("PILCO_JAX_CACHE")
-                                 or Path(data_dir) / "jax-cache")
+        enable_compilation_cache(os.environ.get("PILCO_JAX_CACHE") or Path(data_dir) / "jax-cache")
         self.session_id, self.conn, self.line, self.stop = session_id, conn, line, line.stop
         self.leaving: str | None = None
         self.robot = None
@@ -63,8 +62,9 @@ class Worker:
         self.dir = Path(data_dir) / "sessions" / str(session_id)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.job_id: int | None = None
-        self.watchdog = Watchdog(line, lambda: self.robot.arm if self.robot else None,
-                                 self._leave, self._give_up)
+        self.watchdog = Watchdog(
+            line, lambda: self.robot.arm if self.robot else None, self._leave, self._give_up
+        )
         self.watchdog.start()
         from sqlmodel import Session
 
@@ -86,17 +86,19 @@ class Worker:
         hardware = HardwareSettings.model_validate(cfg["hardware"]) if "hardware" in cfg else None
         if not row.hardware_confirmed:
             raise RuntimeError("the session's serial port and camera are not confirmed")
-        robot = open_robot(row.driver, self.settings, hardware, self.task.n_tower,
-                           row.seed).__enter__()
+        robot = open_robot(
+            row.driver, self.settings, hardware, self.task.n_tower, row.seed
+        ).__enter__()
         if self.line.estop.is_set() or row.estop:  # before the first move, not a poll later
             robot.arm.estop()
             self.line.held.set()
         self.robot = robot
-        self.tracker = Tracker(self.settings.block.edge,
-                               TrackerSettings.model_validate(cfg.get("tracker", {})))
+        self.tracker = Tracker(
+            self.settings.block.edge, TrackerSettings.model_validate(cfg.get("tracker", {}))
+        )
         self.rng = np.random.default_rng(row.seed + 1000 * self._trial_count())
         if row.limits_confirmed and not robot.arm.estopped:  # a real arm stays parked until
-            with suppress(EStopped):                          # the operator confirmed
+            with suppress(EStopped):  # the operator confirmed
                 self._approach()
         self.learner = None
         if row.seed_pixel is not None:  # a restarted worker: seed again where it was clicked
@@ -110,8 +112,9 @@ class Worker:
     def _approach(self) -> list[float]:
         """Close the gripper and ramp slowly to the task's start pose."""
         self.robot.arm.close_gripper()
-        return self.robot.arm.move_to(self.task.start_pulses(self.settings),
-                                      self.episode.ramp).tolist()
+        return self.robot.arm.move_to(
+            self.task.start_pulses(self.settings), self.episode.ramp
+        ).tolist()
 
     def _trial_count(self) -> int:
         from sqlmodel import Session, select
@@ -119,8 +122,9 @@ class Worker:
         from .db import TrialRow
 
         with Session(self.engine) as db:
-            return len(db.exec(select(TrialRow.id).where(
-                TrialRow.session_id == self.session_id)).all())
+            return len(
+                db.exec(select(TrialRow.id).where(TrialRow.session_id == self.session_id)).all()
+            )
 
     def _rebuild_learner(self, row):
         """The learner from the database: the committed trials of this session's ancestors
@@ -132,24 +136,38 @@ class Worker:
         from .db import PolicySnapshotRow, SessionRow, TrialRow, unarr
         from .headless import make_learner
 
-        learner = make_learner(self.task, self.settings, row.start_state, row.target,
-                               row.obstacles or [], row.seed, self.episode)
+        learner = make_learner(
+            self.task,
+            self.settings,
+            row.start_state,
+            row.target,
+            row.obstacles or [],
+            row.seed,
+            self.episode,
+        )
         with Session(self.engine) as db:
             lineage = [row]
             while lineage[-1].parent_id is not None:
                 lineage.append(db.get(SessionRow, lineage[-1].parent_id))
             snap = None
             for r in reversed(lineage):  # the oldest ancestor's trials first
-                for t in db.exec(select(TrialRow).where(TrialRow.session_id == r.id)
-                                 .order_by(TrialRow.index)):
+                for t in db.exec(
+                    select(TrialRow).where(TrialRow.session_id == r.id).order_by(TrialRow.index)
+                ):
                     if t.kind != "test":
                         learner.add_trial(unarr(t.states), unarr(t.controls), t.excluded)
-                snap = db.exec(select(PolicySnapshotRow)
-                               .where(PolicySnapshotRow.session_id == r.id)
-                               .order_by(PolicySnapshotRow.trial_index.desc())).first() or snap
+                snap = (
+                    db.exec(
+                        select(PolicySnapshotRow)
+                        .where(PolicySnapshotRow.session_id == r.id)
+                        .order_by(PolicySnapshotRow.trial_index.desc())
+                    ).first()
+                    or snap
+                )
         if snap is not None:
-            learner.policy = policy_from_dict({k: (np.asarray(v) if isinstance(v, list) else v)
-                                               for k, v in snap.params.items()})
+            learner.policy = policy_from_dict(
+                {k: (np.asarray(v) if isinstance(v, list) else v) for k, v in snap.params.items()}
+            )
         return learner
 
     # -- the loop ----------------------------------------------------------------------------
@@ -228,18 +246,28 @@ class Worker:
 
     def _facts(self, args: dict) -> Facts:
         row = self._session()
-        return Facts(estop=self.robot.arm.estopped or self.line.estop.is_set(),
-                     job=None if self.job_id is None else f"job {self.job_id} is running",
-                     real=not self.robot.ground_truth, limits_confirmed=row.limits_confirmed,
-                     seeded=self.tracker.seeded,
-                     target=row.target is not None or args.get("target") is not None,
-                     captured=True, has_data=True)
+        return Facts(
+            estop=self.robot.arm.estopped or self.line.estop.is_set(),
+            job=None if self.job_id is None else f"job {self.job_id} is running",
+            real=not self.robot.ground_truth,
+            limits_confirmed=row.limits_confirmed,
+            seeded=self.tracker.seeded,
+            target=row.target is not None or args.get("target") is not None,
+            captured=True,
+            has_data=True,
+        )
 
     def _cut(self) -> Reply:
         """409 for a move or capture that e-stop cut: where the arm holds now."""
         held = self.robot.arm.last_command
-        return Reply(False, {"detail": "e-stop: the arm holds where it was when it came",
-                             "held": None if held is None else [float(u) for u in held]}, 409)
+        return Reply(
+            False,
+            {
+                "detail": "e-stop: the arm holds where it was when it came",
+                "held": None if held is None else [float(u) for u in held],
+            },
+            409,
+        )
 
     def _seed(self, u: int, v: int) -> Reply:
         import cv2
@@ -258,16 +286,26 @@ class Worker:
         outline = max(contours, key=len).reshape(-1, 2).tolist() if contours else []
         self._update_session(seed_pixel=[u, v])
         self._event("tracker", seeded=True, position=obs.position.tolist(), pixels=obs.pixels)
-        return Reply(True, {"position": obs.position.tolist(), "pixel": list(obs.pixel),
-                            "pixels": obs.pixels, "outline": outline})
+        return Reply(
+            True,
+            {
+                "position": obs.position.tolist(),
+                "pixel": list(obs.pixel),
+                "pixels": obs.pixels,
+                "outline": outline,
+            },
+        )
 
     def _measure_target(self, u: int, v: int) -> Reply:
         """The target: the block placed on the tower's top by the operator and clicked."""
         from .robot.tracker import Tracker, TrackerError
 
         try:
-            target = Tracker(self.settings.block.edge, self.tracker.settings).seed(
-                self.robot.camera.latest(), u, v).position
+            target = (
+                Tracker(self.settings.block.edge, self.tracker.settings)
+                .seed(self.robot.camera.latest(), u, v)
+                .position
+            )
         except TrackerError as e:  # a fact of the frame, not of the request's form
             return _error(409, str(e))
         self._update_session(target=target.tolist())
@@ -283,8 +321,9 @@ class Worker:
 
         measured = self._session().target
         if not self.robot.ground_truth and args.get("obstacles") is True:
-            return _error(409, "on the real arm give the obstacles as a list of centres "
-                               "(camera frame, m)")
+            return _error(
+                409, "on the real arm give the obstacles as a list of centres (camera frame, m)"
+            )
         r, arm = self.robot, self.robot.arm
         arm.close_gripper()
         arm.move_to(self.task.start_pulses(self.settings), self.episode.ramp)
@@ -304,8 +343,11 @@ class Worker:
             r.world.place_block(self.task.target_position(self.settings))
             r.clock.sleep_until(r.clock.now() + 0.3)
             try:
-                target = Tracker(self.settings.block.edge, self.tracker.settings).seed(
-                    r.camera.latest(), *r.block_pixel()).position
+                target = (
+                    Tracker(self.settings.block.edge, self.tracker.settings)
+                    .seed(r.camera.latest(), *r.block_pixel())
+                    .position
+                )
             except TrackerError as e:
                 return _error(409, f"cannot see the block on the tower: {e}")
             finally:
@@ -316,13 +358,17 @@ class Worker:
         if isinstance(with_obstacles, list):
             centres = [list(map(float, c)) for c in with_obstacles]
         else:
-            centres = ([r.world.to_camera(c).tolist() for c in self.task.obstacles(self.settings)]
-                       if with_obstacles else [])
+            centres = (
+                [r.world.to_camera(c).tolist() for c in self.task.obstacles(self.settings)]
+                if with_obstacles
+                else []
+            )
         self._update_session(start_state=x0.tolist(), target=target.tolist(), obstacles=centres)
         self.learner = self._rebuild_learner(self._session())
         self._event("capture", start_state=x0.tolist(), target=target.tolist())
-        return Reply(True, {"start_state": x0.tolist(), "target": target.tolist(),
-                            "obstacles": centres})
+        return Reply(
+            True, {"start_state": x0.tolist(), "target": target.tolist(), "obstacles": centres}
+        )
 
     # -- jobs --------------------------------------------------------------------------------
     def _claim(self):
@@ -331,9 +377,11 @@ class Worker:
         from .db import JobRow, utcnow
 
         with Session(self.engine) as db:
-            job = db.exec(select(JobRow).where(JobRow.session_id == self.session_id,
-                                               JobRow.status == "queued")
-                          .order_by(JobRow.id)).first()
+            job = db.exec(
+                select(JobRow)
+                .where(JobRow.session_id == self.session_id, JobRow.status == "queued")
+                .order_by(JobRow.id)
+            ).first()
             if job is None:
                 return None
             job.status, job.started = "running", utcnow()
@@ -421,16 +469,32 @@ class Worker:
 
         def on_step(k, frame, obs):
             self._write_jpeg(frame)
-            self._progress(job, phase="trial", step=k, steps=self.episode.horizon,
-                           tracked=obs.ok, lost_reason=obs.reason,
-                           pixel=list(obs.pixel) if obs.ok else None)
+            self._progress(
+                job,
+                phase="trial",
+                step=k,
+                steps=self.episode.horizon,
+                tracked=obs.ok,
+                lost_reason=obs.reason,
+                pixel=list(obs.pixel) if obs.ok else None,
+            )
             self.service()
 
         start = self.task.start_pulses(self.settings)
-        record = run_trial(r.arm, r.camera, r.clock, self.tracker, start, self.episode,
-                           None if policy is None else (lambda x: policy(x)), kind=kind,
-                           rng=self.rng, stop=self.stop,
-                           truth=r if r.ground_truth else None, on_step=on_step)
+        record = run_trial(
+            r.arm,
+            r.camera,
+            r.clock,
+            self.tracker,
+            start,
+            self.episode,
+            None if policy is None else (lambda x: policy(x)),
+            kind=kind,
+            rng=self.rng,
+            stop=self.stop,
+            truth=r if r.ground_truth else None,
+            on_step=on_step,
+        )
         self._commit_trial(job, record, t_start, prediction)
         if self.leaving:
             raise ServiceGone(self.leaving)
@@ -466,31 +530,72 @@ class Worker:
         with Session(self.engine) as db:
             index = next_trial_index(db, self.session_id)
             predicted = None if prediction is None else float(np.sum(prediction[2]))
-            db.add(TrialRow(
-                session_id=self.session_id, index=index, kind=record.kind, job_id=job.id,
-                started=datetime.fromtimestamp(t_start, UTC), finished=datetime.now(UTC),
-                complete=record.complete, states=arr(record.states), controls=arr(record.controls),
-                state_times=arr(record.state_times), control_times=arr(record.control_times),
-                true_states=arr(record.true_states), lost=record.lost, cost=cost,
-                predicted_cost=predicted, distance_cm=distance, collisions=record.collisions,
-                deposit=record.deposit))
+            db.add(
+                TrialRow(
+                    session_id=self.session_id,
+                    index=index,
+                    kind=record.kind,
+                    job_id=job.id,
+                    started=datetime.fromtimestamp(t_start, UTC),
+                    finished=datetime.now(UTC),
+                    complete=record.complete,
+                    states=arr(record.states),
+                    controls=arr(record.controls),
+                    state_times=arr(record.state_times),
+                    control_times=arr(record.control_times),
+                    true_states=arr(record.true_states),
+                    lost=record.lost,
+                    cost=cost,
+                    predicted_cost=predicted,
+                    distance_cm=distance,
+                    collisions=record.collisions,
+                    deposit=record.deposit,
+                )
+            )
             if prediction is not None:
-                db.add(PredictionRow(session_id=self.session_id, trial_index=index,
-                                     means=arr(prediction[0]), covs=arr(prediction[1]),
-                                     costs=arr(prediction[2])))
+                db.add(
+                    PredictionRow(
+                        session_id=self.session_id,
+                        trial_index=index,
+                        means=arr(prediction[0]),
+                        covs=arr(prediction[1]),
+                        costs=arr(prediction[2]),
+                    )
+                )
             if learner.model is not None and record.kind == "policy":
                 m = learner.model
-                db.add(ModelSnapshotRow(session_id=self.session_id, trial_index=index,
-                                        kind=type(m).__name__, n=len(m.X), log_hyp=arr(m.log_hyp),
-                                        noise_std=arr(m.noise_std), snr=arr(m.snr)))
+                db.add(
+                    ModelSnapshotRow(
+                        session_id=self.session_id,
+                        trial_index=index,
+                        kind=type(m).__name__,
+                        n=len(m.X),
+                        log_hyp=arr(m.log_hyp),
+                        noise_std=arr(m.noise_std),
+                        snr=arr(m.snr),
+                    )
+                )
             if record.kind == "policy":
                 history = learner.last_search.history if learner.last_search else []
-                db.add(PolicySnapshotRow(session_id=self.session_id, trial_index=index,
-                                         kind=learner.policy.kind,
-                                         params=jsonable(learner.policy.to_dict()),
-                                         history=[float(h) for h in history]))
-            add_event(db, self.session_id, "trial", index=index, trial_kind=record.kind,
-                      distance_cm=distance, collisions=record.collisions, deposit=record.deposit)
+                db.add(
+                    PolicySnapshotRow(
+                        session_id=self.session_id,
+                        trial_index=index,
+                        kind=learner.policy.kind,
+                        params=jsonable(learner.policy.to_dict()),
+                        history=[float(h) for h in history],
+                    )
+                )
+            add_event(
+                db,
+                self.session_id,
+                "trial",
+                index=index,
+                trial_kind=record.kind,
+                distance_cm=distance,
+                collisions=record.collisions,
+                deposit=record.deposit,
+            )
             db.commit()
         if record.kind != "test":
             learner.add_trial(record.states, record.controls)
@@ -563,8 +668,9 @@ def main(session_id: int, db_path: str, data_dir: str, conn, line: SafetyLine) -
     try:
         worker = Worker(session_id, db_path, data_dir, conn, line)
     except Exception as e:
-        conn.send((0, Reply(False, {"detail": f"worker failed to start: {type(e).__name__}: "
-                                              f"{e}"}, 500)))
+        conn.send(
+            (0, Reply(False, {"detail": f"worker failed to start: {type(e).__name__}: {e}"}, 500))
+        )
         raise
     conn.send((0, Reply(True, {"ready": True})))
     worker.run()

@@ -116,8 +116,9 @@ class ArchivedTrial(_Row):
     def _shapes(self):
         T = len(self.controls)
         if len(self.states) != T + 1 or len(self.state_times) != T + 1:
-            raise ValueError(f"trial {self.index}: {T} controls need {T + 1} states and "
-                             "state times")
+            raise ValueError(
+                f"trial {self.index}: {T} controls need {T + 1} states and state times"
+            )
         if len(self.control_times) != T:
             raise ValueError(f"trial {self.index}: one control time per control")
         if self.true_states is not None and len(self.true_states) != T + 1:
@@ -194,8 +195,10 @@ class SessionArchive(_Row):
         for group in (self.predictions, self.models, self.policies):
             for item in group:
                 if item.trial_index not in known:
-                    raise ValueError(f"a snapshot names trial {item.trial_index}, which the "
-                                     "archive does not hold")
+                    raise ValueError(
+                        f"a snapshot names trial {item.trial_index}, which the "
+                        "archive does not hold"
+                    )
         return self
 
 
@@ -211,11 +214,15 @@ def rows(archive: SessionArchive, session_id: int) -> list:
         TrialRow,
     )
 
-    out: list = [TrialRow(**t.model_dump(exclude={"job_id"}), session_id=session_id)
-                 for t in archive.trials]
-    for table, items in ((PredictionRow, archive.predictions),
-                         (ModelSnapshotRow, archive.models), (PolicySnapshotRow, archive.policies),
-                         (EventRow, archive.events)):
+    out: list = [
+        TrialRow(**t.model_dump(exclude={"job_id"}), session_id=session_id) for t in archive.trials
+    ]
+    for table, items in (
+        (PredictionRow, archive.predictions),
+        (ModelSnapshotRow, archive.models),
+        (PolicySnapshotRow, archive.policies),
+        (EventRow, archive.events),
+    ):
         out += [table(**i.model_dump(exclude_none=True), session_id=session_id) for i in items]
     for j in archive.jobs:
         job = JobRow(**j.model_dump(), session_id=session_id)

@@ -32,7 +32,8 @@ class Context:
     manager: Manager
     token: str | None
     safety_pool: ThreadPoolExecutor = field(
-        default_factory=lambda: ThreadPoolExecutor(2, thread_name_prefix="pilco-estop"))
+        default_factory=lambda: ThreadPoolExecutor(2, thread_name_prefix="pilco-estop")
+    )
     live_sockets: int = 0
 
 
@@ -53,16 +54,21 @@ Ctx = Annotated[Context, Depends(context)]
 
 
 def token_ok(given: str | None, expected: str | None) -> bool:
-    return given is not None and expected is not None and secrets.compare_digest(
-        given.encode(), expected.encode())
+    return (
+        given is not None
+        and expected is not None
+        and secrets.compare_digest(given.encode(), expected.encode())
+    )
 
 
 async def auth(request: Request) -> None:  # async: e-stop never waits for the thread pool
     token = request.app.state.ctx.token
-    if token is not None and not token_ok(request.headers.get("authorization"),
-                                          f"Bearer {token}"):
-        raise HTTPException(status.HTTP_401_UNAUTHORIZED, "a bearer token is required",
-                            headers={"WWW-Authenticate": "Bearer"})
+    if token is not None and not token_ok(request.headers.get("authorization"), f"Bearer {token}"):
+        raise HTTPException(
+            status.HTTP_401_UNAUTHORIZED,
+            "a bearer token is required",
+            headers={"WWW-Authenticate": "Bearer"},
+        )
 
 
 async def auth_or_query(request: Request) -> None:
@@ -100,8 +106,9 @@ def job_row(job_id: DBInt, d: DB) -> JobRow:
 
 
 def active_job(d: Session, session_id: int) -> JobRow | None:
-    return d.exec(select(JobRow).where(JobRow.session_id == session_id,
-                                       JobRow.status.in_(ACTIVE))).first()
+    return d.exec(
+        select(JobRow).where(JobRow.session_id == session_id, JobRow.status.in_(ACTIVE))
+    ).first()
 
 
 def has_data(d: Session, row: SessionRow) -> bool:
@@ -115,15 +122,21 @@ def has_data(d: Session, row: SessionRow) -> bool:
 
 def facts(d: Session, row: SessionRow, **given) -> Facts:
     job = active_job(d, row.id)
-    last = d.exec(select(JobRow).where(JobRow.session_id == row.id)
-                  .order_by(JobRow.id.desc())).first()
+    last = d.exec(
+        select(JobRow).where(JobRow.session_id == row.id).order_by(JobRow.id.desc())
+    ).first()
     known = dict(
-        estop=row.estop, job=None if job is None else f"job {job.id} ({job.kind}) is {job.status}",
-        real=row.driver != "sim", limits_confirmed=row.limits_confirmed,
-        seeded=row.seed_pixel is not None, target=row.target is not None,
+        estop=row.estop,
+        job=None if job is None else f"job {job.id} ({job.kind}) is {job.status}",
+        real=row.driver != "sim",
+        limits_confirmed=row.limits_confirmed,
+        seeded=row.seed_pixel is not None,
+        target=row.target is not None,
         captured=row.start_state is not None and row.target is not None,
-        has_data=has_data(d, row), last_job_interrupted=last is not None
-        and last.status == "interrupted", top_block=row.block >= 6)
+        has_data=has_data(d, row),
+        last_job_interrupted=last is not None and last.status == "interrupted",
+        top_block=row.block >= 6,
+    )
     return Facts(**{**known, **given})
 
 
@@ -139,16 +152,27 @@ def public_session(ctx: Context, d: Session, row: SessionRow) -> schemas.Session
     n = len(d.exec(select(TrialRow.id).where(TrialRow.session_id == row.id)).all())
     h = ctx.manager.running(row.id)
     return schemas.SessionPublic(
-        id=row.id, created=row.created, name=row.name, driver=row.driver,
-        task={"block": f"B{row.block}", "setup": row.setup}, seed=row.seed,
-        code_version=row.code_version, parent_id=row.parent_id,
-        tracker_seeded=row.seed_pixel is not None, start_state=row.start_state,
-        target=row.target, obstacles=row.obstacles, estop=row.estop,
-        limits_confirmed=row.limits_confirmed, hardware_confirmed=row.hardware_confirmed,
+        id=row.id,
+        created=row.created,
+        name=row.name,
+        driver=row.driver,
+        task={"block": f"B{row.block}", "setup": row.setup},
+        seed=row.seed,
+        code_version=row.code_version,
+        parent_id=row.parent_id,
+        tracker_seeded=row.seed_pixel is not None,
+        start_state=row.start_state,
+        target=row.target,
+        obstacles=row.obstacles,
+        estop=row.estop,
+        limits_confirmed=row.limits_confirmed,
+        hardware_confirmed=row.hardware_confirmed,
         trials=n,
         job=None if job is None else {"id": job.id, "kind": job.kind, "status": job.status},
-        worker=h is not None, worker_pid=None if h is None else h.process.pid,
-        blocked=reasons(facts(d, row)))
+        worker=h is not None,
+        worker_pid=None if h is None else h.process.pid,
+        blocked=reasons(facts(d, row)),
+    )
 
 
 def start_worker(ctx: Context, session_id: int):
@@ -158,16 +182,20 @@ def start_worker(ctx: Context, session_id: int):
     with Session(ctx.engine) as d:
         row = d.get(SessionRow, session_id)
         if row is not None and not row.hardware_confirmed:
-            raise HTTPException(409, "confirm this imported session's serial port and camera "
-                                     f"first: POST /api/sessions/{session_id}/hardware")
+            raise HTTPException(
+                409,
+                "confirm this imported session's serial port and camera "
+                f"first: POST /api/sessions/{session_id}/hardware",
+            )
     try:
         return ctx.manager.worker(session_id)
     except WorkerGone as e:
         raise HTTPException(503, str(e)) from e
 
 
-def ask(ctx: Context, session_id: int, kind: str, args: dict | None = None,
-        timeout: float = 60.0) -> dict:
+def ask(
+    ctx: Context, session_id: int, kind: str, args: dict | None = None, timeout: float = 60.0
+) -> dict:
     """A quick request to the session's worker; its refusal is answered as it gave it."""
     h = start_worker(ctx, session_id)
     try:
@@ -188,13 +216,22 @@ def hardware_settings(ctx: Context, body: schemas.HardwareIn):
     from ..robot.hardware import HardwareSettings
 
     s = ctx.settings
-    return HardwareSettings(serial=body.serial or s.serial, baud=body.baud or s.baud,
-                            camera=body.camera or s.camera, calibration=calibration(ctx))
+    return HardwareSettings(
+        serial=body.serial or s.serial,
+        baud=body.baud or s.baud,
+        camera=body.camera or s.camera,
+        calibration=calibration(ctx),
+    )
 
 
 def code_version() -> str:
     try:
-        return subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True,
-                              text=True, timeout=5, cwd=FilePath(__file__).parent).stdout.strip()
+        return subprocess.run(
+            ["git", "describe", "--always", "--dirty"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            cwd=FilePath(__file__).parent,
+        ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return ""

@@ -26,11 +26,16 @@ from starlette.routing import Match, Mount
 from .schemas import Error
 
 OPEN = ("/api/health", "/api/config")
-REASONS = {400: "the Host header does not name this service",
-           401: "a bearer token is required", 403: "a cross-site request",
-           404: "no such session, job or trial", 409: "the session's state refuses it",
-           413: "the body is larger than the limit", 422: "the request is not valid",
-           503: "no worker could start or answer"}
+REASONS = {
+    400: "the Host header does not name this service",
+    401: "a bearer token is required",
+    403: "a cross-site request",
+    404: "no such session, job or trial",
+    409: "the session's state refuses it",
+    413: "the body is larger than the limit",
+    422: "the request is not valid",
+    503: "no worker could start or answer",
+}
 
 
 def errors_of(path: str, method: str, op: dict, token_required: bool) -> list[int]:
@@ -44,7 +49,8 @@ def errors_of(path: str, method: str, op: dict, token_required: bool) -> list[in
     if "requestBody" in op:
         codes.append(413)
     if path.startswith(("/api/sessions/{", "/api/jobs/")) or (
-            path == "/api/sessions" and method == "post"):
+        path == "/api/sessions" and method == "post"
+    ):
         codes += [409, 503]
     return codes
 
@@ -52,8 +58,9 @@ def errors_of(path: str, method: str, op: dict, token_required: bool) -> list[in
 def install(app: FastAPI, token_required: bool) -> None:
     def openapi() -> dict:
         if app.openapi_schema is None:
-            doc = get_openapi(title=app.title, version=app.version,
-                              description=app.description, routes=app.routes)
+            doc = get_openapi(
+                title=app.title, version=app.version, description=app.description, routes=app.routes
+            )
             schemas = doc.setdefault("components", {}).setdefault("schemas", {})
             schemas["Error"] = Error.model_json_schema()
             schemas.pop("HTTPValidationError", None)
@@ -63,8 +70,10 @@ def install(app: FastAPI, token_required: bool) -> None:
                 for method, op in ops.items():
                     responses = op.setdefault("responses", {})
                     for code in errors_of(path, method, op, token_required):
-                        responses[str(code)] = {"description": REASONS[code], "content": {
-                            "application/json": {"schema": ref}}}
+                        responses[str(code)] = {
+                            "description": REASONS[code],
+                            "content": {"application/json": {"schema": ref}},
+                        }
             app.openapi_schema = doc
         return app.openapi_schema
 
@@ -75,16 +84,23 @@ def install(app: FastAPI, token_required: bool) -> None:
         headers = dict(exc.headers or {})
         if exc.status_code == 405:  # Starlette names the first route's methods only
             headers["Allow"] = ", ".join(allowed_methods(app, request.url.path))
-        return JSONResponse({"detail": str(exc.detail)}, status_code=exc.status_code,
-                            headers=headers)
+        return JSONResponse(
+            {"detail": str(exc.detail)}, status_code=exc.status_code, headers=headers
+        )
 
 
 def allowed_methods(app: FastAPI, path: str) -> list[str]:
     """The methods the document lists for this path: a literal path (``/api/sessions/import``)
     outranks a template (``/api/sessions/{session_id}``; every path parameter is an integer)."""
     paths = app.openapi()["paths"]
-    ops = paths.get(path) or next((ops for template, ops in paths.items() if re.fullmatch(
-        re.sub(r"\{[^}]+\}", "[0-9]+", template), path)), {})
+    ops = paths.get(path) or next(
+        (
+            ops
+            for template, ops in paths.items()
+            if re.fullmatch(re.sub(r"\{[^}]+\}", "[0-9]+", template), path)
+        ),
+        {},
+    )
     return sorted(m.upper() for m in ops)
 
 

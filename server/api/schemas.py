@@ -26,7 +26,7 @@ class Error(BaseModel):
 
 
 def block_number(v) -> int:
-    """"B3", "b3", "3" or 3 -> 3, for the blocks that can be learned (B2..B6)."""
+    """ "B3", "b3", "3" or 3 -> 3, for the blocks that can be learned (B2..B6)."""
     if isinstance(v, int | float) and not isinstance(v, bool) and float(v).is_integer():
         k = int(v)
     else:
@@ -37,10 +37,19 @@ def block_number(v) -> int:
     return k
 
 
-BlockName = Annotated[int, BeforeValidator(block_number), WithJsonSchema({
-    "anyOf": [{"type": "string", "pattern": "^[Bb]?0*[2-6]$"},
-              {"type": "integer", "minimum": 2, "maximum": 6}],
-    "description": "the block: B2..B6 (or 2..6)"})]
+BlockName = Annotated[
+    int,
+    BeforeValidator(block_number),
+    WithJsonSchema(
+        {
+            "anyOf": [
+                {"type": "string", "pattern": "^[Bb]?0*[2-6]$"},
+                {"type": "integer", "minimum": 2, "maximum": 6},
+            ],
+            "description": "the block: B2..B6 (or 2..6)",
+        }
+    ),
+]
 
 
 class TaskIn(_In):
@@ -58,26 +67,35 @@ class HardwareIn(_In):
 
     serial: str | None = Field(None, max_length=300, description="the SSC-32's serial port")
     baud: Baud | None = None
-    camera: str | None = Field(None, max_length=300, description="realsense[:serial], "
-                               "openni[:uri or file.oni] or replay:<frames.npz>")
+    camera: str | None = Field(
+        None,
+        max_length=300,
+        description="realsense[:serial], openni[:uri or file.oni] or replay:<frames.npz>",
+    )
 
 
 class SessionCreate(_In):
-    driver: Driver | None = Field(None, description="sim: the MuJoCo arm; lynx: the real arm "
-                                                    "(default: the service's)")
+    driver: Driver | None = Field(
+        None, description="sim: the MuJoCo arm; lynx: the real arm (default: the service's)"
+    )
     hardware: HardwareIn = HardwareIn()
     task: TaskIn = TaskIn()
     seed: int = Field(0, ge=0, le=2**31 - 1)
     name: str = Field("", max_length=200)
     episode: EpisodeIn = EpisodeIn()
-    realtime: bool = Field(False, description="simulation: pace it to the wall clock, as the "
-                                              "real arm runs (the real arm always does)")
+    realtime: bool = Field(
+        False,
+        description="simulation: pace it to the wall clock, as the "
+        "real arm runs (the real arm always does)",
+    )
 
 
 class EStopPublic(BaseModel):
     estop: bool
-    held: bool | None = Field(description="the worker reported the arm held (null: no worker "
-                                          "is running, so nothing drives the arm)")
+    held: bool | None = Field(
+        description="the worker reported the arm held (null: no worker "
+        "is running, so nothing drives the arm)"
+    )
     held_after_s: float | None = Field(description="seconds from the request to the hold")
 
 
@@ -101,9 +119,11 @@ class SessionPublic(BaseModel):
     job: dict | None  # the queued or running job, if any
     worker: bool  # a worker process is running
     worker_pid: int | None
-    blocked: dict[str, str | None] = Field(description="for each operator action (capture, "
-                                         "random_trial, learn, test, move, ...), why the "
-                                         "session's state refuses it now, or null")
+    blocked: dict[str, str | None] = Field(
+        description="for each operator action (capture, "
+        "random_trial, learn, test, move, ...), why the "
+        "session's state refuses it now, or null"
+    )
 
 
 class TransferIn(_In):
@@ -126,12 +146,18 @@ class SeedPublic(BaseModel):
 
 
 class CaptureIn(_In):
-    target: list[float] | None = Field(None, min_length=3, max_length=3,
-                                       description="the target (camera frame, m); default: "
-                                                   "track the block placed on the tower's top")
+    target: list[float] | None = Field(
+        None,
+        min_length=3,
+        max_length=3,
+        description="the target (camera frame, m); default: "
+        "track the block placed on the tower's top",
+    )
     obstacles: bool | list[Vec3] | None = Field(
-        None, description="true: the tower's blocks; a list of centres (camera frame, m); "
-                          "default: the tower for setup 2, none for setup 1")
+        None,
+        description="true: the tower's blocks; a list of centres (camera frame, m); "
+        "default: the tower for setup 2, none for setup 1",
+    )
 
 
 class CapturePublic(BaseModel):
@@ -160,8 +186,9 @@ class JobPublic(BaseModel):
 
 
 class MoveIn(_In):
-    pulses: list[Pulse] = Field(min_length=4, max_length=4,
-                                description="four servo pulse widths (ms), 0.75..2.25")
+    pulses: list[Pulse] = Field(
+        min_length=4, max_length=4, description="four servo pulse widths (ms), 0.75..2.25"
+    )
     duration: float = Field(1.0, gt=0, le=10, description="ramp duration (s)")
 
 

@@ -31,8 +31,9 @@ def _data(n: int, seed: int = 0):
     rng = np.random.default_rng(seed)
     arm, X, Y = ToyArm(), [], []
     while sum(len(x) for x in X) < n:
-        states, controls, _ = arm.rollout(random_walk_policy([1.5] * 4, rng), [1.5] * 4,
-                                          HORIZON, rng)
+        states, controls, _ = arm.rollout(
+            random_walk_policy([1.5] * 4, rng), [1.5] * 4, HORIZON, rng
+        )
         X.append(np.hstack([states[:-1], controls]))
         Y.append(np.diff(states, axis=0))
     return np.vstack(X)[:n], np.vstack(Y)[:n]
@@ -43,13 +44,15 @@ def _problem(n: int, sparse_threshold: int = 400, n_inducing: int = 200):
 
     X, Y = _data(n)
     t0 = time.perf_counter()
-    gp = fit_dynamics(X, Y, sparse_threshold=sparse_threshold, n_inducing=n_inducing,
-                      noise_floor=0.003)
+    gp = fit_dynamics(
+        X, Y, sparse_threshold=sparse_threshold, n_inducing=n_inducing, noise_floor=0.003
+    )
     first_fit = time.perf_counter() - t0
     policy = LinearPolicy.zeros(3, 4, 0.75 * np.ones(4), 2.25 * np.ones(4))
     target = np.array([0.12, 0.08, 0.1])
-    cost = Cost(target, block_widths(0.04),
-                [(target - [0, 0, 0.04], (0.75 * 0.04) ** 2 * np.eye(3), 1.0)])
+    cost = Cost(
+        target, block_widths(0.04), [(target - [0, 0, 0.04], (0.75 * 0.04) ** 2 * np.eye(3), 1.0)]
+    )
     m0 = np.array([0.187, 0.0, 0.124])
     return X, Y, gp, policy, cost, m0, start_covariance(0.04), first_fit
 
@@ -76,19 +79,35 @@ def _compile_seconds(n: int, problem=None) -> float:
     _, _, gp, policy, cost, m0, S0, _ = problem or _problem(n)
     spec = param_spec(policy)
     t0 = time.perf_counter()
-    _, g = objective_and_grad(type(policy).raw_moments, True, spec, HORIZON,
-                              jnp.asarray(flatten(policy.params, spec)), policy.bounds,
-                              gp.mm_arrays(), cost.arrays, m0, S0)
+    _, g = objective_and_grad(
+        type(policy).raw_moments,
+        True,
+        spec,
+        HORIZON,
+        jnp.asarray(flatten(policy.params, spec)),
+        policy.bounds,
+        gp.mm_arrays(),
+        cost.arrays,
+        m0,
+        S0,
+    )
     g.block_until_ready()
     return time.perf_counter() - t0
 
 
 def _cached_compile_seconds(n: int, cache: str) -> float:
     """The same in a new process that finds the shape in the persistent cache."""
-    code = ("import sys; from learner import enable_compilation_cache as e; e(sys.argv[1]);"
-            "from server.bench.learner import _compile_seconds as c; print(c(int(sys.argv[2])))")
-    out = subprocess.run([sys.executable, "-c", code, cache, str(n)], check=True,
-                         capture_output=True, text=True, env={**os.environ})
+    code = (
+        "import sys; from learner import enable_compilation_cache as e; e(sys.argv[1]);"
+        "from server.bench.learner import _compile_seconds as c; print(c(int(sys.argv[2])))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, cache, str(n)],
+        check=True,
+        capture_output=True,
+        text=True,
+        env={**os.environ},
+    )
     return float(out.stdout.strip().splitlines()[-1])
 
 
@@ -114,36 +133,69 @@ def measure(n: int, cache: str, repeat: int = 20) -> dict:
     result = optimize_policy(gp, policy, cost, m0, S0, HORIZON, maxiter=150)
     opt = (time.perf_counter() - w, time.process_time() - c)
     w, c = time.perf_counter(), time.process_time()
-    type(gp).fit(X, Y, init=gp.log_hyp, noise_floor=0.003,
-                 **({"inducing": gp.inducing} if hasattr(gp, "inducing") else {}))
+    type(gp).fit(
+        X,
+        Y,
+        init=gp.log_hyp,
+        noise_floor=0.003,
+        **({"inducing": gp.inducing} if hasattr(gp, "inducing") else {}),
+    )
     fit = (time.perf_counter() - w, time.process_time() - c)
     mm = gp.mm_arrays()
     arrays = tuple(np.asarray(a) for a in (mm.centres, mm.beta, mm.iK, mm.log_hyp))
     centre, half = policy.bounds
 
     def numpy_j():
-        reference.expected_return(arrays, policy.A, policy.b, half, cost.target, cost.widths,
-                                  cost.obstacles, m0, S0, HORIZON, u_center=centre)
+        reference.expected_return(
+            arrays,
+            policy.A,
+            policy.b,
+            half,
+            cost.target,
+            cost.widths,
+            cost.obstacles,
+            m0,
+            S0,
+            HORIZON,
+            u_center=centre,
+        )
 
     ref = _timed(numpy_j, max(2, repeat // 5))
     return {
-        "n": n, "model": type(gp).__name__, "centres": int(mm.centres.shape[0]),
-        "compile_cold_s": cold, "compile_cached_s": cached,
-        "J_ms": 1e3 * J[0], "J_cpu_ms": 1e3 * J[1],
-        "J_grad_ms": 1e3 * JG[0], "J_grad_cpu_ms": 1e3 * JG[1],
-        "optimize_s": opt[0], "optimize_cpu_s": opt[1],
+        "n": n,
+        "model": type(gp).__name__,
+        "centres": int(mm.centres.shape[0]),
+        "compile_cold_s": cold,
+        "compile_cached_s": cached,
+        "J_ms": 1e3 * J[0],
+        "J_cpu_ms": 1e3 * J[1],
+        "J_grad_ms": 1e3 * JG[0],
+        "J_grad_cpu_ms": 1e3 * JG[1],
+        "optimize_s": opt[0],
+        "optimize_cpu_s": opt[1],
         "optimize_iterations": len(result.history) - 1,
         "optimize_evaluations": result.runs[result.best_run].evaluations,
-        "gp_fit_s": fit[0], "gp_fit_cpu_s": fit[1],
-        "numpy_J_ms": 1e3 * ref[0], "numpy_J_cpu_ms": 1e3 * ref[1],
+        "gp_fit_s": fit[0],
+        "gp_fit_cpu_s": fit[1],
+        "numpy_J_ms": 1e3 * ref[0],
+        "numpy_J_cpu_ms": 1e3 * ref[1],
     }
 
 
-COLUMNS = [("n", "n"), ("model", "model"), ("centres", "points in moments"),
-           ("compile_cold_s", "compile cold (s)"), ("compile_cached_s", "compile cached (s)"),
-           ("J_ms", "J (ms)"), ("J_grad_ms", "J+grad (ms)"), ("J_grad_cpu_ms", "J+grad CPU (ms)"),
-           ("numpy_J_ms", "numpy J (ms)"), ("optimize_s", "policy opt (s)"),
-           ("optimize_iterations", "opt iters"), ("gp_fit_s", "GP fit (s)")]
+COLUMNS = [
+    ("n", "n"),
+    ("model", "model"),
+    ("centres", "points in moments"),
+    ("compile_cold_s", "compile cold (s)"),
+    ("compile_cached_s", "compile cached (s)"),
+    ("J_ms", "J (ms)"),
+    ("J_grad_ms", "J+grad (ms)"),
+    ("J_grad_cpu_ms", "J+grad CPU (ms)"),
+    ("numpy_J_ms", "numpy J (ms)"),
+    ("optimize_s", "policy opt (s)"),
+    ("optimize_iterations", "opt iters"),
+    ("gp_fit_s", "GP fit (s)"),
+]
 
 
 def table(rows: list[dict]) -> str:
@@ -168,10 +220,15 @@ def run(out: Path, sizes=SIZES, cpu: int | None = None) -> list[dict]:
             rows.append(measure(n, cache))
             print(table(rows[-1:]).splitlines()[-1], flush=True)
     text = table(rows)
-    meta = {"python": platform.python_version(), "machine": platform.machine(),
-            "cpus": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
-            "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS"),
-            "horizon": HORIZON, "D": 7, "E": 3}
+    meta = {
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "cpus": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
+        "OPENBLAS_NUM_THREADS": os.environ.get("OPENBLAS_NUM_THREADS"),
+        "horizon": HORIZON,
+        "D": 7,
+        "E": 3,
+    }
     out.mkdir(parents=True, exist_ok=True)
     (out / "learner.json").write_text(json.dumps({"meta": meta, "rows": rows}, indent=2))
     (out / "learner.md").write_text(text + "\n")

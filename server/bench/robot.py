@@ -17,8 +17,7 @@ import numpy as np
 
 def _stats(samples) -> dict:
     a = 1e3 * np.asarray(samples)
-    return {"median_ms": float(np.median(a)), "p90_ms": float(np.percentile(a, 90)),
-            "n": len(a)}
+    return {"median_ms": float(np.median(a)), "p90_ms": float(np.percentile(a, 90)), "n": len(a)}
 
 
 def measure(seed: int = 0) -> dict:
@@ -45,28 +44,47 @@ def measure(seed: int = 0) -> dict:
     trial = []
     for _ in range(5):
         t = time.perf_counter()
-        run_trial(robot.arm, cam, robot.clock, run.tracker, run.task.start_pulses(robot.settings),
-                  run.episode, None, rng=run.rng, truth=robot)
+        run_trial(
+            robot.arm,
+            cam,
+            robot.clock,
+            run.tracker,
+            run.task.start_pulses(robot.settings),
+            run.episode,
+            None,
+            rng=run.rng,
+            truth=robot,
+        )
         trial.append(time.perf_counter() - t)
     robot.__exit__(None, None, None)
-    return {"render_rgbd": _stats(render), "camera_frame": _stats(frame_t),
-            "tracker": _stats(track_t), "trial": _stats(trial),
-            "sim_seconds_per_trial": run.episode.ramp + run.episode.observe
-            + run.episode.horizon / run.episode.rate + run.episode.settle}
+    return {
+        "render_rgbd": _stats(render),
+        "camera_frame": _stats(frame_t),
+        "tracker": _stats(track_t),
+        "trial": _stats(trial),
+        "sim_seconds_per_trial": run.episode.ramp
+        + run.episode.observe
+        + run.episode.horizon / run.episode.rate
+        + run.episode.settle,
+    }
 
 
-ROWS = [("render_rgbd", "render RGB + depth, 640 x 480", None),
-        ("camera_frame", "camera frame (render + sensor noise)", None),
-        ("tracker", "tracker, one 640 x 480 frame", 3.0),
-        ("trial", "one simulated trial, no learning", 500.0)]
+ROWS = [
+    ("render_rgbd", "render RGB + depth, 640 x 480", None),
+    ("camera_frame", "camera frame (render + sensor noise)", None),
+    ("tracker", "tracker, one 640 x 480 frame", 3.0),
+    ("trial", "one simulated trial, no learning", 500.0),
+]
 
 
 def table(result: dict) -> str:
     lines = ["| what | median (ms) | p90 (ms) | goal (ms) |", "|---|---|---|---|"]
     for key, name, goal in ROWS:
         r = result[key]
-        lines.append(f"| {name} | {r['median_ms']:.3g} | {r['p90_ms']:.3g} | "
-                     f"{'-' if goal is None else f'<= {goal:g}'} |")
+        lines.append(
+            f"| {name} | {r['median_ms']:.3g} | {r['p90_ms']:.3g} | "
+            f"{'-' if goal is None else f'<= {goal:g}'} |"
+        )
     return "\n".join(lines)
 
 
@@ -74,10 +92,12 @@ def run(out: Path, cpu: int | None = None) -> dict:
     if cpu is not None and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {cpu})
     result = measure()
-    result["meta"] = {"python": platform.python_version(), "machine": platform.machine(),
-                      "MUJOCO_GL": os.environ.get("MUJOCO_GL"),
-                      "cpus": sorted(os.sched_getaffinity(0))
-                      if hasattr(os, "sched_getaffinity") else None}
+    result["meta"] = {
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "MUJOCO_GL": os.environ.get("MUJOCO_GL"),
+        "cpus": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
+    }
     text = table(result)
     out.mkdir(parents=True, exist_ok=True)
     (out / "robot.json").write_text(json.dumps(result, indent=2))

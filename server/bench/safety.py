@@ -36,9 +36,22 @@ class Rig:
         self.url = f"http://127.0.0.1:{port}"
         env = {**os.environ, "PILCO_DATA": str(data)}
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "server.cli", "serve", "--port", str(port), "--db",
-             str(data / "pilco.db"), "--viser-port", str(_port())], env=env,
-            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            [
+                sys.executable,
+                "-m",
+                "server.cli",
+                "serve",
+                "--port",
+                str(port),
+                "--db",
+                str(data / "pilco.db"),
+                "--viser-port",
+                str(_port()),
+            ],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         self.c = httpx.Client(base_url=self.url, timeout=300)
         for _ in range(300):
             try:
@@ -55,8 +68,10 @@ class Rig:
     def session(self, capture: bool = True) -> int:
         c = self.c
         sid = c.post("/api/sessions", json={"driver": "sim", "realtime": True}).json()["id"]
-        c.post(f"/api/sessions/{sid}/tracker/seed",
-               json=c.get(f"/api/sessions/{sid}/tracker/suggest").json()).raise_for_status()
+        c.post(
+            f"/api/sessions/{sid}/tracker/seed",
+            json=c.get(f"/api/sessions/{sid}/tracker/suggest").json(),
+        ).raise_for_status()
         if capture:
             c.post(f"/api/sessions/{sid}/capture", json={}).raise_for_status()
         return sid
@@ -126,12 +141,15 @@ def _with_stuck_requests(rig: Rig, sid: int):
     """40 requests stuck behind a jog on the worker's pipe fill the web thread pool."""
     import httpx
 
-    th = _background(lambda: rig.c.post(f"/api/sessions/{sid}/arm/move",
-                                        json={"pulses": GOAL, "duration": 8}))
+    th = _background(
+        lambda: rig.c.post(f"/api/sessions/{sid}/arm/move", json={"pulses": GOAL, "duration": 8})
+    )
     time.sleep(0.5)
     with httpx.Client(base_url=rig.url, timeout=60) as other:
-        stuck = [_background(lambda: other.get(f"/api/sessions/{sid}/tracker/suggest"))
-                 for _ in range(40)]
+        stuck = [
+            _background(lambda: other.get(f"/api/sessions/{sid}/tracker/suggest"))
+            for _ in range(40)
+        ]
         time.sleep(0.5)
         out = rig.estop(sid)
         th.join(30)
@@ -171,20 +189,34 @@ def measure(data: Path, tries: int = 5) -> list[dict]:
         uncaptured = rig.session(capture=False)
         states: list[tuple[str, Callable]] = [
             ("idle", lambda: (rig.estop(sid), rig.settle(sid))[0]),
-            ("jog: arm/move over 8 s, 1 s in", lambda: _in_request(
-                rig, sid, "arm/move", {"pulses": GOAL, "duration": 8}, 1.0)),
-            ("capture: ramp to the start pose", lambda: _in_request(
-                rig, uncaptured, "capture", {}, 0.6)),
+            (
+                "jog: arm/move over 8 s, 1 s in",
+                lambda: _in_request(rig, sid, "arm/move", {"pulses": GOAL, "duration": 8}, 1.0),
+            ),
+            (
+                "capture: ramp to the start pose",
+                lambda: _in_request(rig, uncaptured, "capture", {}, 0.6),
+            ),
             ("capture: observe wait", lambda: _in_request(rig, uncaptured, "capture", {}, 1.8)),
-            ("limits/confirm: approach ramp", lambda: _in_request(
-                rig, sid, "limits/confirm", None, 0.6)),
+            (
+                "limits/confirm: approach ramp",
+                lambda: _in_request(rig, sid, "limits/confirm", None, 0.6),
+            ),
             ("trial: ramp to the start pose", lambda: _in_trial(rig, sid, lambda p: True, 0.3)),
             ("trial: observe wait", lambda: _in_trial(rig, sid, lambda p: True, 1.7)),
-            ("trial: control steps", lambda: _in_trial(
-                rig, sid, lambda p: p.get("phase") == "trial" and p.get("step", 0) >= 2)),
+            (
+                "trial: control steps",
+                lambda: _in_trial(
+                    rig, sid, lambda p: p.get("phase") == "trial" and p.get("step", 0) >= 2
+                ),
+            ),
             ("GP fit", lambda: _in_learning(rig, learned, lambda p: p.get("phase") == "model")),
-            ("policy search", lambda: _in_learning(
-                rig, learned, lambda p: p.get("optimisation_iteration", 0) >= 1)),
+            (
+                "policy search",
+                lambda: _in_learning(
+                    rig, learned, lambda p: p.get("optimisation_iteration", 0) >= 1
+                ),
+            ),
             ("quick requests (4 clients)", lambda: _quick_requests(rig, sid)),
             ("jog with 40 requests stuck on the pipe", lambda: _with_stuck_requests(rig, sid)),
         ]
@@ -206,20 +238,31 @@ def _row(r: dict) -> str:
     held = [h for h in r["hold_s"] if h is not None]
     ok = len(held) == r["tries"] and max(held) <= GOAL_S
     med = statistics.median
-    return (f"| {r['state']} | {r['tries']} | {1e3 * med(r['answer_s']):.0f} / "
-            f"{1e3 * max(r['answer_s']):.0f} | "
-            + (f"{1e3 * med(held):.1f} / {1e3 * max(held):.1f}" if held else "not held")
-            + f" | {len(held)}/{r['tries']} | {'yes' if ok else 'NO'} |")
+    return (
+        f"| {r['state']} | {r['tries']} | {1e3 * med(r['answer_s']):.0f} / "
+        f"{1e3 * max(r['answer_s']):.0f} | "
+        + (f"{1e3 * med(held):.1f} / {1e3 * max(held):.1f}" if held else "not held")
+        + f" | {len(held)}/{r['tries']} | {'yes' if ok else 'NO'} |"
+    )
 
 
 def run(out: Path, tries: int = 5) -> list[dict]:
     with tempfile.TemporaryDirectory(prefix="pilco-bench-safety-") as tmp:
         rows = measure(Path(tmp), tries)
-    text = "\n".join([
-        "| state | tries | e-stop answered, median / max (ms) | arm held, median / max (ms) "
-        "| held | max <= 150 ms |", "|---|---|---|---|---|---|", *map(_row, rows)])
-    meta = {"python": platform.python_version(), "machine": platform.machine(),
-            "cpus": os.cpu_count(), "goal_s": GOAL_S}
+    text = "\n".join(
+        [
+            "| state | tries | e-stop answered, median / max (ms) | arm held, median / max (ms) "
+            "| held | max <= 150 ms |",
+            "|---|---|---|---|---|---|",
+            *map(_row, rows),
+        ]
+    )
+    meta = {
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "cpus": os.cpu_count(),
+        "goal_s": GOAL_S,
+    }
     out.mkdir(parents=True, exist_ok=True)
     (out / "safety.json").write_text(json.dumps({"rows": rows, "meta": meta}, indent=2))
     (out / "safety.md").write_text(text + "\n")

@@ -20,8 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
-READS = ("/api/sessions/{sid}", "/api/sessions/{sid}/trials", "/api/jobs/{job}",
-         "/api/sessions/{sid}/trials/0", "/api/health")
+READS = (
+    "/api/sessions/{sid}",
+    "/api/sessions/{sid}/trials",
+    "/api/jobs/{job}",
+    "/api/sessions/{sid}/trials/0",
+    "/api/health",
+)
 
 
 def _port() -> int:
@@ -41,8 +46,11 @@ def _wait(client, job_id: int) -> dict:
 def _first_trial_seconds(client, sid: int, job: dict) -> float:
     started = datetime.fromisoformat(job["started"])
     events = client.get(f"/api/sessions/{sid}/events").json()
-    first = min(datetime.fromisoformat(e["time"]) for e in events if e["kind"] == "trial"
-                and datetime.fromisoformat(e["time"]) >= started)
+    first = min(
+        datetime.fromisoformat(e["time"])
+        for e in events
+        if e["kind"] == "trial" and datetime.fromisoformat(e["time"]) >= started
+    )
     return (first - started).total_seconds()
 
 
@@ -51,10 +59,23 @@ def measure(data: Path, readers: int = 3, iterations: int = 2) -> dict:
 
     port = _port()
     env = {**os.environ, "PILCO_DATA": str(data)}
-    proc = subprocess.Popen([sys.executable, "-m", "server.cli", "serve", "--port", str(port),
-                             "--db", str(data / "pilco.db"), "--viser-port", str(_port())],
-                            env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "serve",
+            "--port",
+            str(port),
+            "--db",
+            str(data / "pilco.db"),
+            "--viser-port",
+            str(_port()),
+        ],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     c = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=300)
     try:
         for _ in range(200):
@@ -64,17 +85,22 @@ def measure(data: Path, readers: int = 3, iterations: int = 2) -> dict:
             except httpx.TransportError:
                 time.sleep(0.1)
         sid = c.post("/api/sessions", json={"driver": "sim"}).json()["id"]
-        for r in (c.post(f"/api/sessions/{sid}/tracker/seed",
-                         json=c.get(f"/api/sessions/{sid}/tracker/suggest").json()),
-                  c.post(f"/api/sessions/{sid}/capture", json={})):
+        for r in (
+            c.post(
+                f"/api/sessions/{sid}/tracker/seed",
+                json=c.get(f"/api/sessions/{sid}/tracker/suggest").json(),
+            ),
+            c.post(f"/api/sessions/{sid}/capture", json={}),
+        ):
             if r.status_code != 200:
                 raise RuntimeError(f"{r.request.url}: {r.status_code} {r.text}")
         r = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "random_trial"})
         r.raise_for_status()
         job = _wait(c, r.json()["id"])
         random_first = _first_trial_seconds(c, sid, job)
-        job_id = c.post(f"/api/sessions/{sid}/jobs",
-                        json={"kind": "learn", "iterations": iterations}).json()["id"]
+        job_id = c.post(
+            f"/api/sessions/{sid}/jobs", json={"kind": "learn", "iterations": iterations}
+        ).json()["id"]
         samples: list[float] = []
         during: list[bool] = []
         stop = threading.Event()
@@ -87,8 +113,11 @@ def measure(data: Path, readers: int = 3, iterations: int = 2) -> dict:
                     t = time.perf_counter()
                     rc.get(path)
                     samples.append(time.perf_counter() - t)
-                    phase = c.get(f"/api/jobs/{job_id}").json()["progress"].get("phase") \
-                        if k % 20 == 0 else None
+                    phase = (
+                        c.get(f"/api/jobs/{job_id}").json()["progress"].get("phase")
+                        if k % 20 == 0
+                        else None
+                    )
                     during.append(phase == "policy")
                     k += 1
 
@@ -105,29 +134,45 @@ def measure(data: Path, readers: int = 3, iterations: int = 2) -> dict:
         proc.terminate()
         proc.wait(30)
     ms = 1e3 * np.array(samples)
-    return {"reads": len(ms), "readers": readers, "read_median_ms": float(np.median(ms)),
-            "read_p99_ms": float(np.percentile(ms, 99)), "read_max_ms": float(ms.max()),
-            "random_trial_job_to_first_trial_s": random_first,
-            "learn_job_to_first_trial_s": learn_first, "learn_iterations": iterations,
-            "learn_job_status": job["status"]}
+    return {
+        "reads": len(ms),
+        "readers": readers,
+        "read_median_ms": float(np.median(ms)),
+        "read_p99_ms": float(np.percentile(ms, 99)),
+        "read_max_ms": float(ms.max()),
+        "random_trial_job_to_first_trial_s": random_first,
+        "learn_job_to_first_trial_s": learn_first,
+        "learn_iterations": iterations,
+        "learn_job_status": job["status"],
+    }
 
 
 def run(out: Path, cpu: int | None = None) -> dict:
     with tempfile.TemporaryDirectory(prefix="pilco-bench-service-") as tmp:
         result = measure(Path(tmp))
-    result["meta"] = {"python": platform.python_version(), "machine": platform.machine(),
-                      "cpus": os.cpu_count()}
-    rows = [("API read latency while learning, median", f"{result['read_median_ms']:.2f} ms",
-             "-"),
-            ("API read latency while learning, p99", f"{result['read_p99_ms']:.2f} ms",
-             "< 50 ms"),
-            ("API read latency while learning, max", f"{result['read_max_ms']:.2f} ms", "-"),
-            ("random-trial job start to trial committed",
-             f"{result['random_trial_job_to_first_trial_s']:.2f} s", "-"),
-            ("learn job start to first trial committed (fit + policy search + trial)",
-             f"{result['learn_job_to_first_trial_s']:.2f} s", "-")]
-    text = "\n".join(["| what | value | goal |", "|---|---|---|",
-                      *[f"| {a} | {b} | {g} |" for a, b, g in rows]])
+    result["meta"] = {
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "cpus": os.cpu_count(),
+    }
+    rows = [
+        ("API read latency while learning, median", f"{result['read_median_ms']:.2f} ms", "-"),
+        ("API read latency while learning, p99", f"{result['read_p99_ms']:.2f} ms", "< 50 ms"),
+        ("API read latency while learning, max", f"{result['read_max_ms']:.2f} ms", "-"),
+        (
+            "random-trial job start to trial committed",
+            f"{result['random_trial_job_to_first_trial_s']:.2f} s",
+            "-",
+        ),
+        (
+            "learn job start to first trial committed (fit + policy search + trial)",
+            f"{result['learn_job_to_first_trial_s']:.2f} s",
+            "-",
+        ),
+    ]
+    text = "\n".join(
+        ["| what | value | goal |", "|---|---|---|", *[f"| {a} | {b} | {g} |" for a, b, g in rows]]
+    )
     text += f"\n\n({result['reads']} reads by {result['readers']} clients)"
     out.mkdir(parents=True, exist_ok=True)
     (out / "service.json").write_text(json.dumps(result, indent=2))

@@ -20,5 +20,13 @@ from .plan import EXPERIMENTS, Plan, run_name
 from .report import aggregate, main, write_report
 from .runs import execute, run_one
 
-__all__ = ["EXPERIMENTS", "Plan", "aggregate", "execute", "main", "run_name", "run_one",
-           "write_report"]
+__all__ = [
+    "EXPERIMENTS",
+    "Plan",
+    "aggregate",
+    "execute",
+    "main",
+    "run_name",
+    "run_one",
+    "write_report",
+]

@@ -43,8 +43,9 @@ def _fig5b(out: Path, plt) -> None:
     R, c = camera_pose(settings.camera.model_dump())
     edge = settings.block.edge
     target = task.target_position(settings)
-    obstacles = [((o - c) @ R, (0.75 * edge) ** 2 * np.eye(3), 1.0)
-                 for o in task.obstacles(settings)]
+    obstacles = [
+        ((o - c) @ R, (0.75 * edge) ** 2 * np.eye(3), 1.0) for o in task.obstacles(settings)
+    ]
     cost = Cost((target - c) @ R, block_widths(edge), obstacles)
     xs = np.linspace(target[0] - 0.12, target[0] + 0.12, 121)
     zs = np.linspace(0.0, target[2] + 0.12, 121)

@@ -24,8 +24,12 @@ class Plan:
         if "sequential" in self.experiments:
             out += [("sequential", s) for s in self.seeds]
         if "collision" in self.experiments:
-            out += [("collision", b, s, w) for s in self.seeds for b in self.blocks
-                    for w in (True, False)]
+            out += [
+                ("collision", b, s, w)
+                for s in self.seeds
+                for b in self.blocks
+                for w in (True, False)
+            ]
         return out
 
 

@@ -14,9 +14,12 @@ from .plan import Plan, run_name
 
 
 def _outcome(record, true_target) -> dict:
-    return {"distance_cm": 100 * float(np.linalg.norm(record.true_states[-1] - true_target)),
-            "collisions": int(record.collisions), "deposit": bool(record.deposit),
-            "lost_steps": len(record.lost)}
+    return {
+        "distance_cm": 100 * float(np.linalg.norm(record.true_states[-1] - true_target)),
+        "collisions": int(record.collisions),
+        "deposit": bool(record.deposit),
+        "lost_steps": len(record.lost),
+    }
 
 
 def _shared_random(seed: int, setup: int):
@@ -26,8 +29,17 @@ def _shared_random(seed: int, setup: int):
 
     run = start_run(Task(2, setup), seed)
     r = run.robot
-    rec = run_trial(r.arm, r.camera, r.clock, run.tracker, run.task.start_pulses(r.settings),
-                    run.episode, None, rng=run.rng, truth=r)
+    rec = run_trial(
+        r.arm,
+        r.camera,
+        r.clock,
+        run.tracker,
+        run.task.start_pulses(r.settings),
+        run.episode,
+        None,
+        rng=run.rng,
+        truth=r,
+    )
     r.__exit__(None, None, None)
     return rec
 
@@ -35,8 +47,9 @@ def _shared_random(seed: int, setup: int):
 class _Session:
     """A learner on one task's simulated world (tracker seeded, start and target captured)."""
 
-    def __init__(self, block: int, setup: int, seed: int, obstacles: bool | None = None,
-                 learner=None):
+    def __init__(
+        self, block: int, setup: int, seed: int, obstacles: bool | None = None, learner=None
+    ):
         from ..headless import start_run
         from ..robot.tasks import Task
 
@@ -50,9 +63,18 @@ class _Session:
         from ..robot.episode import run_trial
 
         r, run = self.run.robot, self.run
-        return run_trial(r.arm, r.camera, r.clock, run.tracker,
-                         run.task.start_pulses(r.settings), run.episode, policy, kind=kind,
-                         rng=run.rng, truth=r)
+        return run_trial(
+            r.arm,
+            r.camera,
+            r.clock,
+            run.tracker,
+            run.task.start_pulses(r.settings),
+            run.episode,
+            policy,
+            kind=kind,
+            rng=run.rng,
+            truth=r,
+        )
 
     def learn(self) -> dict:
         """One learning iteration: fit, improve, one training trial (added to the data)."""
@@ -66,13 +88,19 @@ class _Session:
         learner.add_trial(rec.states, rec.controls)
         from ..db import arr
 
-        return {**_outcome(rec, self.run.true_target), "learn_seconds": seconds,
-                "predicted_cost": predicted, "n": int(len(learner.model.X)),
-                "states": arr(rec.states)}
+        return {
+            **_outcome(rec, self.run.true_target),
+            "learn_seconds": seconds,
+            "predicted_cost": predicted,
+            "n": int(len(learner.model.X)),
+            "states": arr(rec.states),
+        }
 
     def tests(self, n: int) -> list[dict]:
-        return [_outcome(self.trial(self.run.learner.policy, "test"), self.run.true_target)
-                for _ in range(n)]
+        return [
+            _outcome(self.trial(self.run.learner.policy, "test"), self.run.true_target)
+            for _ in range(n)
+        ]
 
     def close(self) -> None:
         self.run.robot.__exit__(None, None, None)
@@ -92,8 +120,13 @@ def run_one(spec: tuple, plan: Plan) -> dict:
             it["tests"] = s.tests(plan.test_runs)
             iterations.append(it)
         s.close()
-        out = {"block": block, "seed": seed, "random": _outcome(shared, s.run.true_target),
-               "iterations": iterations, "trials": 1 + plan.iterations}
+        out = {
+            "block": block,
+            "seed": seed,
+            "random": _outcome(shared, s.run.true_target),
+            "iterations": iterations,
+            "trials": 1 + plan.iterations,
+        }
     elif kind == "sequential":
         _, seed = spec
         shared = _shared_random(seed, 1)
@@ -105,8 +138,14 @@ def run_one(spec: tuple, plan: Plan) -> dict:
             n = plan.iterations if learner is None else plan.sequential_trials
             its = [s.learn() for _ in range(n)]
             trials += n
-            blocks.append({"block": block, "iterations": its, "tests": s.tests(plan.test_runs),
-                           "trials_so_far": trials})
+            blocks.append(
+                {
+                    "block": block,
+                    "iterations": its,
+                    "tests": s.tests(plan.test_runs),
+                    "trials_so_far": trials,
+                }
+            )
             learner = s.run.learner
             s.close()
         out = {"seed": seed, "blocks": blocks, "trials": trials}
@@ -116,12 +155,16 @@ def run_one(spec: tuple, plan: Plan) -> dict:
         s = _Session(block, 2, seed, obstacles=with_obstacles)
         s.run.learner.add_trial(shared.states, shared.controls)
         training = [s.learn() for _ in range(plan.collision_trials)]
-        out = {"block": block, "seed": seed, "obstacles": with_obstacles,
-               "training": training, "tests": s.tests(plan.test_runs),
-               "trials": 1 + plan.collision_trials}
+        out = {
+            "block": block,
+            "seed": seed,
+            "obstacles": with_obstacles,
+            "training": training,
+            "tests": s.tests(plan.test_runs),
+            "trials": 1 + plan.collision_trials,
+        }
         s.close()
-    return {"kind": kind, "name": run_name(spec), **out,
-            "wall_seconds": time.perf_counter() - t0}
+    return {"kind": kind, "name": run_name(spec), **out, "wall_seconds": time.perf_counter() - t0}
 
 
 def _worker(args):
@@ -156,7 +199,8 @@ def execute(plan: Plan, out: Path, processes: int | None = None, progress=None) 
         ctx = mp.get_context("spawn")
         with ctx.Pool(processes or os.cpu_count() or 1, maxtasksperchild=1) as pool:
             for name, seconds in pool.imap_unordered(
-                    _worker, [(list(s), asdict(plan), str(runs_dir)) for s in todo]):
+                _worker, [(list(s), asdict(plan), str(runs_dir)) for s in todo]
+            ):
                 finished.append(name)
                 if progress:
                     progress(done_before + len(finished), len(plan.runs()), (name, seconds))

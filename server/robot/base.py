@@ -54,8 +54,10 @@ class Intrinsics:
     def project(self, p) -> np.ndarray:
         """Pixel coordinates (..., 2) of camera-frame points (..., 3)."""
         p = np.asarray(p, float)
-        return np.stack([self.fx * p[..., 0] / p[..., 2] + self.cx,
-                         self.fy * p[..., 1] / p[..., 2] + self.cy], -1)
+        return np.stack(
+            [self.fx * p[..., 0] / p[..., 2] + self.cx, self.fy * p[..., 1] / p[..., 2] + self.cy],
+            -1,
+        )
 
 
 @dataclass(frozen=True)
@@ -84,8 +86,11 @@ def ramp(start, goal, limits: ServoLimits, duration: float) -> list[tuple[np.nda
     """Commands (pulses, duration) from ``start`` to ``goal`` that respect ``max_step`` and
     take at least ``duration`` seconds in all: a smooth ramp, no jump."""
     start, goal = np.asarray(start, float), np.asarray(goal, float)
-    steps = max(1, int(np.ceil(np.max(np.abs(goal - start)) / limits.max_step)),
-                int(np.ceil(duration / 0.1)))
+    steps = max(
+        1,
+        int(np.ceil(np.max(np.abs(goal - start)) / limits.max_step)),
+        int(np.ceil(duration / 0.1)),
+    )
     dt = max(duration / steps, limits.min_duration)
     return [(start + (goal - start) * (k / steps), dt) for k in range(1, steps + 1)]
 

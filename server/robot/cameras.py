@@ -25,8 +25,9 @@ import numpy as np
 from .base import Camera, Clock, DriverError, Frame, Intrinsics, WallClock
 
 
-def record(camera: Camera, clock: Clock, frames: int, path: str | Path,
-           period: float | None = None) -> Path:
+def record(
+    camera: Camera, clock: Clock, frames: int, path: str | Path, period: float | None = None
+) -> Path:
     """Record ``frames`` distinct frames from a connected camera to one ``.npz`` file."""
     K = camera.intrinsics
     period = period or 1 / 30
@@ -40,9 +41,13 @@ def record(camera: Camera, clock: Clock, frames: int, path: str | Path,
             last = f.index
         clock.sleep_until(clock.now() + period / 2)
     path = Path(path)
-    np.savez_compressed(path, rgb=np.array(rgb), depth=np.array(depth),
-                        timestamps=np.array(stamps),
-                        intrinsics=np.array([K.width, K.height, K.fx, K.fy, K.cx, K.cy]))
+    np.savez_compressed(
+        path,
+        rgb=np.array(rgb),
+        depth=np.array(depth),
+        timestamps=np.array(stamps),
+        intrinsics=np.array([K.width, K.height, K.fx, K.fy, K.cx, K.cy]),
+    )
     return path
 
 
@@ -74,13 +79,13 @@ class ReplayCamera(Camera):
 
     def _latest(self) -> Frame:
         elapsed = self.clock.now() - self._t0
-        lap, within = (divmod(elapsed, self._span) if self.loop and self._span > 0
-                       else (0, elapsed))
+        lap, within = divmod(elapsed, self._span) if self.loop and self._span > 0 else (0, elapsed)
         i = int(np.searchsorted(self._t, within, side="right") - 1)
         i = max(0, min(i, len(self._t) - 1))
         index = int(lap) * len(self._t) + i
-        return Frame(self._rgb[i], self._depth[i], self._t0 + lap * self._span + self._t[i],
-                     self._K, index)
+        return Frame(
+            self._rgb[i], self._depth[i], self._t0 + lap * self._span + self._t[i], self._K, index
+        )
 
 
 class StreamingCamera(Camera):
@@ -111,8 +116,10 @@ class StreamingCamera(Camera):
         self._thread.start()
         if not self._got.wait(self.first_frame_timeout):
             self._disconnect()
-            raise DriverError(f"{type(self).__name__}: no frame within "
-                              f"{self.first_frame_timeout:.0f} s ({self._error or 'no error'})")
+            raise DriverError(
+                f"{type(self).__name__}: no frame within "
+                f"{self.first_frame_timeout:.0f} s ({self._error or 'no error'})"
+            )
 
     def _loop(self) -> None:
         while self._running:
@@ -153,18 +160,31 @@ class RealSenseCamera(StreamingCamera):
     then takes the same path (align, scale, convert) as a pipeline's.
     """
 
-    def __init__(self, width: int = 640, height: int = 480, fps: int = 30,
-                 serial: str | None = None, device=None, clock: Clock | None = None):
+    def __init__(
+        self,
+        width: int = 640,
+        height: int = 480,
+        fps: int = 30,
+        serial: str | None = None,
+        device=None,
+        clock: Clock | None = None,
+    ):
         super().__init__(clock)
-        self.width, self.height, self.fps, self.serial, self.device = (width, height, fps,
-                                                                       serial, device)
+        self.width, self.height, self.fps, self.serial, self.device = (
+            width,
+            height,
+            fps,
+            serial,
+            device,
+        )
 
     def _start(self) -> Intrinsics:
         try:
             import pyrealsense2 as rs
         except ImportError as e:
-            raise DriverError("the RealSense camera needs pyrealsense2: "
-                              "pip install 'pilco-lab[realsense]'") from e
+            raise DriverError(
+                "the RealSense camera needs pyrealsense2: pip install 'pilco-lab[realsense]'"
+            ) from e
         self._align = rs.align(rs.stream.color)
         if self.device is None:
             cfg = rs.config()
@@ -183,8 +203,11 @@ class RealSenseCamera(StreamingCamera):
             device, self._pipe = self.device, None
             self._sync, self._sensors, opened = rs.syncer(), [], []
             for sensor in device.query_sensors():
-                wanted = [p for p in sensor.get_stream_profiles()
-                          if p.stream_type() in (rs.stream.depth, rs.stream.color)]
+                wanted = [
+                    p
+                    for p in sensor.get_stream_profiles()
+                    if p.stream_type() in (rs.stream.depth, rs.stream.color)
+                ]
                 sensor.open(wanted)
                 sensor.start(self._sync)
                 self._sensors.append(sensor)
@@ -221,8 +244,14 @@ class RealSenseCamera(StreamingCamera):
 def fov_intrinsics(width: int, height: int, hfov: float, vfov: float) -> Intrinsics:
     """The pinhole model of a camera known by its fields of view (radians), as OpenNI2
     reports them: the principal point at the image centre."""
-    return Intrinsics(width, height, width / (2 * math.tan(hfov / 2)),
-                      height / (2 * math.tan(vfov / 2)), (width - 1) / 2, (height - 1) / 2)
+    return Intrinsics(
+        width,
+        height,
+        width / (2 * math.tan(hfov / 2)),
+        height / (2 * math.tan(vfov / 2)),
+        (width - 1) / 2,
+        (height - 1) / 2,
+    )
 
 
 def openni_depth_m(buffer, width: int, height: int, millimetres: bool = True) -> np.ndarray:
@@ -237,9 +266,15 @@ class OpenNI2Camera(StreamingCamera):
     1 mm depth units, intrinsics from the colour stream's fields of view. ``uri`` may be a
     device URI or a recorded ``.oni`` file, which OpenNI2 plays back as a device."""
 
-    def __init__(self, width: int = 640, height: int = 480, fps: int = 30,
-                 uri: str | None = None, library_dir: str | None = None,
-                 clock: Clock | None = None):
+    def __init__(
+        self,
+        width: int = 640,
+        height: int = 480,
+        fps: int = 30,
+        uri: str | None = None,
+        library_dir: str | None = None,
+        clock: Clock | None = None,
+    ):
         super().__init__(clock)
         self.width, self.height, self.fps = width, height, fps
         self.uri, self.library_dir = uri, library_dir
@@ -248,20 +283,36 @@ class OpenNI2Camera(StreamingCamera):
         try:
             from openni import openni2
         except ImportError as e:
-            raise DriverError("the OpenNI2 camera needs the openni package and libOpenNI2: "
-                              "pip install 'pilco-lab[openni]'; apt install libopenni2-0") from e
+            raise DriverError(
+                "the OpenNI2 camera needs the openni package and libOpenNI2: "
+                "pip install 'pilco-lab[openni]'; apt install libopenni2-0"
+            ) from e
         try:
             openni2.initialize(self.library_dir)
-            dev = (openni2.Device.open_file(self.uri.encode())
-                   if self.uri and self.uri.endswith(".oni")
-                   else openni2.Device.open_any() if not self.uri else openni2.Device(self.uri))
+            dev = (
+                openni2.Device.open_file(self.uri.encode())
+                if self.uri and self.uri.endswith(".oni")
+                else openni2.Device.open_any()
+                if not self.uri
+                else openni2.Device(self.uri)
+            )
             depth, color = dev.create_depth_stream(), dev.create_color_stream()
-            depth.set_video_mode(openni2.VideoMode(
-                pixelFormat=openni2.PIXEL_FORMAT_DEPTH_1_MM, resolutionX=self.width,
-                resolutionY=self.height, fps=self.fps))
-            color.set_video_mode(openni2.VideoMode(
-                pixelFormat=openni2.PIXEL_FORMAT_RGB888, resolutionX=self.width,
-                resolutionY=self.height, fps=self.fps))
+            depth.set_video_mode(
+                openni2.VideoMode(
+                    pixelFormat=openni2.PIXEL_FORMAT_DEPTH_1_MM,
+                    resolutionX=self.width,
+                    resolutionY=self.height,
+                    fps=self.fps,
+                )
+            )
+            color.set_video_mode(
+                openni2.VideoMode(
+                    pixelFormat=openni2.PIXEL_FORMAT_RGB888,
+                    resolutionX=self.width,
+                    resolutionY=self.height,
+                    fps=self.fps,
+                )
+            )
             dev.set_image_registration_mode(openni2.IMAGE_REGISTRATION_DEPTH_TO_COLOR)
             dev.set_depth_color_sync_enabled(True)
             depth.start()
@@ -269,14 +320,16 @@ class OpenNI2Camera(StreamingCamera):
         except Exception as e:  # openni2.OpenNIError, InitializationError
             raise DriverError(f"cannot open the OpenNI2 camera {self.uri or ''}: {e}") from e
         self._dev, self._depth, self._color = dev, depth, color
-        return fov_intrinsics(self.width, self.height, color.get_horizontal_fov(),
-                              color.get_vertical_fov())
+        return fov_intrinsics(
+            self.width, self.height, color.get_horizontal_fov(), color.get_vertical_fov()
+        )
 
     def _grab(self) -> tuple[np.ndarray, np.ndarray]:
         d, c = self._depth.read_frame(), self._color.read_frame()
         z = openni_depth_m(d.get_buffer_as_uint16(), d.width, d.height)
-        rgb = np.frombuffer(c.get_buffer_as_uint8(), np.uint8,
-                            c.width * c.height * 3).reshape(c.height, c.width, 3)
+        rgb = np.frombuffer(c.get_buffer_as_uint8(), np.uint8, c.width * c.height * 3).reshape(
+            c.height, c.width, 3
+        )
         return rgb.copy(), z
 
     def _stop(self) -> None:
@@ -297,5 +350,7 @@ def open_camera(spec: str, clock: Clock | None = None) -> Camera:
         return OpenNI2Camera(uri=arg or None, clock=clock)
     if kind == "replay" and arg:
         return ReplayCamera(arg, clock or WallClock())
-    raise ValueError(f"unknown camera {spec!r}: realsense[:serial], openni[:uri or file.oni] "
-                     "or replay:<frames.npz>")
+    raise ValueError(
+        f"unknown camera {spec!r}: realsense[:serial], openni[:uri or file.oni] "
+        "or replay:<frames.npz>"
+    )

@@ -45,28 +45,40 @@ class ServoModel(_Settings):
     us_per_degree: float = Field(10.0, description="pulse width per degree (microseconds)")
     speed: float = Field(200.0, description="speed limit under load (degrees per second)")
     deadband: float = Field(0.4, description="setpoint changes smaller than this are ignored (deg)")
-    backlash: float = Field(1.2, description="gear play: the output lags the motor by up to "
-                                             "half of this, depending on direction (deg)")
-    jerk: float = Field(1.8, description="std of the random error of each move (deg); "
-                                         "shoulder and elbow get twice this (vertical noise)")
+    backlash: float = Field(
+        1.2,
+        description="gear play: the output lags the motor by up to "
+        "half of this, depending on direction (deg)",
+    )
+    jerk: float = Field(
+        1.8,
+        description="std of the random error of each move (deg); "
+        "shoulder and elbow get twice this (vertical noise)",
+    )
     stiffness: float = Field(6.0, description="servo loop stiffness (N m / rad)")
     damping: float = Field(0.06, description="servo loop damping (N m s / rad)")
-    sway: float = Field(0.05, description="std of random torque pulses that make the plastic "
-                                           "arm swing (N m), applied every 0.1 s")
+    sway: float = Field(
+        0.05,
+        description="std of random torque pulses that make the plastic "
+        "arm swing (N m), applied every 0.1 s",
+    )
 
 
 class BlockSettings(_Settings):
     edge: float = Field(0.04, description="foam block edge length (m)")
     mass: float = Field(0.01, description="foam block mass (kg)")
-    rgba: tuple[float, float, float, float] = Field((0.95, 0.45, 0.05, 1.0),
-                                                     description="uniform block colour")
+    rgba: tuple[float, float, float, float] = Field(
+        (0.95, 0.45, 0.05, 1.0), description="uniform block colour"
+    )
 
 
 class TowerSettings(_Settings):
-    position: tuple[float, float] = Field((0.15, 0.03), description="tower axis on the table, "
-                                                                    "in the arm's frame (m)")
-    rgba: tuple[float, float, float, float] = Field((0.15, 0.35, 0.85, 1.0),
-                                                     description="colour of the tower blocks")
+    position: tuple[float, float] = Field(
+        (0.15, 0.03), description="tower axis on the table, in the arm's frame (m)"
+    )
+    rgba: tuple[float, float, float, float] = Field(
+        (0.15, 0.35, 0.85, 1.0), description="colour of the tower blocks"
+    )
 
 
 class CameraSettings(_Settings):
@@ -75,20 +87,28 @@ class CameraSettings(_Settings):
     width: int = 640
     height: int = 480
     focal: float = Field(525.0, description="focal length (px)")
-    position: tuple[float, float, float] = Field((1.05, -0.55, 0.55),
-                                                 description="camera centre in the arm's frame")
-    look_at: tuple[float, float, float] = Field((0.14, 0.02, 0.12),
-                                                description="point on the optical axis")
+    position: tuple[float, float, float] = Field(
+        (1.05, -0.55, 0.55), description="camera centre in the arm's frame"
+    )
+    look_at: tuple[float, float, float] = Field(
+        (0.14, 0.02, 0.12), description="point on the optical axis"
+    )
     rate: float = Field(30.0, description="frame rate (Hz)")
     delay: float = Field(0.045, description="capture-to-delivery latency (s)")
     jitter: float = Field(0.004, description="std of the capture time around its tick (s)")
     baseline: float = Field(0.075, description="projector-camera baseline (m): quantisation")
-    subpixel: float = Field(0.125, description="disparity resolution (px): depth steps of "
-                                               "z^2 subpixel / (focal baseline), 1 cm at 2 m")
-    depth_noise: float = Field(1.425e-3, description="depth noise std per z^2 (1/m): "
-                                                     "sigma_z = k z^2 (Khoshelham & Elberink)")
-    noise_patch: int = Field(8, description="depth noise is correlated over patches of this "
-                                            "many pixels (block matching)")
+    subpixel: float = Field(
+        0.125,
+        description="disparity resolution (px): depth steps of "
+        "z^2 subpixel / (focal baseline), 1 cm at 2 m",
+    )
+    depth_noise: float = Field(
+        1.425e-3,
+        description="depth noise std per z^2 (1/m): sigma_z = k z^2 (Khoshelham & Elberink)",
+    )
+    noise_patch: int = Field(
+        8, description="depth noise is correlated over patches of this many pixels (block matching)"
+    )
     dropout: float = Field(0.02, description="fraction of pixels with no depth")
     rgb_noise: float = Field(3.0, description="std of the colour noise (8-bit levels)")
     min_depth: float = Field(0.5, description="nearest measurable depth (m)")
@@ -105,8 +125,11 @@ class SimSettings(_Settings):
     tower: TowerSettings = TowerSettings()
     camera: CameraSettings = CameraSettings()
     timestep: float = Field(0.002, description="physics time step (s)")
-    realtime: bool = Field(False, description="pace the simulation to the wall clock "
-                                              "(a live demo); otherwise as fast as it runs")
+    realtime: bool = Field(
+        False,
+        description="pace the simulation to the wall clock "
+        "(a live demo); otherwise as fast as it runs",
+    )
 
 
 class EpisodeSettings(_Settings):
@@ -114,37 +137,55 @@ class EpisodeSettings(_Settings):
 
     rate: float = Field(2.0, description="control rate (Hz)")
     horizon: int = Field(10, description="control steps per trial (T = horizon / rate)")
-    command_duration: float = Field(0.35, description="duration of each command (s; the "
-                                                       "SSC-32's T): shorter than the control "
-                                                       "period, so the arm arrives before the "
-                                                       "next observation")
+    command_duration: float = Field(
+        0.35,
+        description="duration of each command (s; the "
+        "SSC-32's T): shorter than the control "
+        "period, so the arm arrives before the "
+        "next observation",
+    )
     ramp: float = Field(1.5, description="time to ramp to the start pose (s)")
     observe: float = Field(0.5, description="wait at the start pose before x_0 (s)")
     settle: float = Field(1.5, description="wait after opening the gripper (s)")
-    random_step: float = Field(0.12, description="random trial: std of the pulse-width random "
-                                                 "walk per step (ms)")
+    random_step: float = Field(
+        0.12, description="random trial: std of the pulse-width random walk per step (ms)"
+    )
 
 
 class TrackerSettings(_Settings):
     """Click-seeded colour tracking of the block (server/robot/tracker.py)."""
 
-    hue_tolerance: int = Field(6, description="seed region growing: hue difference from the "
-                                              "clicked pixel (OpenCV hue, 0-180)")
+    hue_tolerance: int = Field(
+        6,
+        description="seed region growing: hue difference from the "
+        "clicked pixel (OpenCV hue, 0-180)",
+    )
     saturation_tolerance: int = Field(70, description="... and saturation difference (0-255)")
     value_tolerance: int = Field(110, description="... and brightness difference (0-255)")
-    min_value: float = Field(40.0, description="darkest brightness (0-255) still matched: "
-                                                "the hue of near-black pixels is noise")
-    hue_margin: float = Field(4.0, description="tracking: hue margin around the seed region's "
-                                               "2nd-98th percentile hues")
+    min_value: float = Field(
+        40.0,
+        description="darkest brightness (0-255) still matched: "
+        "the hue of near-black pixels is noise",
+    )
+    hue_margin: float = Field(
+        4.0, description="tracking: hue margin around the seed region's 2nd-98th percentile hues"
+    )
     search: float = Field(3.0, description="search window half-size in block sizes")
     min_pixels: int = Field(12, description="fewest matching pixels that are still the block")
     min_depth_pixels: int = Field(8, description="fewest valid depth pixels on the block")
-    max_size: float = Field(3.0, description="a region larger than this many block faces is "
-                                             "background, not the block")
-    min_visible: float = Field(0.4, description="a region smaller than this fraction of a "
-                                                "block face is a hidden block: lost")
-    max_speed: float = Field(1.0, description="fastest plausible block motion (m/s); a "
-                                              "bigger jump counts as lost")
-    surface_offset: float = Field(0.65, description="block centre behind the visible surface's "
-                                                    "centroid along the viewing ray, in half "
-                                                    "edges (a cube seen from ~20 deg above)")
+    max_size: float = Field(
+        3.0, description="a region larger than this many block faces is background, not the block"
+    )
+    min_visible: float = Field(
+        0.4,
+        description="a region smaller than this fraction of a block face is a hidden block: lost",
+    )
+    max_speed: float = Field(
+        1.0, description="fastest plausible block motion (m/s); a bigger jump counts as lost"
+    )
+    surface_offset: float = Field(
+        0.65,
+        description="block centre behind the visible surface's "
+        "centroid along the viewing ray, in half "
+        "edges (a cube seen from ~20 deg above)",
+    )

@@ -52,10 +52,21 @@ def random_walk(start, rng: np.random.Generator, step: float, lo: float, hi: flo
     return policy
 
 
-def run_trial(arm: Arm, camera: Camera, clock: Clock, tracker: Tracker, start_pulses,
-              settings: EpisodeSettings, policy: Policy | None = None, *, kind: str | None = None,
-              rng: np.random.Generator | None = None, stop: threading.Event | None = None,
-              truth=None, on_step: Callable | None = None) -> TrialRecord:
+def run_trial(
+    arm: Arm,
+    camera: Camera,
+    clock: Clock,
+    tracker: Tracker,
+    start_pulses,
+    settings: EpisodeSettings,
+    policy: Policy | None = None,
+    *,
+    kind: str | None = None,
+    rng: np.random.Generator | None = None,
+    stop: threading.Event | None = None,
+    truth=None,
+    on_step: Callable | None = None,
+) -> TrialRecord:
     """Run one trial. ``policy=None`` is a random trial. ``truth`` (optional) is a simulation
     that knows ``true_state(frame)``, ``collisions_since(t)`` and ``deposit_success()``.
     ``stop`` is anything with ``is_set()`` (a threading or multiprocessing Event);
@@ -118,10 +129,16 @@ def run_trial(arm: Arm, camera: Camera, clock: Clock, tracker: Tracker, start_pu
         clock.sleep_until(clock.now() + settings.settle)
     n = min(len(controls), len(states) - 1)  # a stopped trial ends on its last state
     return TrialRecord(
-        kind=kind, states=np.array(states).reshape(-1, 3)[:n + 1],
-        controls=np.array(controls).reshape(-1, 4)[:n], state_times=np.array(s_times)[:n + 1],
-        control_times=np.array(c_times)[:n], start_time=t_begin, end_time=clock.now(),
-        complete=complete, lost=lost,
-        true_states=np.array(trues).reshape(-1, 3)[:n + 1] if truth is not None else None,
+        kind=kind,
+        states=np.array(states).reshape(-1, 3)[: n + 1],
+        controls=np.array(controls).reshape(-1, 4)[:n],
+        state_times=np.array(s_times)[: n + 1],
+        control_times=np.array(c_times)[:n],
+        start_time=t_begin,
+        end_time=clock.now(),
+        complete=complete,
+        lost=lost,
+        true_states=np.array(trues).reshape(-1, 3)[: n + 1] if truth is not None else None,
         collisions=truth.collisions_since(t0) if truth is not None else None,
-        deposit=truth.deposit_success() if truth is not None and complete else None)
+        deposit=truth.deposit_success() if truth is not None and complete else None,
+    )

@@ -16,10 +16,12 @@ class HardwareSettings(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     serial: str = Field("/dev/ttyUSB0", description="the SSC-32's serial port")
-    baud: Baud = Field(9600, description="the board's baud rate (set by its jumpers / menu; "
-                                         "there is no auto-baud)")
-    camera: str = Field("openni", description="realsense[:serial], openni[:uri or file.oni] or "
-                                              "replay:<frames.npz>")
+    baud: Baud = Field(
+        9600, description="the board's baud rate (set by its jumpers / menu; there is no auto-baud)"
+    )
+    camera: str = Field(
+        "openni", description="realsense[:serial], openni[:uri or file.oni] or replay:<frames.npz>"
+    )
     calibration: LynxCalibration = LynxCalibration()
 
 
@@ -49,8 +51,13 @@ class LynxRobot:
         self.arm.disconnect()
 
 
-def open_robot(driver: Driver, settings: SimSettings, hardware: HardwareSettings | None,
-               n_tower: int, seed: int):
+def open_robot(
+    driver: Driver,
+    settings: SimSettings,
+    hardware: HardwareSettings | None,
+    n_tower: int,
+    seed: int,
+):
     """The (not yet connected) rig of a session; use it as a context manager."""
     if driver == "sim":
         from .sim import SimRobot

@@ -27,8 +27,12 @@ def forward(q_deg, arm: ArmGeometry) -> np.ndarray:
     a2 = a1 + q[..., 2] + np.pi / 2
     a3 = a2 + q[..., 3] + np.pi / 2
     r = arm.upper_arm * np.sin(a1) + arm.forearm * np.sin(a2) + arm.wrist_to_block * np.sin(a3)
-    z = (arm.base_height + arm.upper_arm * np.cos(a1) + arm.forearm * np.cos(a2)
-         + arm.wrist_to_block * np.cos(a3))
+    z = (
+        arm.base_height
+        + arm.upper_arm * np.cos(a1)
+        + arm.forearm * np.cos(a2)
+        + arm.wrist_to_block * np.cos(a3)
+    )
     return np.stack([r * np.cos(q[..., 0]), r * np.sin(q[..., 0]), z], -1)
 
 

@@ -35,16 +35,20 @@ class LynxCalibration(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     channels: tuple[Channel, Channel, Channel, Channel] = Field(
-        (0, 1, 2, 3), description="board channels of base yaw, shoulder, elbow, wrist")
+        (0, 1, 2, 3), description="board channels of base yaw, shoulder, elbow, wrist"
+    )
     centre_offsets_us: tuple[Offset, Offset, Offset, Offset] = Field(
-        (0, 0, 0, 0), description="added to each pulse width, -100..100 us")
+        (0, 0, 0, 0), description="added to each pulse width, -100..100 us"
+    )
     directions: tuple[Direction, Direction, Direction, Direction] = Field(
-        (1, 1, 1, 1), description="-1 mirrors a servo's pulse around 1.5 ms")
+        (1, 1, 1, 1), description="-1 mirrors a servo's pulse around 1.5 ms"
+    )
     gripper_channel: Channel = 4
     gripper_open_ms: PulseMs = 1.0
     gripper_closed_ms: PulseMs = 2.0
     rest_ms: tuple[PulseMs, PulseMs, PulseMs, PulseMs] = Field(
-        (1.5, 1.5, 1.5, 1.5), description="where the arm is parked at power-up (ms)")
+        (1.5, 1.5, 1.5, 1.5), description="where the arm is parked at power-up (ms)"
+    )
 
     @model_validator(mode="after")
     def _channels(self):
@@ -62,9 +66,14 @@ class LynxCalibration(BaseModel):
 
 
 class SSC32Arm(Arm):
-    def __init__(self, port: str = "/dev/ttyUSB0", baud: int = 9600,
-                 calibration: LynxCalibration | None = None, limits: ServoLimits | None = None,
-                 timeout: float = 0.5):
+    def __init__(
+        self,
+        port: str = "/dev/ttyUSB0",
+        baud: int = 9600,
+        calibration: LynxCalibration | None = None,
+        limits: ServoLimits | None = None,
+        timeout: float = 0.5,
+    ):
         super().__init__(limits)
         self.port, self.baud, self.timeout = port, baud, timeout
         self.calibration = calibration or LynxCalibration()
@@ -111,22 +120,33 @@ class SSC32Arm(Arm):
         self._write(b"VER\r")
         answer = self._read(until=b"\r")
         text = answer.rstrip(b"\r")
-        if not answer.endswith(b"\r") or not text or not text.isascii() or \
-                not all(32 <= b < 127 for b in text):
+        if (
+            not answer.endswith(b"\r")
+            or not text
+            or not text.isascii()
+            or not all(32 <= b < 127 for b in text)
+        ):
             self.serial.close()
-            raise DriverError(f"no valid VER answer from {self.port} at {self.baud} baud "
-                              f"(got {answer!r}): wrong port or baud rate? (the SSC-32U "
-                              "defaults to 9600; 38400 and 115200 are settable; no auto-baud)")
+            raise DriverError(
+                f"no valid VER answer from {self.port} at {self.baud} baud "
+                f"(got {answer!r}): wrong port or baud rate? (the SSC-32U "
+                "defaults to 9600; 38400 and 115200 are settable; no auto-baud)"
+            )
         self.version = text.decode()
         # Open loop: a board fresh from power-up knows no position (QP answers 0) and moves a
         # channel's first time at full speed, so the arm is assumed parked at the rest pose and
         # the first command is clamped to within one step of it. A board that has driven the
         # servos since (a restarted service) still holds their pulses: start from those.
         raw = self._qp()
-        self.last_command = (np.clip([self._ms(10 * b, i) for i, b in enumerate(raw)],
-                                     self.limits.u_min, self.limits.u_max)
-                             if len(raw) == len(self.calibration.channels) and all(raw)
-                             else self.rest_pose())
+        self.last_command = (
+            np.clip(
+                [self._ms(10 * b, i) for i, b in enumerate(raw)],
+                self.limits.u_min,
+                self.limits.u_max,
+            )
+            if len(raw) == len(self.calibration.channels) and all(raw)
+            else self.rest_pose()
+        )
 
     def _disconnect(self) -> None:
         if self.serial is not None:
@@ -162,8 +182,10 @@ class SSC32Arm(Arm):
         chans = self.calibration.channels
         data = self._qp()
         if len(data) != len(chans):
-            raise DriverError(f"the SSC-32 on {self.port} stopped answering (QP gave "
-                              f"{len(data)} of {len(chans)} bytes)")
+            raise DriverError(
+                f"the SSC-32 on {self.port} stopped answering (QP gave "
+                f"{len(data)} of {len(chans)} bytes)"
+            )
         return np.array([self._ms(10 * b, i) for i, b in enumerate(data)])
 
     def moving(self) -> bool:
@@ -184,4 +206,3 @@ class SSC32Arm(Arm):
         except DriverError:
             return self.last_command  # the pulses stay where they were sent last
         return np.clip(here, self.limits.u_min, self.limits.u_max)
-

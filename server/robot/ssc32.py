@@ -126,8 +126,11 @@ class SimulatedSSC32:
             return b"+" if moving else b"."
         if upper.startswith("QP"):
             chans = [int(c) for c in re.findall(r"QP\s*(\d+)", upper)]
-            return bytes(min(255, int(round(self.servos[c].now(now) / 10))) for c in chans
-                         if c < self.channels)
+            return bytes(
+                min(255, int(round(self.servos[c].now(now) / 10)))
+                for c in chans
+                if c < self.channels
+            )
         if upper.startswith("STOP"):
             for c in re.findall(r"STOP\s*(\d+)", upper):
                 s = self.servos[int(c)]

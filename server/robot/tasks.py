@@ -52,8 +52,10 @@ class Task:
         u = kinematics.degrees_to_pulses(q, settings.servo)
         lim = settings.limits
         if np.any(u < lim.u_min) or np.any(u > lim.u_max):
-            raise ValueError(f"{self.name}: the start pose needs pulses {np.round(u, 3)} "
-                             "outside the servo limits")
+            raise ValueError(
+                f"{self.name}: the start pose needs pulses {np.round(u, 3)} "
+                "outside the servo limits"
+            )
         return u
 
     def obstacles(self, settings: SimSettings) -> list[np.ndarray]:

@@ -76,8 +76,15 @@ class Tracker:
         mask = np.zeros((y1 - y0 + 2, x1 - x0 + 2), np.uint8)
         # Hue is the same on every face of a uniformly coloured block; brightness is not.
         tol = (s.hue_tolerance, s.saturation_tolerance, s.value_tolerance)
-        cv2.floodFill(lab, mask, (u - x0, v - y0), (0, 0, 0), tol, tol,
-                      4 | cv2.FLOODFILL_MASK_ONLY | cv2.FLOODFILL_FIXED_RANGE | (255 << 8))
+        cv2.floodFill(
+            lab,
+            mask,
+            (u - x0, v - y0),
+            (0, 0, 0),
+            tol,
+            tol,
+            4 | cv2.FLOODFILL_MASK_ONLY | cv2.FLOODFILL_FIXED_RANGE | (255 << 8),
+        )
         region = mask[1:-1, 1:-1] > 0
         n = int(region.sum())
         touches = region[0].any() or region[-1].any() or region[:, 0].any() or region[:, -1].any()
@@ -86,14 +93,20 @@ class Tracker:
         z = float(np.median(valid)) if len(valid) else 1.2
         face = self._block_pixels(z, frame.intrinsics.fx) ** 2
         if touches or n > s.max_size * face:
-            raise TrackerError(f"pixel ({u}, {v}) is on the background: its colour region is "
-                               "far larger than a block")
+            raise TrackerError(
+                f"pixel ({u}, {v}) is on the background: its colour region is "
+                "far larger than a block"
+            )
         if n < s.min_visible * face:
-            raise TrackerError(f"pixel ({u}, {v}) is not on a block: its colour region has "
-                               f"{n} pixels, a block about {face:.0f}")
+            raise TrackerError(
+                f"pixel ({u}, {v}) is not on a block: its colour region has "
+                f"{n} pixels, a block about {face:.0f}"
+            )
         if len(valid) < s.min_depth_pixels:
-            raise TrackerError(f"pixel ({u}, {v}) has no depth: only {len(valid)} of the "
-                               f"{n} pixels of its region have a depth measurement")
+            raise TrackerError(
+                f"pixel ({u}, {v}) has no depth: only {len(valid)} of the "
+                f"{n} pixels of its region have a depth measurement"
+            )
         colours = lab[region].astype(float)
         margin = np.array([s.hue_margin, s.saturation_tolerance, s.value_tolerance])
         self.lo = np.clip(np.percentile(colours, 2, axis=0) - margin, 0, 255)
@@ -130,8 +143,7 @@ class Tracker:
             dt = max(frame.timestamp - self.last.timestamp, 1e-3)
             jump = float(np.linalg.norm(obs.position - self.last.position))
             if jump > s.max_speed * dt + 2 * self.edge:
-                return self._lost(frame, f"implausible jump of {100 * jump:.1f} cm in "
-                                         f"{dt:.2f} s")
+                return self._lost(frame, f"implausible jump of {100 * jump:.1f} cm in {dt:.2f} s")
         self.last = obs
         return obs
 
@@ -193,8 +205,9 @@ class Tracker:
         if n > s.max_size * face:
             return self._lost(frame, f"a region of {n} pixels is too large for the block")
         if n < s.min_visible * face:
-            return self._lost(frame, f"the block is mostly hidden ({n} pixels, "
-                                     f"{100 * n / face:.0f}% of a face)")
+            return self._lost(
+                frame, f"the block is mostly hidden ({n} pixels, {100 * n / face:.0f}% of a face)"
+            )
         ok &= np.abs(z - med) < self.edge
         K = frame.intrinsics
         distance = np.linalg.norm(K.deproject(xs[ok], ys[ok], z[ok]).mean(0))

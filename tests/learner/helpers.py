@@ -23,9 +23,13 @@ def random_gp_data(rng, n, D, E, noise=0.05):
 
 
 def random_log_hyp(rng, D, E):
-    return np.vstack([np.log(1.2) + 0.3 * rng.standard_normal((D, E)),
-                      np.log(0.8) + 0.1 * rng.standard_normal((1, E)),
-                      np.log(0.05) + 0.1 * rng.standard_normal((1, E))])
+    return np.vstack(
+        [
+            np.log(1.2) + 0.3 * rng.standard_normal((D, E)),
+            np.log(0.8) + 0.1 * rng.standard_normal((1, E)),
+            np.log(0.05) + 0.1 * rng.standard_normal((1, E)),
+        ]
+    )
 
 
 def mc_gp_moments(gp, m, F, rng, n=200_000):

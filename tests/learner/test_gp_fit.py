@@ -61,8 +61,13 @@ def test_fitc_recovers_noise_and_is_chosen_above_the_threshold():
 
 def _toy_learner(policy):
     cost = Cost([0.2, 0.0, 0.1], [0.01, 0.02, 0.04, 0.08])
-    return Learner(policy, cost, [0.18, 0.0, 0.12], 1e-4 * np.eye(3),
-                   LearnerConfig(noise_floor=0.003, sparse_threshold=30, n_inducing=12))
+    return Learner(
+        policy,
+        cost,
+        [0.18, 0.0, 0.12],
+        1e-4 * np.eye(3),
+        LearnerConfig(noise_floor=0.003, sparse_threshold=30, n_inducing=12),
+    )
 
 
 def test_exclusion_lost_tracks_transfer_and_sparse_rbf_persistence(tmp_path):

@@ -41,18 +41,25 @@ def test_policy_gradient_matches_finite_differences(kind):
     else:
         policy = RBFPolicy.random(m0, 25 * S0, 5, 4, rng, lo, hi)
     b = 0.04
-    cost = Cost([0.03, -0.02, 0.02], block_widths(b),
-                [([0.03, -0.02, -0.02], (0.75 * b) ** 2 * np.eye(3), 1.0)])
+    cost = Cost(
+        [0.03, -0.02, 0.02],
+        block_widths(b),
+        [([0.03, -0.02, -0.02], (0.75 * b) ** 2 * np.eye(3), 1.0)],
+    )
     spec = param_spec(policy)
     args = (type(policy).raw_moments, True, spec, 10)
 
     def J(x):
-        return float(objective_and_grad(*args, jnp.asarray(x), policy.bounds, gp.mm_arrays(),
-                                        cost.arrays, m0, S0)[0])
+        return float(
+            objective_and_grad(
+                *args, jnp.asarray(x), policy.bounds, gp.mm_arrays(), cost.arrays, m0, S0
+            )[0]
+        )
 
     x = flatten(policy.params, spec)
-    _, g = objective_and_grad(*args, jnp.asarray(x), policy.bounds, gp.mm_arrays(),
-                              cost.arrays, m0, S0)
+    _, g = objective_and_grad(
+        *args, jnp.asarray(x), policy.bounds, gp.mm_arrays(), cost.arrays, m0, S0
+    )
     fd = central_differences(J, x, h=1e-4)  # J is a sum of ~1e-12-accurate terms: not 1e-6
     np.testing.assert_allclose(np.asarray(g), fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
     assert np.abs(fd).max() > 1e-4  # the test point is not flat
@@ -70,9 +77,11 @@ def test_evidence_gradient_matches_finite_differences():
     import jax
 
     g = jax.grad(lambda fl: neg_log_evidence(fl.reshape(lh.shape), X, Y, mask))(
-        jnp.asarray(lh.ravel()))
-    np.testing.assert_allclose(np.asarray(g), central_differences(f, lh.ravel()), rtol=1e-6,
-                               atol=1e-7)
+        jnp.asarray(lh.ravel())
+    )
+    np.testing.assert_allclose(
+        np.asarray(g), central_differences(f, lh.ravel()), rtol=1e-6, atol=1e-7
+    )
     # and the value is the textbook log marginal likelihood
     gp = GP(X, Y, lh)
     ref = 0.0
@@ -100,26 +109,33 @@ def test_fitc_evidence_gradient_matches_finite_differences():
     flat = np.concatenate([lh.ravel(), Z.ravel()])
 
     def nle(fl):
-        return fitc_neg_log_evidence(fl[:lh.size].reshape(lh.shape), fl[lh.size:].reshape(Z.shape),
-                                     X, Y, mask)
+        return fitc_neg_log_evidence(
+            fl[: lh.size].reshape(lh.shape), fl[lh.size :].reshape(Z.shape), X, Y, mask
+        )
 
     g = jax.grad(nle)(jnp.asarray(flat))
     fd = central_differences(lambda fl: float(nle(jnp.asarray(fl))), flat)
     np.testing.assert_allclose(np.asarray(g), fd, rtol=1e-5, atol=1e-6)
     # FITC's evidence equals the dense Gaussian log density with Q_nn + Lambda
     from learner.sparse import RIDGE
+
     total = 0.0
     D = 3
     for e in range(2):
+
         def k(A, B, lh_e=lh[:, e]):
             d = (A[:, None] - B[None]) / np.exp(lh_e[:D])
             return np.exp(2 * lh_e[D] - 0.5 * (d**2).sum(-1))
+
         Kmm = k(Z, Z) + RIDGE * np.eye(len(Z))
         Qnn = k(X, Z) @ np.linalg.solve(Kmm, k(Z, X))
         C = Qnn + np.diag(np.diag(k(X, X) - Qnn) + np.exp(2 * lh[D + 1, e]))
         _, logdet = np.linalg.slogdet(C)
-        total += 0.5 * Y[:, e] @ np.linalg.solve(C, Y[:, e]) + 0.5 * logdet \
+        total += (
+            0.5 * Y[:, e] @ np.linalg.solve(C, Y[:, e])
+            + 0.5 * logdet
             + 0.5 * len(X) * np.log(2 * np.pi)
+        )
     assert float(nle(jnp.asarray(flat))) == pytest.approx(total, rel=1e-9)
 
 
@@ -156,8 +172,9 @@ def test_pair_sum_jvp_rules_match_autodiff_of_the_plain_sums(which):
     for i, p in enumerate(primals):
         t = rng.standard_normal(p.shape)
         t = _sym(t) if p.ndim == 3 and p.shape[1] == p.shape[2] else t  # Q, iK stay symmetric
-        tangents = tuple(jnp.asarray(t) if j == i else jnp.zeros_like(q)
-                         for j, q in enumerate(primals))
+        tangents = tuple(
+            jnp.asarray(t) if j == i else jnp.zeros_like(q) for j, q in enumerate(primals)
+        )
         got = jax.jvp(fast, primals, tangents)[1]
         want = jax.jvp(plain, primals, tangents)[1]
         np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.abs(want).max())
@@ -177,8 +194,10 @@ def test_unit_shifted_inverse_jvp_matches_autodiff_of_inv_and_det():
         A = w[:, :, None] * s * w[:, None, :] + jnp.eye(4)
         return jnp.linalg.inv(A), jnp.linalg.det(A) ** -0.5
 
-    for tangents in [(jnp.asarray(rng.standard_normal(w.shape)), jnp.zeros_like(s)),
-                     (jnp.zeros_like(w), jnp.asarray(_sym(rng.standard_normal((4, 4)))))]:
+    for tangents in [
+        (jnp.asarray(rng.standard_normal(w.shape)), jnp.zeros_like(s)),
+        (jnp.zeros_like(w), jnp.asarray(_sym(rng.standard_normal((4, 4))))),
+    ]:
         (inv, rdet), (dinv, drdet) = jax.jvp(_unit_shifted_inverse, (w, s), tangents)
         (inv0, rdet0), (dinv0, drdet0) = jax.jvp(plain, (w, s), tangents)
         for got, want in [(inv, inv0), (rdet, rdet0), (dinv, dinv0), (drdet, drdet0)]:

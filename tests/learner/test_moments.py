@@ -95,8 +95,13 @@ def test_trajectory_and_J_equal_the_propagate_transcription():
     n = 30
     X = np.hstack([0.05 * rng.standard_normal((n, 3)), 1.5 + 0.3 * rng.standard_normal((n, 4))])
     Y = 0.1 * np.tanh(X[:, 3:6] - 1.5) - 0.3 * X[:, :3] + 0.005 * rng.standard_normal((n, 3))
-    lh = np.vstack([np.log(np.std(X, 0))[:, None].repeat(3, 1), np.log(np.std(Y, 0))[None],
-                    np.log(np.std(Y, 0) / 10)[None]])
+    lh = np.vstack(
+        [
+            np.log(np.std(X, 0))[:, None].repeat(3, 1),
+            np.log(np.std(Y, 0))[None],
+            np.log(np.std(Y, 0) / 10)[None],
+        ]
+    )
     gp = GP(X, Y, lh)
     A, b = rng.standard_normal((4, 3)), 0.3 * rng.standard_normal(4)
     policy = LinearPolicy(A, b, 0.75 * np.ones(4), 2.25 * np.ones(4))
@@ -111,6 +116,17 @@ def test_trajectory_and_J_equal_the_propagate_transcription():
         m, s = ref.propagate(arrays, A, b, 0.75 * np.ones(4), m, s, u_center=1.5)
         np.testing.assert_allclose(ms[t], m, rtol=1e-10, atol=1e-13)
         np.testing.assert_allclose(Ss[t], s, rtol=1e-8, atol=1e-13)
-    J_ref = ref.expected_return(arrays, A, b, 0.75 * np.ones(4), cost.target, cost.widths,
-                                obstacles, m0, S0, 10, u_center=1.5)
+    J_ref = ref.expected_return(
+        arrays,
+        A,
+        b,
+        0.75 * np.ones(4),
+        cost.target,
+        cost.widths,
+        obstacles,
+        m0,
+        S0,
+        10,
+        u_center=1.5,
+    )
     assert expected_return(gp, policy, cost, m0, S0, 10) == pytest.approx(J_ref, rel=1e-10)

@@ -28,10 +28,16 @@ print(np.isfinite(gp.log_evidence()))
 """
 
 
-@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2,
-                    reason="a one-thread pool cannot deadlock this way")
+@pytest.mark.skipif(
+    len(os.sched_getaffinity(0)) < 2, reason="a one-thread pool cannot deadlock this way"
+)
 def test_fitc_fit_with_200_pseudo_inputs_finishes_on_a_multithreaded_pool():
-    out = subprocess.run([sys.executable, "-c", FIT], capture_output=True, text=True,
-                         timeout=300, env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    out = subprocess.run(
+        [sys.executable, "-c", FIT],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "OPENBLAS_NUM_THREADS": "1"},
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == "True"

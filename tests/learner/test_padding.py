@@ -25,8 +25,9 @@ def _setup(seed=0, n=37):
     rng = np.random.default_rng(seed)
     X, Y = _data(rng, n)
     lh = fit_log_hyp(X, Y, maxiter=50, bucket=None)
-    policy = LinearPolicy(rng.standard_normal((4, 3)), rng.standard_normal(4),
-                          0.75 * np.ones(4), 2.25 * np.ones(4))
+    policy = LinearPolicy(
+        rng.standard_normal((4, 3)), rng.standard_normal(4), 0.75 * np.ones(4), 2.25 * np.ones(4)
+    )
     cost = Cost([0.03, -0.02, 0.02], block_widths(0.04))
     return X, Y, lh, policy, cost, np.zeros(3), 1e-4 * np.eye(3)
 
@@ -42,8 +43,10 @@ def test_padded_model_gives_identical_moments_trajectory_and_gradient():
         assert_same(a, b)
     # S_f = E[f f^T] - M M^T cancels about two digits (M^2 >> S here), and ten steps compound
     # it: summation-order rounding then shows at ~1e-10 of the covariances.
-    for a, b in zip(predict_trajectory(exact, policy, m0, S0, 10),
-                    predict_trajectory(padded, policy, m0, S0, 10)):
+    for a, b in zip(
+        predict_trajectory(exact, policy, m0, S0, 10),
+        predict_trajectory(padded, policy, m0, S0, 10),
+    ):
         assert_same(a, b, tol=1e-9)
     spec = param_spec(policy)
     x = jnp.asarray(flatten(policy.params, spec))
@@ -57,11 +60,18 @@ def test_padded_model_gives_identical_moments_trajectory_and_gradient():
 def test_masked_evidence_equals_unpadded_and_fit_agrees():
     X, Y, lh, *_ = _setup(2, 45)
     full = float(neg_log_evidence(jnp.asarray(lh), X, Y, np.ones(45)))
-    padded = float(neg_log_evidence(jnp.asarray(lh), pad_rows(X, 64, X[0]), pad_rows(Y, 64),
-                                    pad_rows(np.ones(45), 64)))
+    padded = float(
+        neg_log_evidence(
+            jnp.asarray(lh), pad_rows(X, 64, X[0]), pad_rows(Y, 64), pad_rows(np.ones(45), 64)
+        )
+    )
     assert abs(full - padded) <= 1e-12 * abs(full)
-    np.testing.assert_allclose(fit_log_hyp(X, Y, maxiter=60, bucket=None),
-                               fit_log_hyp(X, Y, maxiter=60, bucket=64), rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(
+        fit_log_hyp(X, Y, maxiter=60, bucket=None),
+        fit_log_hyp(X, Y, maxiter=60, bucket=64),
+        rtol=1e-6,
+        atol=1e-6,
+    )
 
 
 def test_second_policy_search_in_the_same_bucket_compiles_nothing():

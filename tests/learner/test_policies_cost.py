@@ -28,8 +28,12 @@ def test_sine_saturation_is_the_original_not_a_single_sine():
 def test_squashed_linear_policy_matches_monte_carlo(rank):
     rng = np.random.default_rng(rank)
     D, U = 3, 4
-    policy = LinearPolicy(rng.standard_normal((U, D)), rng.standard_normal(U),
-                          u_min=0.75 * np.ones(U), u_max=2.25 * np.ones(U))
+    policy = LinearPolicy(
+        rng.standard_normal((U, D)),
+        rng.standard_normal(U),
+        u_min=0.75 * np.ones(U),
+        u_max=2.25 * np.ones(U),
+    )
     m = rng.standard_normal(D)
     s, F = random_cov(rng, D, rank, scale=0.6)
     M, S, C = policy.moments(m, s)
@@ -42,7 +46,7 @@ def test_squashed_linear_policy_matches_monte_carlo(rank):
 def test_squashed_linear_policy_equals_concat_conlin_gsat():
     rng = np.random.default_rng(5)
     D, U = 3, 4
-    A, b, max_u = rng.standard_normal((U, D)), rng.standard_normal(U), np.array([1, 2, .5, 3.])
+    A, b, max_u = rng.standard_normal((U, D)), rng.standard_normal(U), np.array([1, 2, 0.5, 3.0])
     policy = LinearPolicy(A, b, u_min=-max_u, u_max=max_u)
     for rank in (3, 2, 0):
         m = rng.standard_normal(D)
@@ -68,8 +72,9 @@ def test_unsquashed_linear_moments_are_exact():
 def test_rbf_policy_matches_monte_carlo(rank):
     rng = np.random.default_rng(10 + rank)
     D, U = 3, 2
-    policy = RBFPolicy(rng.standard_normal((12, D)), rng.standard_normal((12, U)),
-                       np.log(0.8) * np.ones((D, U)))
+    policy = RBFPolicy(
+        rng.standard_normal((12, D)), rng.standard_normal((12, U)), np.log(0.8) * np.ones((D, U))
+    )
     m = 0.3 * rng.standard_normal(D)
     s, F = random_cov(rng, D, rank, scale=0.4)
     M, S, C = policy.moments(m, s)
@@ -82,8 +87,9 @@ def test_squashed_rbf_policy_saturates_the_gaussian_of_its_raw_output():
     sample (x, v) from that Gaussian, squash v, and compare."""
     rng = np.random.default_rng(3)
     D, U = 3, 2
-    raw = RBFPolicy(rng.standard_normal((12, D)), rng.standard_normal((12, U)),
-                    np.log(0.8) * np.ones((D, U)))
+    raw = RBFPolicy(
+        rng.standard_normal((12, D)), rng.standard_normal((12, U)), np.log(0.8) * np.ones((D, U))
+    )
     lo, hi = -np.ones(U), 2 * np.ones(U)
     squashed = RBFPolicy(*raw.params.values(), u_min=lo, u_max=hi)
     m = 0.3 * rng.standard_normal(D)
@@ -103,8 +109,10 @@ def test_expected_cost_matches_monte_carlo_and_loss_sat(rank):
     rng = np.random.default_rng(20 + rank)
     b = 0.04
     target = np.array([0.3, 0.1, 0.2])
-    obstacles = [(target + [0.0, 0.0, -b], (0.75 * b) ** 2 * np.eye(3), 1.0),
-                 (target + [0.02, 0.0, -2 * b], np.diag([1e-4, 4e-4, 2e-4]), 0.5)]
+    obstacles = [
+        (target + [0.0, 0.0, -b], (0.75 * b) ** 2 * np.eye(3), 1.0),
+        (target + [0.02, 0.0, -2 * b], np.diag([1e-4, 4e-4, 2e-4]), 0.5),
+    ]
     cost = Cost(target, block_widths(b), obstacles)
     m = target + 0.03 * rng.standard_normal(3)
     s, F = random_cov(rng, 3, rank, scale=0.03)
@@ -112,7 +120,8 @@ def test_expected_cost_matches_monte_carlo_and_loss_sat(rank):
     mc = cost(xs)
     assert cost.expected(m, s) == pytest.approx(mc.mean(), abs=4 * mc.std() / np.sqrt(N_MC) + 1e-12)
     assert cost.expected(m, s) == pytest.approx(
-        ref.loss_sat_mixture(target, block_widths(b), obstacles, m, s), rel=1e-12)
+        ref.loss_sat_mixture(target, block_widths(b), obstacles, m, s), rel=1e-12
+    )
 
 
 def test_cost_is_zero_at_the_target_without_obstacles_and_near_one_far_away():

@@ -25,8 +25,9 @@ def test_policy_search_improves_keeps_the_best_restart_and_can_be_stopped():
         seen.append((restart, iteration, J))
         return iteration >= 3
 
-    stopped = optimize_policy(gp, policy, cost, m0, S0, 10, maxiter=50, restarts=2,
-                              progress=progress)
+    stopped = optimize_policy(
+        gp, policy, cost, m0, S0, 10, maxiter=50, restarts=2, progress=progress
+    )
     assert stopped.stopped and len(stopped.runs) == 1
     assert [s[1] for s in seen] == [1, 2, 3] and len(stopped.history) == 4
     assert stopped.J == min(stopped.history)

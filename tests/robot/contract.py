@@ -33,8 +33,7 @@ class ArmContract:
         rig.arm.move_to([1.5] * 4, 0.5)
         sent = rig.arm.send([3.0, 0.1, 1.5 + 2 * lim.max_step, 1.5], 0.5)
         assert np.all(sent >= lim.u_min) and np.all(sent <= lim.u_max)
-        assert np.allclose(sent, [1.5 + lim.max_step, 1.5 - lim.max_step, 1.5 + lim.max_step,
-                                  1.5])
+        assert np.allclose(sent, [1.5 + lim.max_step, 1.5 - lim.max_step, 1.5 + lim.max_step, 1.5])
         assert np.allclose(rig.arm.last_command, sent)
 
     @pytest.mark.parametrize("bad", [[1.5, 1.5, np.nan, 1.5], [1.5, 1.5, 1.5], "x"])
@@ -97,6 +96,7 @@ class ArmContract:
             rig.arm.send([1.5] * 4, 0.5)
         rig.arm.connect()
         rig.arm.send([1.5] * 4, 0.5)
+
 
 class CameraContract:
     def test_camera_gives_the_latest_frame_without_waiting(self, rig: Rig):

@@ -25,8 +25,17 @@ def seeded(sim):
 def test_random_trial(seeded):
     sim, tracker, start = seeded
     ep = EpisodeSettings()
-    rec = run_trial(sim.arm, sim.camera, sim.clock, tracker, start, ep, None,
-                    rng=np.random.default_rng(0), truth=sim)
+    rec = run_trial(
+        sim.arm,
+        sim.camera,
+        sim.clock,
+        tracker,
+        start,
+        ep,
+        None,
+        rng=np.random.default_rng(0),
+        truth=sim,
+    )
     T = ep.horizon
     assert rec.kind == "random" and rec.complete
     assert rec.states.shape == (T + 1, 3) and rec.controls.shape == (T, 4)
@@ -52,8 +61,9 @@ def test_policy_acts_on_the_tracked_state(seeded):
         seen.append(np.array(x))
         return start + 0.05
 
-    rec = run_trial(sim.arm, sim.camera, sim.clock, tracker, start, EpisodeSettings(), policy,
-                    truth=sim)
+    rec = run_trial(
+        sim.arm, sim.camera, sim.clock, tracker, start, EpisodeSettings(), policy, truth=sim
+    )
     assert rec.kind == "policy"
     ok = np.all(np.isfinite(rec.states[:-1]), 1)
     np.testing.assert_allclose(np.array(seen), rec.states[:-1][ok])
@@ -72,8 +82,9 @@ def test_stop_ends_the_trial_within_one_control_period(seeded):
         return start
 
     ep = EpisodeSettings()
-    rec = run_trial(sim.arm, sim.camera, sim.clock, tracker, start, ep, policy, stop=stop,
-                    truth=sim)
+    rec = run_trial(
+        sim.arm, sim.camera, sim.clock, tracker, start, ep, policy, stop=stop, truth=sim
+    )
     assert not rec.complete and len(rec.controls) == 4 and len(rec.states) == 5
     assert rec.end_time - calls[-1] <= 1 / ep.rate + 1e-9
     assert sim.world.held  # the arm holds the block where it is; nothing is dropped

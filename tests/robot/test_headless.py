@@ -25,9 +25,13 @@ def _b2_session(seed: int) -> dict:
     run = run_session(Task(2, 1), iterations=10, seed=seed)
     try:
         X, Y = run.learner.training_data()
-        return {"distances": [r.distance_cm for r in run.reports],
-                "kinds": [r.kind for r in run.reports], "X": X, "Y": Y,
-                "target_error": float(np.linalg.norm(run.target - run.true_target))}
+        return {
+            "distances": [r.distance_cm for r in run.reports],
+            "kinds": [r.kind for r in run.reports],
+            "X": X,
+            "Y": Y,
+            "target_error": float(np.linalg.norm(run.target - run.true_target)),
+        }
     finally:
         run.robot.__exit__(None, None, None)
 
@@ -72,9 +76,28 @@ def test_gp_infers_noise_of_the_papers_order(b2_runs):
 
 def test_run_command_prints_one_json_object_per_trial(tmp_path):
     env = {**os.environ, "PILCO_DATA": str(tmp_path)}
-    out = subprocess.run([sys.executable, "-m", "server.cli", "run", "--block", "B2", "--setup",
-                          "2", "--iterations", "2", "--seed", "1", "--json"],
-                         capture_output=True, text=True, env=env, check=True, timeout=600)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "server.cli",
+            "run",
+            "--block",
+            "B2",
+            "--setup",
+            "2",
+            "--iterations",
+            "2",
+            "--seed",
+            "1",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=True,
+        timeout=600,
+    )
     rows = [json.loads(line) for line in out.stdout.splitlines()]
     assert [r["trial"] for r in rows] == [0, 1]
     assert [r["kind"] for r in rows] == ["random", "policy"]

@@ -25,8 +25,9 @@ class TestLynxDriver(ArmContract):
     @pytest.fixture
     def rig(self, board):
         arm = SSC32Arm(port=board.port, baud=9600).connect()
-        yield Rig(arm, None, arm.clock, lambda: np.array(
-            [board.pulse(ch) / 1000 for ch in range(4)]))
+        yield Rig(
+            arm, None, arm.clock, lambda: np.array([board.pulse(ch) / 1000 for ch in range(4)])
+        )
         arm.disconnect()
 
     def test_move_to_ramps_without_a_jump(self, rig):  # wall-clock ramps: keep them short
@@ -77,8 +78,9 @@ def test_a_reconnect_starts_from_the_pulses_the_board_holds(board):
 
 
 def test_calibration_maps_channels_offsets_and_directions(board):
-    cal = LynxCalibration(channels=(3, 2, 1, 0), centre_offsets_us=(10, 0, -20, 0),
-                          directions=(1, -1, 1, 1))
+    cal = LynxCalibration(
+        channels=(3, 2, 1, 0), centre_offsets_us=(10, 0, -20, 0), directions=(1, -1, 1, 1)
+    )
     arm = SSC32Arm(port=board.port, calibration=cal).connect()
     arm.command([1.6, 1.6, 1.5, 1.4], 0.1)
     time.sleep(0.05)
@@ -94,8 +96,13 @@ def test_estop_holds_the_pulses(board):
     arm.command([1.4, 1.6, 1.5, 1.5], 2.0)
     time.sleep(0.3)
     arm.estop()
-    assert board.log[-5:] == [b"STOP 0\r", b"STOP 1\r", b"STOP 2\r", b"STOP 3\r",
-                              b"QP 0 QP 1 QP 2 QP 3\r"]
+    assert board.log[-5:] == [
+        b"STOP 0\r",
+        b"STOP 1\r",
+        b"STOP 2\r",
+        b"STOP 3\r",
+        b"QP 0 QP 1 QP 2 QP 3\r",
+    ]
     held = [board.pulse(ch) for ch in range(4)]
     time.sleep(0.3)
     assert [board.pulse(ch) for ch in range(4)] == held and held[0] > 0  # powered, not limp
@@ -142,11 +149,16 @@ def test_a_board_that_stops_answering_ends_the_trial_incomplete(board, sim, how)
     assert len(rec.controls) == 2 and len(rec.states) == 3
 
 
-@pytest.mark.parametrize("bad", [{"centre_offsets_us": (0, 101, 0, 0)},
-                                 {"directions": (1, 0, 1, 1)},
-                                 {"channels": (0, 1, 2, 2)},
-                                 {"gripper_channel": 3},
-                                 {"rest_ms": (1.5, 1.5, 2.5, 1.5)}])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"centre_offsets_us": (0, 101, 0, 0)},
+        {"directions": (1, 0, 1, 1)},
+        {"channels": (0, 1, 2, 2)},
+        {"gripper_channel": 3},
+        {"rest_ms": (1.5, 1.5, 2.5, 1.5)},
+    ],
+)
 def test_calibration_refuses_what_the_board_cannot_do(bad):
     from pydantic import ValidationError
 

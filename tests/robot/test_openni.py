@@ -22,10 +22,14 @@ def test_fields_of_view_give_the_kinect_focal_length():
 
 def test_depth_buffers_become_metres_with_zero_unknown():
     raw = np.array([[0, 1000], [1234, 65535]], np.uint16)
-    np.testing.assert_allclose(openni_depth_m(raw.tobytes(), 2, 2), [[0, 1], [1.234, 65.535]],
-                               rtol=1e-6)
-    np.testing.assert_allclose(openni_depth_m(raw.tobytes(), 2, 2, millimetres=False),
-                               [[0, 0.1], [0.1234, 6.5535]], rtol=1e-6)
+    np.testing.assert_allclose(
+        openni_depth_m(raw.tobytes(), 2, 2), [[0, 1], [1.234, 65.535]], rtol=1e-6
+    )
+    np.testing.assert_allclose(
+        openni_depth_m(raw.tobytes(), 2, 2, millimetres=False),
+        [[0, 0.1], [0.1234, 6.5535]],
+        rtol=1e-6,
+    )
     assert openni_depth_m(raw.tobytes(), 2, 2).dtype == np.float32
 
 

@@ -34,13 +34,16 @@ class SoftwareD400:
     def __init__(self, rgb, depth_m, depth_fx=525.0, color_fx=525.0, baseline=0.0):
         self.rgb, self.depth_m = rgb, depth_m
         self.dev = rs.software_device()
-        self.depth_sensor, self.color_sensor = (self.dev.add_sensor("Depth"),
-                                                self.dev.add_sensor("Color"))
+        self.depth_sensor, self.color_sensor = (
+            self.dev.add_sensor("Depth"),
+            self.dev.add_sensor("Color"),
+        )
         self.depth_sensor.add_read_only_option(rs.option.depth_units, UNITS)
         self.profiles = {}
         for sensor, kind, uid, bpp, fmt, fx in (
-                (self.depth_sensor, rs.stream.depth, 0, 2, rs.format.z16, depth_fx),
-                (self.color_sensor, rs.stream.color, 1, 3, rs.format.rgb8, color_fx)):
+            (self.depth_sensor, rs.stream.depth, 0, 2, rs.format.z16, depth_fx),
+            (self.color_sensor, rs.stream.color, 1, 3, rs.format.rgb8, color_fx),
+        ):
             vs = rs.video_stream()
             vs.type, vs.index, vs.uid, vs.width, vs.height = kind, 0, uid, W, H
             vs.fps, vs.bpp, vs.fmt, vs.intrinsics = 30, bpp, fmt, _intrinsics(fx)
@@ -57,8 +60,10 @@ class SoftwareD400:
         while self.running:
             k += 1
             z16 = np.round(self.depth_m / UNITS).astype(np.uint16)
-            for sensor, kind, pixels, bpp in ((self.depth_sensor, rs.stream.depth, z16, 2),
-                                              (self.color_sensor, rs.stream.color, self.rgb, 3)):
+            for sensor, kind, pixels, bpp in (
+                (self.depth_sensor, rs.stream.depth, z16, 2),
+                (self.color_sensor, rs.stream.color, self.rgb, 3),
+            ):
                 f = rs.software_video_frame()
                 f.pixels, f.bpp, f.stride = np.ascontiguousarray(pixels), bpp, W * bpp
                 f.timestamp, f.frame_number = k * 1000 / 30, k

@@ -61,8 +61,17 @@ def test_same_seed_same_trial():
     def one(seed):
         run = start_run(Task(2, 1), seed)
         r = run.robot
-        rec = run_trial(r.arm, r.camera, r.clock, run.tracker, run.task.start_pulses(r.settings),
-                        run.episode, None, rng=run.rng, truth=r)
+        rec = run_trial(
+            r.arm,
+            r.camera,
+            r.clock,
+            run.tracker,
+            run.task.start_pulses(r.settings),
+            run.episode,
+            None,
+            rng=run.rng,
+            truth=r,
+        )
         r.__exit__(None, None, None)
         return rec
 
@@ -92,16 +101,19 @@ def test_pushing_into_the_tower_is_a_collision_and_resting_on_top_is_not():
     with SimRobot(settings, n_tower=task.n_tower, seed=0) as robot:
         above = task.target_position(settings) + [-0.06, 0.0, 0.0]  # beside the top block
         beside = above + [0.0, 0.0, -0.04]  # level with the top block, 6 cm off its centre
-        u_above = kinematics.degrees_to_pulses(kinematics.inverse(above, settings.arm),
-                                               settings.servo)
-        u_beside = kinematics.degrees_to_pulses(kinematics.inverse(beside, settings.arm),
-                                                settings.servo)
+        u_above = kinematics.degrees_to_pulses(
+            kinematics.inverse(above, settings.arm), settings.servo
+        )
+        u_beside = kinematics.degrees_to_pulses(
+            kinematics.inverse(beside, settings.arm), settings.servo
+        )
         robot.arm.move_to(u_above, 1.0)
         t0 = robot.clock.now()
         assert robot.collisions_since(t0) == 0
         robot.arm.move_to(u_beside, 1.0)  # held block level with the tower: in the way
         toward = kinematics.degrees_to_pulses(
-            kinematics.inverse(beside + [0.05, 0.0, 0.0], settings.arm), settings.servo)
+            kinematics.inverse(beside + [0.05, 0.0, 0.0], settings.arm), settings.servo
+        )
         robot.arm.move_to(toward, 1.0)
         assert robot.collisions_since(t0) >= 1
 
@@ -130,7 +142,7 @@ def test_camera_sees_the_block_where_the_truth_says():
         frame = robot.camera.latest()
         u, v = robot.block_pixel()
         truth = robot.true_state(frame)
-        z = frame.depth[v - 2:v + 3, u - 2:u + 3]
+        z = frame.depth[v - 2 : v + 3, u - 2 : u + 3]
         # the visible surface is between the block's front (centre - edge/2) and its centre
         assert np.all((z == 0) | ((z > truth[2] - 0.035) & (z < truth[2] + 0.01)))
         assert 0.7 <= np.linalg.norm(truth) <= 2.0  # the paper's 0.7-2 m

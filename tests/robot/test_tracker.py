@@ -60,8 +60,17 @@ def test_accuracy_over_whole_trials():
     r = run.robot
     errors, lost = [], 0
     for _ in range(4):
-        rec = run_trial(r.arm, r.camera, r.clock, run.tracker, run.task.start_pulses(r.settings),
-                        run.episode, None, rng=run.rng, truth=r)
+        rec = run_trial(
+            r.arm,
+            r.camera,
+            r.clock,
+            run.tracker,
+            run.task.start_pulses(r.settings),
+            run.episode,
+            None,
+            rng=run.rng,
+            truth=r,
+        )
         ok = np.all(np.isfinite(rec.states), 1)
         errors.extend(np.linalg.norm(rec.states[ok] - rec.true_states[ok], axis=1))
         lost += int((~ok).sum())

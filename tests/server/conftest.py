@@ -29,14 +29,32 @@ class Service:
         self.viser_port = free_port()
         self.db = root / "pilco.db"
         self.url = f"http://127.0.0.1:{self.port}"
-        env = {**os.environ, "PILCO_DATA": str(root),
-               "PILCO_JAX_CACHE": str(REPO / "data" / "jax-cache"), **(env or {})}
+        env = {
+            **os.environ,
+            "PILCO_DATA": str(root),
+            "PILCO_JAX_CACHE": str(REPO / "data" / "jax-cache"),
+            **(env or {}),
+        }
         self.log = open(root / "service.log", "w")  # noqa: SIM115
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "server.cli", "serve", "--port", str(self.port), "--db",
-             str(self.db), "--viser-port", str(self.viser_port), *extra_args], cwd=REPO,
-            env=env, stdout=self.log,
-            stderr=subprocess.STDOUT)
+            [
+                sys.executable,
+                "-m",
+                "server.cli",
+                "serve",
+                "--port",
+                str(self.port),
+                "--db",
+                str(self.db),
+                "--viser-port",
+                str(self.viser_port),
+                *extra_args,
+            ],
+            cwd=REPO,
+            env=env,
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+        )
         self.client = httpx.Client(base_url=self.url, timeout=300)
         deadline = time.monotonic() + 60
         while True:
@@ -46,12 +64,17 @@ class Service:
             except httpx.TransportError:
                 pass
             if time.monotonic() > deadline or self.proc.poll() is not None:
-                raise RuntimeError("the service did not start: "
-                                   + (root / "service.log").read_text())
+                raise RuntimeError(
+                    "the service did not start: " + (root / "service.log").read_text()
+                )
             time.sleep(0.2)
 
-    def wait_job(self, job_id: int, timeout: float = 300, until=("done", "failed", "cancelled",
-                                                                    "interrupted")) -> dict:
+    def wait_job(
+        self,
+        job_id: int,
+        timeout: float = 300,
+        until=("done", "failed", "cancelled", "interrupted"),
+    ) -> dict:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             job = self.client.get(f"/api/jobs/{job_id}").json()
@@ -74,9 +97,10 @@ class Service:
     def ready_session(self, block="B2", setup=1, seed=0) -> int:
         """A session with the tracker seeded and start and target captured."""
         c = self.client
-        sid = c.post("/api/sessions", json={"driver": "sim", "task": {"block": block,
-                                                                      "setup": setup},
-                                            "seed": seed}).json()["id"]
+        sid = c.post(
+            "/api/sessions",
+            json={"driver": "sim", "task": {"block": block, "setup": setup}, "seed": seed},
+        ).json()["id"]
         pixel = c.get(f"/api/sessions/{sid}/tracker/suggest").json()
         assert c.post(f"/api/sessions/{sid}/tracker/seed", json=pixel).status_code == 200
         assert c.post(f"/api/sessions/{sid}/capture", json={}).status_code == 200
@@ -98,4 +122,3 @@ def service(tmp_path_factory):
     s = Service(tmp_path_factory.mktemp("service"))
     yield s
     s.close()
-

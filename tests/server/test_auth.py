@@ -11,8 +11,10 @@ def test_token_required_off_loopback(tmp_path):
         assert s.client.get("/api/health").status_code == 200  # health stays open
         r = s.client.get("/api/sessions")
         assert r.status_code == 401 and "token" in r.json()["detail"]
-        assert s.client.get("/api/sessions",
-                            headers={"Authorization": "Bearer wrong"}).status_code == 401
+        assert (
+            s.client.get("/api/sessions", headers={"Authorization": "Bearer wrong"}).status_code
+            == 401
+        )
         ok = httpx.get(f"{s.url}/api/sessions", headers={"Authorization": "Bearer s3cret"})
         assert ok.status_code == 200 and ok.json() == []
     finally:

@@ -9,8 +9,10 @@ NAN = float("nan")
 
 def _counts(db):
     with sqlite3.connect(db) as con:
-        return {t: con.execute(f"SELECT count(*) FROM {t}").fetchone()[0]
-                for t in ("sessions", "trials", "jobs")}
+        return {
+            t: con.execute(f"SELECT count(*) FROM {t}").fetchone()[0]
+            for t in ("sessions", "trials", "jobs")
+        }
 
 
 def _post_raw(client, path, text):
@@ -45,8 +47,13 @@ CASES = [
     ("post", "/api/sessions/{sid}/arm/move", {"pulses": [1.5, 1.5, 2.4, 1.5]}, 422, "2.25"),
     ("post", "/api/sessions/{sid}/arm/move", {"pulses": [1.5, 1.5, 0.5, 1.5]}, 422, "0.75"),
     ("post", "/api/sessions/{sid}/arm/move", '{"pulses": [1.5, 1.5, NaN, 1.5]}', 422, "pulses"),
-    ("post", "/api/sessions/{sid}/arm/move",
-     '{"pulses": [1.5, 1.5, 1.5, 1.5], "duration": Infinity}', 422, "duration"),
+    (
+        "post",
+        "/api/sessions/{sid}/arm/move",
+        '{"pulses": [1.5, 1.5, 1.5, 1.5], "duration": Infinity}',
+        422,
+        "duration",
+    ),
     ("post", "/api/sessions/{sid}/capture", '{"target": [0.1, NaN, 1.0]}', 422, "target"),
     ("post", "/api/sessions/{sid}/jobs", {"kind": "dance"}, 422, "kind"),
     ("post", "/api/sessions/{sid}/jobs", {"kind": "learn", "iterations": 0}, 422, "iterations"),
@@ -57,8 +64,9 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize("method,path,body,code,words", CASES,
-                         ids=[f"{c[0]} {c[1]} {c[2]}" for c in CASES])
+@pytest.mark.parametrize(
+    "method,path,body,code,words", CASES, ids=[f"{c[0]} {c[1]} {c[2]}" for c in CASES]
+)
 def test_bad_input(service, sid, fresh, method, path, body, code, words):
     before = _counts(service.db)
     path = path.format(sid=sid, fresh=fresh)

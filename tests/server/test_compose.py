@@ -12,15 +12,17 @@ REPO = Path(__file__).resolve().parents[2]
 
 def test_compose_matches_the_service():
     doc = yaml.safe_load((REPO / "docker-compose.yml").read_text())
-    (name, svc), = doc["services"].items()
+    ((name, svc),) = doc["services"].items()
     defaults = ServiceSettings(_env_file=None)
     assert svc["command"] == ["make", "serve"]  # the README's first command
     dockerfile = REPO / svc["build"]["context"] / svc["build"]["dockerfile"]
     text = dockerfile.read_text()
     assert 'CMD ["make", "serve"]' in text and "WORKDIR /app" in text
     env = svc["environment"]
-    assert int(env["PILCO_PORT"]) == defaults.port and int(env["PILCO_VISER_PORT"]) == \
-        defaults.viser_port
+    assert (
+        int(env["PILCO_PORT"]) == defaults.port
+        and int(env["PILCO_VISER_PORT"]) == defaults.viser_port
+    )
     published = {p.rsplit(":", 2)[-1]: p for p in svc["ports"]}
     assert set(published) == {str(defaults.port), str(defaults.viser_port)}
     for inside, spec in published.items():

@@ -29,11 +29,17 @@ def test_killed_worker_loses_nothing_and_resumes(service, where):
     # let one learning iteration commit its trial, then kill in the second iteration
     service.wait_progress(job["id"], lambda p: p.get("iteration") == 1)
     if where == "trial":
-        service.wait_progress(job["id"], lambda p: p.get("phase") == "trial"
-                       and p.get("step", 0) >= 3 and p.get("iteration") == 1)
+        service.wait_progress(
+            job["id"],
+            lambda p: (
+                p.get("phase") == "trial" and p.get("step", 0) >= 3 and p.get("iteration") == 1
+            ),
+        )
     else:
-        service.wait_progress(job["id"], lambda p: p.get("phase") == "policy"
-                       and p.get("optimisation_iteration", 0) >= 2)
+        service.wait_progress(
+            job["id"],
+            lambda p: p.get("phase") == "policy" and p.get("optimisation_iteration", 0) >= 2,
+        )
     before = c.get(f"/api/sessions/{sid}/trials").json()
     pid = _kill_worker(service, sid)
     assert wait_gone(pid, 10)

@@ -47,8 +47,11 @@ def estop(service, sid) -> tuple[dict, float]:
 def test_estop_cuts_a_jog_and_holds_the_pose(service):
     sid = realtime_session(service)
     start = service.client.get(f"/api/sessions/{sid}/limits").json()["start_pulses_ms"]
-    th, move = in_thread(lambda: service.client.post(
-        f"/api/sessions/{sid}/arm/move", json={"pulses": GOAL, "duration": 8}))
+    th, move = in_thread(
+        lambda: service.client.post(
+            f"/api/sessions/{sid}/arm/move", json={"pulses": GOAL, "duration": 8}
+        )
+    )
     time.sleep(1.0)
     body, seconds = estop(service, sid)
     assert body["held"] and body["held_after_s"] <= HOLD_WITHIN and seconds < 0.5, body
@@ -58,8 +61,12 @@ def test_estop_cuts_a_jog_and_holds_the_pose(service):
     held = np.array(r.json()["held"])
     # one eighth of the way: nowhere near the goal, and it stays there
     assert np.max(np.abs(held - GOAL)) > 0.2 and np.max(np.abs(held - start)) < 0.2
-    assert service.client.post(f"/api/sessions/{sid}/arm/move",
-                               json={"pulses": GOAL, "duration": 1}).status_code == 409
+    assert (
+        service.client.post(
+            f"/api/sessions/{sid}/arm/move", json={"pulses": GOAL, "duration": 1}
+        ).status_code
+        == 409
+    )
     assert service.client.post(f"/api/sessions/{sid}/estop/clear").status_code == 200
     r = service.client.post(f"/api/sessions/{sid}/arm/move", json={"pulses": GOAL, "duration": 1})
     assert r.status_code == 200 and np.allclose(r.json()["sent"], GOAL)
@@ -68,8 +75,11 @@ def test_estop_cuts_a_jog_and_holds_the_pose(service):
 def test_estop_does_not_wait_for_a_full_thread_pool(service):
     """40 requests stuck behind a jog on the worker's pipe fill the web thread pool."""
     sid = realtime_session(service)
-    th, move = in_thread(lambda: service.client.post(
-        f"/api/sessions/{sid}/arm/move", json={"pulses": GOAL, "duration": 8}))
+    th, move = in_thread(
+        lambda: service.client.post(
+            f"/api/sessions/{sid}/arm/move", json={"pulses": GOAL, "duration": 8}
+        )
+    )
     time.sleep(0.5)
     stuck = []
     with httpx.Client(base_url=service.url, timeout=60) as other:
@@ -77,8 +87,10 @@ def test_estop_does_not_wait_for_a_full_thread_pool(service):
             stuck.append(in_thread(lambda: other.get(f"/api/sessions/{sid}/tracker/suggest")))
         time.sleep(0.5)
         body, seconds = estop(service, sid)
-        assert body["held"] and body["held_after_s"] <= HOLD_WITHIN and seconds < 0.5, \
-            (body, seconds)
+        assert body["held"] and body["held_after_s"] <= HOLD_WITHIN and seconds < 0.5, (
+            body,
+            seconds,
+        )
         th.join(10)
         for t, _ in stuck:
             t.join(60)

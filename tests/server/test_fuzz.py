@@ -48,8 +48,13 @@ def _quiet(service):
 
 def _fuzz(service, strategy, excluded, tally):
     @given(case=strategy)
-    @settings(max_examples=EXAMPLES, deadline=None, derandomize=True, database=None,
-              suppress_health_check=list(HealthCheck))
+    @settings(
+        max_examples=EXAMPLES,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        suppress_health_check=list(HealthCheck),
+    )
     def fuzz(case):
         before = fingerprint(service.db)
         response = case.call(timeout=120)
@@ -60,8 +65,9 @@ def _fuzz(service, strategy, excluded, tally):
             tally["failures"].append(f"{case.method} {case.formatted_path}: {e}")
         if response.status_code >= 400:
             tally["refused"] += 1
-            assert fingerprint(service.db) == before, \
+            assert fingerprint(service.db) == before, (
                 f"refused {case.method} {case.formatted_path} changed stored data"
+            )
         if response.status_code == 201:
             _quiet(service)
 
@@ -89,8 +95,9 @@ def test_schema_holds_and_refusals_store_nothing(service):
             except Unsatisfiable:  # nothing to get wrong (no parameters, no body)
                 assert mode == GenerationMode.NEGATIVE, op.path
     failures = tally["failures"]
-    print(f"fuzz: {tally['calls']} calls, {tally['refused']} refused, "
-          f"{len(failures)} check failures")
+    print(
+        f"fuzz: {tally['calls']} calls, {tally['refused']} refused, {len(failures)} check failures"
+    )
     assert not failures, "\n\n".join(failures[:10])
     assert tally["calls"] >= 1000 and tally["refused"] > 0
 
@@ -102,7 +109,7 @@ def test_unsupported_methods_answer_405_with_allow(service):
     for path, ops in doc["paths"].items():
         url = path.replace("{session_id}", "1").replace("{job_id}", "1").replace("{index}", "0")
         documented = {m.upper() for m in ops}
-        for method in ({"OPTIONS", "PUT", "PATCH", "DELETE", "POST"} - documented):
+        for method in {"OPTIONS", "PUT", "PATCH", "DELETE", "POST"} - documented:
             r = service.client.request(method, url)
             assert r.status_code == 405, (method, path, r.status_code)
             assert set(r.headers["allow"].split(", ")) == documented, (method, path)

@@ -18,8 +18,9 @@ from .conftest import Service
 def rig(tmp_path_factory, frames):
     board = SimulatedSSC32()
     root = tmp_path_factory.mktemp("lynx-service")
-    service = Service(root, ["--driver", "lynx", "--serial", board.port,
-                             "--camera", f"replay:{frames[0]}"])
+    service = Service(
+        root, ["--driver", "lynx", "--serial", board.port, "--camera", f"replay:{frames[0]}"]
+    )
     yield service, board
     service.proc.terminate()
     service.proc.wait(30)
@@ -46,10 +47,11 @@ def test_a_real_arm_session(rig, frames):
     limits = c.get(f"/api/sessions/{sid}/limits").json()
     assert limits["hardware"]["serial"] == board.port and limits["hardware"]["baud"] == 9600
     assert limits["servo_limits"]["u_min"] == 0.75 and limits["servo_limits"]["u_max"] == 2.25
-    for path, body in ((f"/api/sessions/{sid}/jobs", {"kind": "random_trial"}),
-                       (f"/api/sessions/{sid}/arm/move", {"pulses": [1.5] * 4,
-                                                          "duration": 1.0}),
-                       (f"/api/sessions/{sid}/capture", {})):
+    for path, body in (
+        (f"/api/sessions/{sid}/jobs", {"kind": "random_trial"}),
+        (f"/api/sessions/{sid}/arm/move", {"pulses": [1.5] * 4, "duration": 1.0}),
+        (f"/api/sessions/{sid}/capture", {}),
+    ):
         r = c.post(path, json=body)
         assert r.status_code == 409 and "limits" in r.json()["detail"], (path, r.text)
 
@@ -78,7 +80,7 @@ def test_a_real_arm_session(rig, frames):
     assert trial["complete"] and len(trial["controls"]) == 10 and len(trial["states"]) == 11
     assert trial["distance_cm"] is None and trial["collisions"] is None  # no ground truth
     sent = np.array(trial["controls"])
-    np.testing.assert_allclose(_moves(board)[-len(sent):], sent, atol=6e-4)  # 1 us rounding
+    np.testing.assert_allclose(_moves(board)[-len(sent) :], sent, atol=6e-4)  # 1 us rounding
 
     # The board goes silent in the middle of the next trial.
     job = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "random_trial"}).json()
@@ -107,8 +109,10 @@ def test_calibration_is_edited_through_the_api_and_snapshotted(rig):
     limits = c.get(f"/api/sessions/{sid}/limits").json()
     assert limits["hardware"]["calibration"]["centre_offsets_us"] == [10, 0, -20, 0]
     sim = c.post("/api/sessions", json={"driver": "sim"}).json()
-    assert sim["limits_confirmed"] and c.get(f"/api/sessions/{sim['id']}/limits").json()[
-        "hardware"] is None
+    assert (
+        sim["limits_confirmed"]
+        and c.get(f"/api/sessions/{sim['id']}/limits").json()["hardware"] is None
+    )
 
 
 def test_a_wrong_port_is_a_clear_error(rig):

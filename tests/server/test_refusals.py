@@ -36,10 +36,10 @@ def test_delete_takes_everything_the_session_owns(service, learned):
     assert fingerprint(service.db) == before
     assert c.delete(f"/api/sessions/{child}").status_code == 204
     assert c.delete(f"/api/sessions/{copy_id}").status_code == 204
-    for table in ("trials", "events", "jobs", "predictions", "model_snapshots",
-                  "policy_snapshots"):
-        assert rows(service.db, f"SELECT count(*) FROM {table} WHERE session_id "
-                                f"IN ({copy_id}, {child})") == [(0,)], table
+    for table in ("trials", "events", "jobs", "predictions", "model_snapshots", "policy_snapshots"):
+        assert rows(
+            service.db, f"SELECT count(*) FROM {table} WHERE session_id IN ({copy_id}, {child})"
+        ) == [(0,)], table
     assert c.get(f"/api/sessions/{copy_id}").status_code == 404
     assert c.get(f"/api/sessions/{sid}/trials").json()  # the original keeps its trials
 
@@ -56,8 +56,13 @@ def test_delete_refused_while_a_job_runs(service):
 
 def test_limits_confirm_without_a_board_stores_nothing(service):
     c = service.client
-    sid = c.post("/api/sessions", json={"driver": "lynx", "hardware": {
-        "serial": "/dev/pilco-no-such-port", "camera": "openni"}}).json()["id"]
+    sid = c.post(
+        "/api/sessions",
+        json={
+            "driver": "lynx",
+            "hardware": {"serial": "/dev/pilco-no-such-port", "camera": "openni"},
+        },
+    ).json()["id"]
     before = fingerprint(service.db)
     r = c.post(f"/api/sessions/{sid}/limits/confirm")
     assert r.status_code == 503, r.text
@@ -108,11 +113,13 @@ def test_archives_with_duplicate_trials_or_infinity_are_refused(service, learned
     twice = copy.deepcopy(doc)
     twice["trials"].append(copy.deepcopy(twice["trials"][0]))
     assert service.client.post("/api/sessions/import", json=twice).status_code == 422
-    text = json.dumps(doc).replace('"cost": ' + json.dumps(doc["trials"][0]["cost"]),
-                                   '"cost": Infinity', 1)
+    text = json.dumps(doc).replace(
+        '"cost": ' + json.dumps(doc["trials"][0]["cost"]), '"cost": Infinity', 1
+    )
     assert "Infinity" in text
-    r = service.client.post("/api/sessions/import", content=text,
-                            headers={"content-type": "application/json"})
+    r = service.client.post(
+        "/api/sessions/import", content=text, headers={"content-type": "application/json"}
+    )
     assert r.status_code == 422, r.text
     assert fingerprint(service.db) == before
 
@@ -152,8 +159,9 @@ def test_an_imported_real_session_opens_no_hardware_until_confirmed(service, lea
 def test_bodies_are_limited(service, learned):
     _, doc = learned
     big = copy.deepcopy(doc)
-    big["events"].append({"time": doc["events"][0]["time"], "kind": "note",
-                          "payload": {"text": "x" * (300 << 20)}})
+    big["events"].append(
+        {"time": doc["events"][0]["time"], "kind": "note", "payload": {"text": "x" * (300 << 20)}}
+    )
     before = fingerprint(service.db)
     r = service.client.post("/api/sessions/import", json=big)
     assert r.status_code == 413

@@ -10,8 +10,9 @@ from server.reproduce import Plan, aggregate, execute, run_name, write_report
 
 pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
 
-PLAN = Plan(blocks=(2,), seeds=(0, 1), iterations=2, test_runs=2, sequential_trials=1,
-            collision_trials=2)
+PLAN = Plan(
+    blocks=(2,), seeds=(0, 1), iterations=2, test_runs=2, sequential_trials=1, collision_trials=2
+)
 
 
 @pytest.fixture(scope="module")
@@ -45,15 +46,20 @@ def test_numbers_come_from_the_stored_runs(report):
     runs = {p.stem: json.loads(p.read_text()) for p in (report / "runs").glob("*.json")}
     res = aggregate(report)
     tests = [t for s in (0, 1) for t in runs[f"independent-B2-seed{s}"]["iterations"][-1]["tests"]]
-    assert res["table2"]["independent"]["B2"] == pytest.approx(np.mean([t["deposit"]
-                                                                        for t in tests]))
+    assert res["table2"]["independent"]["B2"] == pytest.approx(
+        np.mean([t["deposit"] for t in tests])
+    )
     train = [t for s in (0, 1) for t in runs[f"collision-B2-seed{s}-with"]["training"]]
     assert res["table3"]["with"]["B2"]["collisions"] == pytest.approx(
-        np.mean([t["collisions"] > 0 for t in train]))
+        np.mean([t["collisions"] > 0 for t in train])
+    )
     d = [t["distance_cm"] for s in (0, 1) for t in runs[f"collision-B2-seed{s}-without"]["tests"]]
     assert res["table3"]["without"]["B2"]["distance_cm"]["mean"] == pytest.approx(np.mean(d))
-    first = [t["distance_cm"] for s in (0, 1)
-             for t in runs[f"independent-B2-seed{s}"]["iterations"][0]["tests"]]
+    first = [
+        t["distance_cm"]
+        for s in (0, 1)
+        for t in runs[f"independent-B2-seed{s}"]["iterations"][0]["tests"]
+    ]
     assert res["fig5a"][1]["mean"] == pytest.approx(np.mean(first))
     # the report is rebuilt from the stored runs alone
     before = (report / "results.json").read_text()

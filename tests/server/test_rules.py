@@ -5,24 +5,36 @@ import pytest
 
 from server.rules import Action, Facts, blocked, reasons
 
-READY = Facts(estop=False, job=None, real=False, limits_confirmed=True, seeded=True,
-              target=True, captured=True, has_data=True, last_job_interrupted=True)
+READY = Facts(
+    estop=False,
+    job=None,
+    real=False,
+    limits_confirmed=True,
+    seeded=True,
+    target=True,
+    captured=True,
+    has_data=True,
+    last_job_interrupted=True,
+)
 
 
-@pytest.mark.parametrize("change,action,words", [
-    ({"estop": True}, Action.learn, "e-stop"),
-    ({"estop": True}, Action.move, "e-stop"),
-    ({"estop": True}, Action.resume, "e-stop"),
-    ({"job": "job 3 (learn) is running"}, Action.capture, "job 3"),
-    ({"real": True, "limits_confirmed": False}, Action.move, "limits"),
-    ({"real": True, "target": False, "seeded": False}, Action.capture, "measure the target"),
-    ({"seeded": False}, Action.capture, "not seeded"),
-    ({"captured": False}, Action.random_trial, "capture"),
-    ({"has_data": False}, Action.learn, "random trial first"),
-    ({"has_data": False}, Action.transfer, "no trials"),
-    ({"top_block": True}, Action.transfer, "top"),
-    ({"last_job_interrupted": False}, Action.resume, "nothing to resume"),
-])
+@pytest.mark.parametrize(
+    "change,action,words",
+    [
+        ({"estop": True}, Action.learn, "e-stop"),
+        ({"estop": True}, Action.move, "e-stop"),
+        ({"estop": True}, Action.resume, "e-stop"),
+        ({"job": "job 3 (learn) is running"}, Action.capture, "job 3"),
+        ({"real": True, "limits_confirmed": False}, Action.move, "limits"),
+        ({"real": True, "target": False, "seeded": False}, Action.capture, "measure the target"),
+        ({"seeded": False}, Action.capture, "not seeded"),
+        ({"captured": False}, Action.random_trial, "capture"),
+        ({"has_data": False}, Action.learn, "random trial first"),
+        ({"has_data": False}, Action.transfer, "no trials"),
+        ({"top_block": True}, Action.transfer, "top"),
+        ({"last_job_interrupted": False}, Action.resume, "nothing to resume"),
+    ],
+)
 def test_each_refusal(change, action, words):
     assert blocked(action, READY) is None
     reason = blocked(action, Facts(**{**READY.__dict__, **change}))

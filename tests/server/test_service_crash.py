@@ -49,8 +49,9 @@ def kill_uvicorn_while_learning(s: Service, seed: int, iterations: int, when) ->
         sid = s.ready_session(seed=seed)
         first = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "random_trial"}).json()
         assert s.wait_job(first["id"])["status"] == "done"
-        job = c.post(f"/api/sessions/{sid}/jobs",
-                     json={"kind": "learn", "iterations": iterations}).json()
+        job = c.post(
+            f"/api/sessions/{sid}/jobs", json={"kind": "learn", "iterations": iterations}
+        ).json()
         s.wait_progress(job["id"], when)
         pid = c.get(f"/api/sessions/{sid}").json()["worker_pid"]
         s.proc.kill()
@@ -63,12 +64,17 @@ def kill_uvicorn_while_learning(s: Service, seed: int, iterations: int, when) ->
 
 def test_uvicorn_killed_alone_mid_trial_keeps_the_trial_and_resumes(tmp_path):
     s = Service(tmp_path)
-    sid, job = kill_uvicorn_while_learning(s, 3, 3, lambda p: p.get("iteration") == 1 and p.get(
-        "phase") == "trial" and p.get("step", 0) >= 2)
+    sid, job = kill_uvicorn_while_learning(
+        s,
+        3,
+        3,
+        lambda p: p.get("iteration") == 1 and p.get("phase") == "trial" and p.get("step", 0) >= 2,
+    )
     status, error = rows(s.db, f"SELECT status, error FROM jobs WHERE id = {job['id']}")[0]
     assert status == "interrupted" and "service" in error
-    trials = rows(s.db, f"SELECT \"index\", complete FROM trials WHERE session_id = {sid} "
-                        "ORDER BY \"index\"")
+    trials = rows(
+        s.db, f'SELECT "index", complete FROM trials WHERE session_id = {sid} ORDER BY "index"'
+    )
     assert trials == [(0, 1), (1, 1), (2, 0)]  # the cut trial is kept, as incomplete
     assert rows(s.db, "PRAGMA integrity_check") == [("ok",)]
 
@@ -85,8 +91,9 @@ def test_uvicorn_killed_alone_mid_trial_keeps_the_trial_and_resumes(tmp_path):
 
 def test_uvicorn_killed_alone_in_the_policy_search_interrupts_the_job(tmp_path):
     s = Service(tmp_path)
-    sid, job = kill_uvicorn_while_learning(s, 4, 2,
-                                           lambda p: p.get("optimisation_iteration", 0) >= 2)
+    sid, job = kill_uvicorn_while_learning(
+        s, 4, 2, lambda p: p.get("optimisation_iteration", 0) >= 2
+    )
     assert rows(s.db, f"SELECT status FROM jobs WHERE id = {job['id']}") == [("interrupted",)]
     assert len(rows(s.db, f"SELECT id FROM trials WHERE session_id = {sid}")) == 1
 
@@ -99,10 +106,14 @@ def _abort(sock: socket.socket) -> None:
 
 def _open_ws(port: int, sid: int) -> socket.socket:
     sock = socket.create_connection(("127.0.0.1", port), timeout=10)
-    sock.sendall((f"GET /api/sessions/{sid}/ws HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
-                  "Upgrade: websocket\r\nConnection: Upgrade\r\n"
-                  "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
-                  "Sec-WebSocket-Version: 13\r\n\r\n").encode())
+    sock.sendall(
+        (
+            f"GET /api/sessions/{sid}/ws HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n"
+            "Upgrade: websocket\r\nConnection: Upgrade\r\n"
+            "Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\n"
+            "Sec-WebSocket-Version: 13\r\n\r\n"
+        ).encode()
+    )
     assert b" 101 " in sock.recv(4096).split(b"\r\n")[0]
     return sock
 

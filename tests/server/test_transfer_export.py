@@ -60,8 +60,10 @@ def test_export_and_import_round_trip(service, learned, tmp_path_factory):
         b = other.client.get(f"/api/sessions/{sid}/trials/1").json()
         for key in ("states", "controls", "state_times", "distance_cm", "kind"):
             assert a[key] == b[key]
-        assert (other.client.get(f"/api/sessions/{sid}/predictions").json()
-                == service.client.get(f"/api/sessions/{learned}/predictions").json())
+        assert (
+            other.client.get(f"/api/sessions/{sid}/predictions").json()
+            == service.client.get(f"/api/sessions/{learned}/predictions").json()
+        )
         bad = other.client.post("/api/sessions/import", json={**doc, "format": "zip"})
         assert bad.status_code == 422
         assert len(other.client.get("/api/sessions").json()) == 1
@@ -87,8 +89,9 @@ def test_live_updates_over_websocket(service):
 
 
 def test_mjpeg_stream_gives_jpeg_frames(service, learned):
-    with httpx.stream("GET", f"{service.url}/api/sessions/{learned}/camera/stream",
-                      timeout=10) as r:
+    with httpx.stream(
+        "GET", f"{service.url}/api/sessions/{learned}/camera/stream", timeout=10
+    ) as r:
         assert r.headers["content-type"].startswith("multipart/x-mixed-replace")
         buf = b""
         for chunk in r.iter_bytes():
@@ -99,5 +102,5 @@ def test_mjpeg_stream_gives_jpeg_frames(service, learned):
     assert b"Content-Type: image/jpeg" in buf[:start]
     import cv2
 
-    img = cv2.imdecode(np.frombuffer(buf[start:buf.index(b"\xff\xd9") + 2], np.uint8), 1)
+    img = cv2.imdecode(np.frombuffer(buf[start : buf.index(b"\xff\xd9") + 2], np.uint8), 1)
     assert img.shape == (480, 640, 3)

@@ -10,8 +10,9 @@ import numpy as np
 def test_whole_session_over_http(service):
     c = service.client
     assert c.get("/api/health").json()["status"] == "ok"
-    r = c.post("/api/sessions", json={"driver": "sim", "task": {"block": "B2", "setup": 1},
-                                      "seed": 0})
+    r = c.post(
+        "/api/sessions", json={"driver": "sim", "task": {"block": "B2", "setup": 1}, "seed": 0}
+    )
     assert r.status_code == 201
     sid = r.json()["id"]
     assert c.get(f"/api/sessions/{sid}").json()["task"] == {"block": "B2", "setup": 1}
@@ -40,8 +41,11 @@ def test_whole_session_over_http(service):
 
         with httpx.Client(base_url=service.url, timeout=30) as rc:
             while not done.is_set():
-                for path in (f"/api/jobs/{job['id']}", f"/api/sessions/{sid}/trials",
-                             f"/api/sessions/{sid}"):
+                for path in (
+                    f"/api/jobs/{job['id']}",
+                    f"/api/sessions/{sid}/trials",
+                    f"/api/sessions/{sid}",
+                ):
                     r = rc.get(path)
                     reads.append(r.elapsed.total_seconds())
                     if r.status_code != 200:
@@ -79,11 +83,18 @@ def test_whole_session_over_http(service):
     # the same, straight from the SQLite file
     with sqlite3.connect(service.db) as con:
         assert con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-        rows = con.execute("SELECT kind, json_array_length(states) FROM trials WHERE "
-                           "session_id = ? ORDER BY \"index\"", (sid,)).fetchall()
+        rows = con.execute(
+            "SELECT kind, json_array_length(states) FROM trials WHERE "
+            'session_id = ? ORDER BY "index"',
+            (sid,),
+        ).fetchall()
         assert rows == [("random", 11), ("policy", 11), ("policy", 11)]
-        assert con.execute("SELECT count(*) FROM predictions WHERE session_id = ?",
-                           (sid,)).fetchone()[0] == 2
+        assert (
+            con.execute("SELECT count(*) FROM predictions WHERE session_id = ?", (sid,)).fetchone()[
+                0
+            ]
+            == 2
+        )
 
     # exclude, never delete
     r = c.patch(f"/api/sessions/{sid}/trials/2", json={"excluded": True})

@@ -26,7 +26,8 @@ print(heavy)
 
 
 def test_the_web_process_imports_no_jax_mujoco_or_worker():
-    out = subprocess.run([sys.executable, "-c", SCRIPT], cwd=REPO, capture_output=True,
-                         text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-c", SCRIPT], cwd=REPO, capture_output=True, text=True, timeout=120
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == "[]", out.stdout

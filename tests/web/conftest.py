@@ -18,8 +18,10 @@ def page():
     assert CHROMIUM, "Debian's chromium is missing: `make test` installs it (apt-get)"
     SHOTS.mkdir(parents=True, exist_ok=True)
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=[
-            "--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"])
+        browser = p.chromium.launch(
+            executable_path=CHROMIUM,
+            args=["--no-sandbox", "--use-gl=swiftshader", "--enable-unsafe-swiftshader"],
+        )
         pg = browser.new_page(viewport={"width": 1280, "height": 800})
         pg.console_lines = []
         pg.on("console", lambda m: pg.console_lines.append(m.text))
@@ -31,8 +33,6 @@ def shot(page, name: str) -> Path:
     path = SHOTS / f"{name}.png"
     page.screenshot(path=path, full_page=True)
     return path
-
-
 
 
 def pytest_collection_modifyitems(items):

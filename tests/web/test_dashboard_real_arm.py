@@ -14,8 +14,10 @@ from .conftest import shot
 @pytest.fixture(scope="module")
 def rig(tmp_path_factory, frames):
     board = SimulatedSSC32()
-    s = Service(tmp_path_factory.mktemp("web-lynx"), ["--driver", "lynx", "--serial", board.port,
-                                                      "--camera", f"replay:{frames[0]}"])
+    s = Service(
+        tmp_path_factory.mktemp("web-lynx"),
+        ["--driver", "lynx", "--serial", board.port, "--camera", f"replay:{frames[0]}"],
+    )
     yield s, board
     s.close()
     board.close()
@@ -33,8 +35,9 @@ def test_real_arm_path_in_the_browser(rig, frames, page):
     page.select_option("select[name=driver]", "lynx")
     page.click("#create")
     expect(page.locator("#limits-panel")).to_be_visible(timeout=30_000)
-    expect(page.locator("#limits-text")).to_contain_text(f"SSC-32 on {board.port} at 9600 baud",
-                                                         timeout=30_000)
+    expect(page.locator("#limits-text")).to_contain_text(
+        f"SSC-32 on {board.port} at 9600 baud", timeout=30_000
+    )
     expect(page.locator("#limits-text")).to_contain_text("0.75-2.25 ms, at most 0.3 ms")
     expect(page.locator("#capture")).to_be_disabled()
     expect(page.locator("#reason")).to_contain_text("confirm the workspace limits")
@@ -59,7 +62,6 @@ def test_real_arm_path_in_the_browser(rig, frames, page):
     errors = []
     page.on("pageerror", lambda e: errors.append(str(e)))
     page.click("#random")
-    expect(page.locator("#log")).to_contain_text("trial 0 (random): tracked only",
-                                                 timeout=120_000)
+    expect(page.locator("#log")).to_contain_text("trial 0 (random): tracked only", timeout=120_000)
     expect(page.locator("#trials tbody tr")).to_have_count(1, timeout=30_000)
     assert not errors, errors

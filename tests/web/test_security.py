@@ -48,8 +48,12 @@ def fingerprint(db) -> str:
     """Every row of every table (the service's whole stored state)."""
     h = hashlib.sha256()
     with sqlite3.connect(db) as conn:
-        tables = [r[0] for r in conn.execute(
-            "SELECT name FROM sqlite_master WHERE type = 'table' ORDER BY name")]
+        tables = [
+            r[0]
+            for r in conn.execute(
+                "SELECT name FROM sqlite_master WHERE type = 'table' ORDER BY name"
+            )
+        ]
         for t in tables:
             for row in conn.execute(f'SELECT * FROM "{t}" ORDER BY rowid'):
                 h.update(repr(row).encode())
@@ -82,8 +86,9 @@ def test_a_foreign_page_changes_nothing(service, page, elsewhere, host):
     assert c.post(f"/api/sessions/{sid}/estop").json()["estop"]
     other = c.post("/api/sessions", json={}).json()["id"]  # no worker yet
     folder, port = elsewhere
-    (folder / "attack.html").write_text(ATTACK % {"port": service.port, "sid": sid,
-                                                  "other": other, "job": job["id"]})
+    (folder / "attack.html").write_text(
+        ATTACK % {"port": service.port, "sid": sid, "other": other, "job": job["id"]}
+    )
     before = fingerprint(service.db)
     page.goto(f"http://{host}:{port}/attack.html")
     page.wait_for_function("window.report && window.report.done", timeout=60_000)
@@ -97,8 +102,9 @@ def test_a_foreign_page_changes_nothing(service, page, elsewhere, host):
 def test_host_header_must_name_the_service(service):
     """DNS rebinding: the attacker's name resolves to 127.0.0.1; the Host header still says
     the attacker's name."""
-    r = httpx.post(f"{service.url}/api/sessions", json={},
-                   headers={"Host": f"attacker.example:{service.port}"})
+    r = httpx.post(
+        f"{service.url}/api/sessions", json={}, headers={"Host": f"attacker.example:{service.port}"}
+    )
     assert r.status_code == 400
     ok = httpx.get(f"http://localhost:{service.port}/api/health")
     assert ok.status_code == 200
@@ -108,8 +114,12 @@ def test_same_origin_and_scripts_pass_foreign_origins_do_not(service):
     url = f"{service.url}/api/sessions"
     assert httpx.post(url, json={}, headers={"Origin": service.url}).status_code == 201
     assert httpx.post(url, json={}).status_code == 201  # a script: no Origin, no Fetch headers
-    for headers in ({"Origin": "http://evil.example"}, {"Origin": "null"},
-                    {"Sec-Fetch-Site": "cross-site"}, {"Sec-Fetch-Site": "same-site"}):
+    for headers in (
+        {"Origin": "http://evil.example"},
+        {"Origin": "null"},
+        {"Sec-Fetch-Site": "cross-site"},
+        {"Sec-Fetch-Site": "same-site"},
+    ):
         r = httpx.post(url, json={}, headers=headers)
         assert r.status_code == 403, headers
 
@@ -132,8 +142,7 @@ def test_dashboard_with_a_token(tmp_path, page):
         assert len(asked) == 1 and "token" in asked[0]
         sid = int(page.locator("#session-select").input_value())
         img = page.locator("#camera")
-        page.wait_for_function("document.getElementById('camera').naturalWidth > 0",
-                               timeout=60_000)
+        page.wait_for_function("document.getElementById('camera').naturalWidth > 0", timeout=60_000)
         u, v = s.client.get(f"/api/sessions/{sid}/tracker/suggest").json().values()
         box = img.bounding_box()
         page.mouse.click(box["x"] + u * box["width"] / 640, box["y"] + v * box["height"] / 480)

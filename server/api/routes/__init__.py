@@ -2,5 +2,14 @@
 
 from . import arm, camera, hardware, jobs, live, service, sessions, tracker, trials
 
-ROUTERS = [service.router, sessions.router, tracker.router, arm.router, hardware.router,
-           jobs.router, trials.router, camera.router, live.router]
+ROUTERS = [
+    service.router,
+    sessions.router,
+    tracker.router,
+    arm.router,
+    hardware.router,
+    jobs.router,
+    trials.router,
+    camera.router,
+    live.router,
+]

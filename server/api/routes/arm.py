@@ -13,8 +13,9 @@ from ...rules import Action
 from .. import schemas
 from ..deps import DB, Ctx, DBInt, Row, active_job, ask, auth, refuse_if_blocked
 
-router = APIRouter(prefix="/api/sessions/{session_id:int}", tags=["arm"],
-                   dependencies=[Depends(auth)])
+router = APIRouter(
+    prefix="/api/sessions/{session_id:int}", tags=["arm"], dependencies=[Depends(auth)]
+)
 ESTOP_WAIT = 1.0  # s: how long the e-stop route waits for the worker to report the arm held
 
 
@@ -28,10 +29,13 @@ def get_limits(row: Row):
     hw = row.config.get("hardware")
     rest = hw["calibration"]["rest_ms"] if hw else [1.5] * 4
     return schemas.LimitsPublic(
-        driver=row.driver, confirmed=row.limits_confirmed,
+        driver=row.driver,
+        confirmed=row.limits_confirmed,
         servo_limits=sim.limits.model_dump(mode="json"),
         start_pulses_ms=Task(row.block, row.setup).start_pulses(sim).tolist(),
-        rest_pulses_ms=list(rest), hardware=hw)
+        rest_pulses_ms=list(rest),
+        hardware=hw,
+    )
 
 
 @router.post("/limits/confirm")
@@ -88,8 +92,9 @@ async def estop(session_id: DBInt, request: Request):
             await asyncio.sleep(0.002)
         held = line.held.is_set()
     after = time.monotonic() - t0
-    await asyncio.get_running_loop().run_in_executor(ctx.safety_pool, store_estop, ctx.engine,
-                                                     session_id, True)
+    await asyncio.get_running_loop().run_in_executor(
+        ctx.safety_pool, store_estop, ctx.engine, session_id, True
+    )
     return {"estop": True, "held": held, "held_after_s": after if held else None}
 
 

@@ -11,8 +11,11 @@ from fastapi.responses import FileResponse, StreamingResponse
 
 from ..deps import Ctx, Row, ask, auth_or_query
 
-router = APIRouter(prefix="/api/sessions/{session_id:int}/camera", tags=["camera"],
-                   dependencies=[Depends(auth_or_query)])
+router = APIRouter(
+    prefix="/api/sessions/{session_id:int}/camera",
+    tags=["camera"],
+    dependencies=[Depends(auth_or_query)],
+)
 
 
 @router.get("/latest.jpg", response_class=FileResponse)
@@ -40,8 +43,13 @@ def mjpeg(row: Row, ctx: Ctx, fps: Annotated[float, Query(gt=0, le=30)] = 10.0):
                 if stamp != last:
                     data = path.read_bytes()
                     last = stamp
-                    yield (b"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: "
-                           + str(len(data)).encode() + b"\r\n\r\n" + data + b"\r\n")
+                    yield (
+                        b"--frame\r\nContent-Type: image/jpeg\r\nContent-Length: "
+                        + str(len(data)).encode()
+                        + b"\r\n\r\n"
+                        + data
+                        + b"\r\n"
+                    )
             except FileNotFoundError:
                 pass
             await asyncio.sleep(period)

@@ -14,8 +14,7 @@ from ..deps import DB, Ctx, Row, auth, job_row, refuse_if_blocked, start_worker
 router = APIRouter(prefix="/api", tags=["jobs"], dependencies=[Depends(auth)])
 
 
-def queue_job(ctx, d: Session, session_id: int, kind: JobKind, params: dict,
-              **event) -> JobRow:
+def queue_job(ctx, d: Session, session_id: int, kind: JobKind, params: dict, **event) -> JobRow:
     """Start the session's worker (503 stores nothing), then queue the job: the worker claims
     it itself."""
     start_worker(ctx, session_id)
@@ -27,12 +26,14 @@ def queue_job(ctx, d: Session, session_id: int, kind: JobKind, params: dict,
     return job
 
 
-@router.post("/sessions/{session_id:int}/jobs", status_code=201,
-             response_model=schemas.JobPublic)
+@router.post("/sessions/{session_id:int}/jobs", status_code=201, response_model=schemas.JobPublic)
 def create_job(body: schemas.JobCreate, row: Row, ctx: Ctx, d: DB):
     refuse_if_blocked(Action(body.kind), d, row)
-    params = {"iterations": body.iterations} if body.kind == JobKind.learn else (
-        {"runs": body.runs} if body.kind == JobKind.test else {})
+    params = (
+        {"iterations": body.iterations}
+        if body.kind == JobKind.learn
+        else ({"runs": body.runs} if body.kind == JobKind.test else {})
+    )
     return queue_job(ctx, d, row.id, JobKind(body.kind), params)
 
 
@@ -60,14 +61,14 @@ def cancel_job(ctx: Ctx, d: DB, job: JobRow = Depends(job_row)):
     return job
 
 
-@router.post("/sessions/{session_id:int}/resume", status_code=201,
-             response_model=schemas.JobPublic)
+@router.post("/sessions/{session_id:int}/resume", status_code=201, response_model=schemas.JobPublic)
 def resume(row: Row, ctx: Ctx, d: DB):
     """Continue the last interrupted job from the last committed trial: a learn job gets the
     iterations it had left, a trial job runs again if its trial was not committed."""
     refuse_if_blocked(Action.resume, d, row)
-    last = d.exec(select(JobRow).where(JobRow.session_id == row.id)
-                  .order_by(JobRow.id.desc())).first()
+    last = d.exec(
+        select(JobRow).where(JobRow.session_id == row.id).order_by(JobRow.id.desc())
+    ).first()
     done = len(d.exec(select(TrialRow.id).where(TrialRow.job_id == last.id)).all())
     params = dict(last.params)
     params.pop("cancel", None)
@@ -79,5 +80,6 @@ def resume(row: Row, ctx: Ctx, d: DB):
         raise HTTPException(409, "the interrupted trial was committed: nothing to resume")
     if min(params.get("iterations", 1), params.get("runs", 1)) < 1:
         raise HTTPException(409, "the interrupted job had finished its trials")
-    return queue_job(ctx, d, row.id, JobKind(last.kind), {**params, "resumes": last.id},
-                     resumes=last.id)
+    return queue_job(
+        ctx, d, row.id, JobKind(last.kind), {**params, "resumes": last.id}, resumes=last.id
+    )

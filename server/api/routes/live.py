@@ -22,9 +22,12 @@ async def _disconnected(websocket: WebSocket) -> None:
 
 def _news(engine, session_id: int, after: int):
     with Session(engine) as d:
-        new = d.exec(select(EventRow).where(EventRow.session_id == session_id,
-                                            EventRow.id > after)
-                     .order_by(EventRow.id).limit(200)).all()
+        new = d.exec(
+            select(EventRow)
+            .where(EventRow.session_id == session_id, EventRow.id > after)
+            .order_by(EventRow.id)
+            .limit(200)
+        ).all()
         return new, active_job(d, session_id)
 
 
@@ -50,14 +53,27 @@ async def live(websocket: WebSocket, session_id: DBInt, after: int = 0):
             new, job = _news(ctx.engine, session_id, after)
             for e in new:
                 after = e.id
-                await websocket.send_json({"type": "event", "id": e.id, "kind": e.kind,
-                                           "time": e.time.isoformat(), **e.payload})
+                await websocket.send_json(
+                    {
+                        "type": "event",
+                        "id": e.id,
+                        "kind": e.kind,
+                        "time": e.time.isoformat(),
+                        **e.payload,
+                    }
+                )
             progress = None if job is None else (job.id, job.status, dict(job.progress))
             if progress is not None and progress != last_progress:
-                await websocket.send_json({"type": "progress", "job": job.id, "kind": job.kind,
-                                           "status": job.status,
-                                           "iterations": job.params.get("iterations", 1),
-                                           **job.progress})
+                await websocket.send_json(
+                    {
+                        "type": "progress",
+                        "job": job.id,
+                        "kind": job.kind,
+                        "status": job.status,
+                        "iterations": job.params.get("iterations", 1),
+                        **job.progress,
+                    }
+                )
             last_progress = progress
             await asyncio.wait([gone], timeout=0.2)
     except (WebSocketDisconnect, RuntimeError):  # the client went away mid-send

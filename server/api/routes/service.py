@@ -13,12 +13,15 @@ router = APIRouter(prefix="/api", tags=["service"])
 def config(ctx: Ctx):
     """What the dashboard needs to know before it has a token: where the 3-D view is, and
     whether the API needs a token."""
-    return {"viser_port": ctx.settings.viser_port or None,
-            "token_required": ctx.token is not None}
+    return {"viser_port": ctx.settings.viser_port or None, "token_required": ctx.token is not None}
 
 
 @router.get("/health")
 def health(ctx: Ctx, request: Request):
     ctx.manager.reap()
-    return {"status": "ok", "version": request.app.version,
-            "workers": len(ctx.manager.handles), "live_sockets": ctx.live_sockets}
+    return {
+        "status": "ok",
+        "version": request.app.version,
+        "workers": len(ctx.manager.handles),
+        "live_sockets": ctx.live_sockets,
+    }

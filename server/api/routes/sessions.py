@@ -43,17 +43,26 @@ def create_session(body: schemas.SessionCreate, ctx: Ctx, d: DB):
     from ...robot.config import EpisodeSettings, SimSettings, TrackerSettings
 
     episode = EpisodeSettings(horizon=body.episode.horizon, rate=body.episode.rate)
-    config = {"sim": SimSettings().model_dump(mode="json"),
-              "episode": episode.model_dump(mode="json"),
-              "tracker": TrackerSettings().model_dump(mode="json")}
+    config = {
+        "sim": SimSettings().model_dump(mode="json"),
+        "episode": episode.model_dump(mode="json"),
+        "tracker": TrackerSettings().model_dump(mode="json"),
+    }
     driver = body.driver or ctx.settings.driver
     if driver == "sim":
         config["sim"]["realtime"] = body.realtime
     if driver == "lynx":
         config["hardware"] = hardware_settings(ctx, body.hardware).model_dump(mode="json")
-    row = SessionRow(name=body.name, driver=driver, block=body.task.block,
-                     setup=body.task.setup, seed=body.seed, config=config,
-                     code_version=code_version(), limits_confirmed=driver == "sim")
+    row = SessionRow(
+        name=body.name,
+        driver=driver,
+        block=body.task.block,
+        setup=body.task.setup,
+        seed=body.seed,
+        config=config,
+        code_version=code_version(),
+        limits_confirmed=driver == "sim",
+    )
     d.add(row)
     d.commit()
     d.refresh(row)
@@ -80,8 +89,11 @@ def delete_session(row: Row, ctx: Ctx, d: DB):
         raise HTTPException(409, "a job is queued or running: cancel it first")
     child = d.exec(select(SessionRow.id).where(SessionRow.parent_id == row.id)).first()
     if child is not None:
-        raise HTTPException(409, f"session {child} was transferred from this one and learns "
-                                 "from its trials: delete it first")
+        raise HTTPException(
+            409,
+            f"session {child} was transferred from this one and learns "
+            "from its trials: delete it first",
+        )
     ctx.manager.close(row.id)
     for table in OWNED:
         d.exec(delete(table).where(table.session_id == row.id))
@@ -97,12 +109,18 @@ def transfer(body: schemas.TransferIn, row: Row, ctx: Ctx, d: DB):
     paper's sequential controllers). Seed its tracker and capture it as usual."""
     block = body.block if body.block is not None else row.block + 1
     refuse_if_blocked(Action.transfer, d, row, top_block=block > 6)
-    new = SessionRow(name=body.name or f"{row.name or 'session ' + str(row.id)} -> B{block}",
-                     driver=row.driver, block=block, setup=body.setup or row.setup,
-                     seed=row.seed if body.seed is None else body.seed,
-                     config=row.config, code_version=code_version(), parent_id=row.id,
-                     limits_confirmed=row.driver == "sim",  # a new start pose: confirm
-                     hardware_confirmed=row.hardware_confirmed)
+    new = SessionRow(
+        name=body.name or f"{row.name or 'session ' + str(row.id)} -> B{block}",
+        driver=row.driver,
+        block=block,
+        setup=body.setup or row.setup,
+        seed=row.seed if body.seed is None else body.seed,
+        config=row.config,
+        code_version=code_version(),
+        parent_id=row.id,
+        limits_confirmed=row.driver == "sim",  # a new start pose: confirm
+        hardware_confirmed=row.hardware_confirmed,
+    )
     d.add(new)
     d.commit()
     d.refresh(new)
@@ -115,21 +133,30 @@ def transfer(body: schemas.TransferIn, row: Row, ctx: Ctx, d: DB):
 def export(row: Row, d: DB):
     """The whole session as one JSON document (config, trials with their arrays, predictions,
     model and policy snapshots, jobs, events); ``POST /api/sessions/import`` reads it back."""
+
     def rows(table):
         q = select(table).where(table.session_id == row.id).order_by(table.id)
         return [r.model_dump(mode="json", exclude={"id", "session_id"}) for r in d.exec(q)]
 
-    doc = {"format": ARCHIVE_FORMAT, "version": 1,
-           "session": row.model_dump(mode="json", exclude={"id", "parent_id"}),
-           "trials": rows(TrialRow), "predictions": rows(PredictionRow),
-           "models": rows(ModelSnapshotRow), "policies": rows(PolicySnapshotRow),
-           "jobs": rows(JobRow), "events": rows(EventRow)}
-    return JSONResponse(doc, headers={
-        "Content-Disposition": f'attachment; filename="pilco-session-{row.id}.json"'})
+    doc = {
+        "format": ARCHIVE_FORMAT,
+        "version": 1,
+        "session": row.model_dump(mode="json", exclude={"id", "parent_id"}),
+        "trials": rows(TrialRow),
+        "predictions": rows(PredictionRow),
+        "models": rows(ModelSnapshotRow),
+        "policies": rows(PolicySnapshotRow),
+        "jobs": rows(JobRow),
+        "events": rows(EventRow),
+    }
+    return JSONResponse(
+        doc, headers={"Content-Disposition": f'attachment; filename="pilco-session-{row.id}.json"'}
+    )
 
 
-@router.post("/import", status_code=201, response_model=schemas.SessionPublic,
-             max_body_size=MAX_IMPORT_BYTES)
+@router.post(
+    "/import", status_code=201, response_model=schemas.SessionPublic, max_body_size=MAX_IMPORT_BYTES
+)
 def import_session(body: SessionArchive, ctx: Ctx, d: DB):
     """A session from its archive, checked whole first (server/api/archive.py). A real arm's
     session opens no port or camera until ``POST .../hardware`` confirms them."""

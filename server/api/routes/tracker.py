@@ -9,16 +9,18 @@ from ...rules import Action
 from .. import schemas
 from ..deps import DB, Ctx, Row, ask, auth, refuse_if_blocked
 
-router = APIRouter(prefix="/api/sessions/{session_id:int}", tags=["tracker"],
-                   dependencies=[Depends(auth)])
+router = APIRouter(
+    prefix="/api/sessions/{session_id:int}", tags=["tracker"], dependencies=[Depends(auth)]
+)
 
 
 @router.post("/tracker/seed", response_model=schemas.SeedPublic)
 def seed_tracker(body: schemas.PixelIn, row: Row, ctx: Ctx):
     cam = row.config["sim"]["camera"]  # a real camera's worker checks its own image size
     if row.driver == "sim" and not (0 <= body.u < cam["width"] and 0 <= body.v < cam["height"]):
-        raise HTTPException(409, f"pixel ({body.u}, {body.v}) is outside the "
-                                 f"{cam['width']} x {cam['height']} image")
+        raise HTTPException(
+            409, f"pixel ({body.u}, {body.v}) is outside the {cam['width']} x {cam['height']} image"
+        )
     return ask(ctx, row.id, "seed", body.model_dump())
 
 
@@ -33,8 +35,9 @@ def suggest_pixel(row: Row, ctx: Ctx):
 @router.post("/capture", response_model=schemas.CapturePublic)
 def capture(row: Row, ctx: Ctx, d: DB, body: schemas.CaptureIn | None = None):
     body = body or schemas.CaptureIn()
-    refuse_if_blocked(Action.capture, d, row, target=row.target is not None
-                      or body.target is not None)
+    refuse_if_blocked(
+        Action.capture, d, row, target=row.target is not None or body.target is not None
+    )
     return ask(ctx, row.id, "capture", body.model_dump(), timeout=120)
 
 

@@ -12,20 +12,32 @@ from ...db import EventRow, ModelSnapshotRow, PolicySnapshotRow, PredictionRow, 
 from .. import schemas
 from ..deps import DB, Ctx, DBInt, Row, active_job, auth
 
-router = APIRouter(prefix="/api/sessions/{session_id:int}", tags=["trials"],
-                   dependencies=[Depends(auth)])
+router = APIRouter(
+    prefix="/api/sessions/{session_id:int}", tags=["trials"], dependencies=[Depends(auth)]
+)
 
 
 def summary(t: TrialRow) -> dict:
-    return dict(index=t.index, kind=t.kind, started=t.started, finished=t.finished,
-                complete=t.complete, excluded=t.excluded, cost=t.cost,
-                predicted_cost=t.predicted_cost, distance_cm=t.distance_cm,
-                collisions=t.collisions, deposit=t.deposit, lost_steps=len(t.lost))
+    return dict(
+        index=t.index,
+        kind=t.kind,
+        started=t.started,
+        finished=t.finished,
+        complete=t.complete,
+        excluded=t.excluded,
+        cost=t.cost,
+        predicted_cost=t.predicted_cost,
+        distance_cm=t.distance_cm,
+        collisions=t.collisions,
+        deposit=t.deposit,
+        lost_steps=len(t.lost),
+    )
 
 
 def trial_row(d: Session, session_id: int, index: int) -> TrialRow:
-    t = d.exec(select(TrialRow).where(TrialRow.session_id == session_id,
-                                      TrialRow.index == index)).first()
+    t = d.exec(
+        select(TrialRow).where(TrialRow.session_id == session_id, TrialRow.index == index)
+    ).first()
     if t is None:
         raise HTTPException(404, f"session {session_id} has no trial {index}")
     return t
@@ -43,9 +55,15 @@ def list_trials(row: Row, d: DB):
 @router.get("/trials/{index:int}", response_model=schemas.TrialPublic)
 def get_trial(index: DBInt, row: Row, d: DB):
     t = trial_row(d, row.id, index)
-    return {**summary(t), "states": t.states, "controls": t.controls,
-            "state_times": t.state_times, "control_times": t.control_times,
-            "true_states": t.true_states, "lost": t.lost}
+    return {
+        **summary(t),
+        "states": t.states,
+        "controls": t.controls,
+        "state_times": t.state_times,
+        "control_times": t.control_times,
+        "true_states": t.true_states,
+        "lost": t.lost,
+    }
 
 
 @router.patch("/trials/{index:int}", response_model=schemas.TrialSummary)
@@ -79,5 +97,9 @@ def policies(row: Row, d: DB):
 
 @router.get("/events", response_model=list[schemas.EventPublic], tags=["sessions"])
 def events(row: Row, d: DB, after: Annotated[int, Query(ge=0, le=2**62)] = 0):
-    return d.exec(select(EventRow).where(EventRow.session_id == row.id, EventRow.id > after)
-                  .order_by(EventRow.id).limit(500)).all()
+    return d.exec(
+        select(EventRow)
+        .where(EventRow.session_id == row.id, EventRow.id > after)
+        .order_by(EventRow.id)
+        .limit(500)
+    ).all()

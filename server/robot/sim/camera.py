@@ -25,8 +25,9 @@ from .world import SimWorld
 
 def intrinsics_of(cam: CameraSettings) -> Intrinsics:
     # MuJoCo's principal point is the image centre; pixel indices put it at (W-1)/2, (H-1)/2.
-    return Intrinsics(cam.width, cam.height, cam.focal, cam.focal, (cam.width - 1) / 2,
-                      (cam.height - 1) / 2)
+    return Intrinsics(
+        cam.width, cam.height, cam.focal, cam.focal, (cam.width - 1) / 2, (cam.height - 1) / 2
+    )
 
 
 def degrade_depth(z: np.ndarray, cam: CameraSettings, rng: np.random.Generator) -> np.ndarray:
@@ -78,13 +79,18 @@ class SimCamera(Camera):
             self._rgb = mujoco.Renderer(m, cam.height, cam.width)
             self._depth = mujoco.Renderer(m, cam.height, cam.width)
         except Exception as e:  # no GL context: say what to do
-            raise DriverError(f"offscreen rendering failed with MUJOCO_GL="
-                              f"{os.environ.get('MUJOCO_GL')!r} ({e}); install EGL/Mesa "
-                              "(make system-deps) or set MUJOCO_GL=osmesa") from e
+            raise DriverError(
+                f"offscreen rendering failed with MUJOCO_GL="
+                f"{os.environ.get('MUJOCO_GL')!r} ({e}); install EGL/Mesa "
+                "(make system-deps) or set MUJOCO_GL=osmesa"
+            ) from e
         self._depth.enable_depth_rendering()
         for r in (self._rgb, self._depth):
-            for flag in (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION,
-                         mujoco.mjtRndFlag.mjRND_SKYBOX):
+            for flag in (
+                mujoco.mjtRndFlag.mjRND_SHADOW,
+                mujoco.mjtRndFlag.mjRND_REFLECTION,
+                mujoco.mjtRndFlag.mjRND_SKYBOX,
+            ):
                 r.scene.flags[flag] = False
         while self.world.latest_capture() is None:  # start-up: wait for the first frame
             self.world.advance_to(self.world.time + 0.01)
@@ -110,8 +116,12 @@ class SimCamera(Camera):
         if self._cache is not None and self._cache.index == cap.index:
             return self._cache
         rgb, z = self.render_state(cap.qpos)
-        frame = Frame(degrade_rgb(rgb, self.settings, self.rng),
-                      degrade_depth(z, self.settings, self.rng), cap.time, self._intrinsics,
-                      cap.index)
+        frame = Frame(
+            degrade_rgb(rgb, self.settings, self.rng),
+            degrade_depth(z, self.settings, self.rng),
+            cap.time,
+            self._intrinsics,
+            cap.index,
+        )
         self._cache = frame
         return frame

@@ -58,20 +58,39 @@ def build_xml(settings: SimSettings, n_tower: int) -> str:
     tx, ty = settings.tower.position
     tower = "\n".join(
         f'    <geom name="tower{j + 1}" class="world" type="box"'
-        f' pos="{_fmt((tx, ty, (j + .5) * b.edge))}" size="{_fmt((e, e, e))}"'
-        f' rgba="{_fmt(settings.tower.rgba)}"/>' for j in range(n_tower))
+        f' pos="{_fmt((tx, ty, (j + 0.5) * b.edge))}" size="{_fmt((e, e, e))}"'
+        f' rgba="{_fmt(settings.tower.rgba)}"/>'
+        for j in range(n_tower)
+    )
     hand = 0.025
     grip = a.wrist_to_block
     block_pos = (a.forearm, 0.0, a.base_height + a.upper_arm - grip)  # held, at joint zero
     fovy = float(np.rad2deg(2 * np.arctan(cam.height / 2 / cam.focal)))
     text = resources.files(__package__).joinpath("al5d.xml").read_text()
     return Template(text).substitute(
-        timestep=settings.timestep, width=cam.width, height=cam.height, fovy=f"{fovy:.6f}",
-        tower=tower, cam_pos=_fmt(cam.position), cam_xyaxes=_look_at(cam.position, cam.look_at),
-        half_base=a.base_height / 2, base=a.base_height, upper=a.upper_arm, fore=a.forearm,
-        hand_mid=hand, hand_half=hand, finger_y=e + 0.004, grip=grip, finger_half=e,
-        block_pos=_fmt(block_pos), half_edge=e, block_mass=b.mass, block_rgba=_fmt(b.rgba),
-        kp=settings.servo.stiffness, kv=settings.servo.damping)
+        timestep=settings.timestep,
+        width=cam.width,
+        height=cam.height,
+        fovy=f"{fovy:.6f}",
+        tower=tower,
+        cam_pos=_fmt(cam.position),
+        cam_xyaxes=_look_at(cam.position, cam.look_at),
+        half_base=a.base_height / 2,
+        base=a.base_height,
+        upper=a.upper_arm,
+        fore=a.forearm,
+        hand_mid=hand,
+        hand_half=hand,
+        finger_y=e + 0.004,
+        grip=grip,
+        finger_half=e,
+        block_pos=_fmt(block_pos),
+        half_edge=e,
+        block_mass=b.mass,
+        block_rgba=_fmt(b.rgba),
+        kp=settings.servo.stiffness,
+        kv=settings.servo.damping,
+    )
 
 
 @dataclass
@@ -163,7 +182,7 @@ class SimWorld:
         return self.data.xpos[self._block_body].copy()
 
     def block_velocity(self) -> np.ndarray:
-        return self.data.qvel[self._block_v:self._block_v + 6].copy()
+        return self.data.qvel[self._block_v : self._block_v + 6].copy()
 
     # -- servos --------------------------------------------------------------------------------
     def command(self, pulses, duration: float) -> None:
@@ -187,8 +206,9 @@ class SimWorld:
         sv, s = self.settings.servo, self.servo
         goal = s.board(self.time) + s.error
         gap = goal - s.motor
-        move = np.where(np.abs(gap) > sv.deadband / 2, np.clip(gap, -sv.speed * dt, sv.speed * dt),
-                        0.0)
+        move = np.where(
+            np.abs(gap) > sv.deadband / 2, np.clip(gap, -sv.speed * dt, sv.speed * dt), 0.0
+        )
         s.direction = np.where(move != 0, np.sign(move), s.direction)
         s.motor = s.motor + move
         output = s.motor - s.direction * sv.backlash / 2
@@ -202,8 +222,9 @@ class SimWorld:
         mujoco.mju_negQuat(iw, wq)
         rel_q = np.zeros(4)
         mujoco.mju_mulQuat(rel_q, iw, bq)
-        rel_p = d.xmat[self._wrist_body].reshape(3, 3).T @ (d.xpos[self._block_body]
-                                                             - d.xpos[self._wrist_body])
+        rel_p = d.xmat[self._wrist_body].reshape(3, 3).T @ (
+            d.xpos[self._block_body] - d.xpos[self._wrist_body]
+        )
         return rel_p, rel_q
 
     def grip(self) -> None:
@@ -213,9 +234,9 @@ class SimWorld:
         pos = d.xpos[self._wrist_body] + d.xmat[self._wrist_body].reshape(3, 3) @ rel_p
         quat = np.zeros(4)
         mujoco.mju_mulQuat(quat, d.xquat[self._wrist_body], rel_q)
-        d.qpos[self._block_q:self._block_q + 3] = pos
-        d.qpos[self._block_q + 3:self._block_q + 7] = quat
-        d.qvel[self._block_v:self._block_v + 6] = 0.0
+        d.qpos[self._block_q : self._block_q + 3] = pos
+        d.qpos[self._block_q + 3 : self._block_q + 7] = quat
+        d.qvel[self._block_v : self._block_v + 6] = 0.0
         d.eq_active[self._hold] = 1
 
     def release(self) -> None:
@@ -225,9 +246,9 @@ class SimWorld:
         """Put the (released) block at ``position`` (world frame), upright and at rest."""
         self.release()
         d = self.data
-        d.qpos[self._block_q:self._block_q + 3] = position
-        d.qpos[self._block_q + 3:self._block_q + 7] = (1.0, 0.0, 0.0, 0.0)
-        d.qvel[self._block_v:self._block_v + 6] = 0.0
+        d.qpos[self._block_q : self._block_q + 3] = position
+        d.qpos[self._block_q + 3 : self._block_q + 7] = (1.0, 0.0, 0.0, 0.0)
+        d.qvel[self._block_v : self._block_v + 6] = 0.0
         mujoco.mj_forward(self.model, d)
 
     # -- time ----------------------------------------------------------------------------------
@@ -282,8 +303,15 @@ class SimWorld:
     def _capture(self) -> None:
         cam = self.settings.camera
         delay = cam.delay + abs(self.rng.normal(0.0, cam.jitter))
-        self.captures.append(Capture(self._next_capture, self.time, self.time + delay,
-                                     self.data.qpos.copy(), self.block_centre()))
+        self.captures.append(
+            Capture(
+                self._next_capture,
+                self.time,
+                self.time + delay,
+                self.data.qpos.copy(),
+                self.block_centre(),
+            )
+        )
         del self.captures[:-8]  # a few frames in flight are all a camera holds
         self._next_capture += 1
         self._schedule_capture()
