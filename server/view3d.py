@@ -191,8 +191,7 @@ class SceneView:
 
     # -- drawing -----------------------------------------------------------------------------
     def _draw(self, row, trials, preds) -> None:
-        from learner import Cost, block_widths
-
+        from .cost_field import cost_at
         from .robot import kinematics
         from .robot.config import SimSettings
         from .robot.tasks import Task
@@ -287,11 +286,10 @@ class SceneView:
                 f"J = {sum(pred.costs):.2f}"
             )
         # the cost function: slice at the target's height, and optionally a cloud
-        obstacles = [
-            (np.asarray(o, float), (0.75 * edge) ** 2 * np.eye(3), 1.0)
-            for o in (row.obstacles or [])
-        ]
-        cost = Cost(row.target, block_widths(edge), obstacles)
+
+        def cost(points):
+            return cost_at(points, row.target, edge, row.obstacles or [])
+
         g = np.linspace(-0.15, 0.15, 61)
         X, Y = np.meshgrid(g, g)
         plane = np.stack(

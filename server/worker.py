@@ -29,6 +29,7 @@ import numpy as np
 
 from learner.loop import jsonable
 
+from . import pilco_rig
 from .robot.base import EStopped
 from .rules import Action, Facts, blocked
 from .safety import SafetyLine, Watchdog
@@ -134,9 +135,8 @@ class Worker:
         from learner.policies import policy_from_dict
 
         from .db import PolicySnapshotRow, SessionRow, TrialRow, unarr
-        from .headless import make_learner
 
-        learner = make_learner(
+        learner = pilco_rig.make_learner(
             self.task,
             self.settings,
             row.start_state,
@@ -437,10 +437,6 @@ class Worker:
                 raise JobCancelled()
 
     def _learn_iteration(self, job) -> None:
-        learner = self.learner
-        learner.fit_model()
-        self._progress(job, phase="policy")
-
         def progress(restart, iteration, J):
             self._progress(job, phase="policy", optimisation_iteration=iteration, J=J)
             try:
@@ -451,14 +447,12 @@ class Worker:
             return False
 
         self._cancelled_in_search = False
-        learner.improve_policy(progress)
+        prediction = pilco_rig.improve(self.learner, progress)
         if self._cancelled_in_search:
             raise JobCancelled()
-        self._trial(job, learner.policy, "policy", prediction=learner.predict())
+        self._trial(job, self.learner.policy, "policy", prediction=prediction)
 
     def _trial(self, job, policy, kind: str, prediction=None) -> None:
-        from .robot.episode import run_trial
-
         if self.learner is None:
             raise RuntimeError("capture the start state and target first")
         if not self.tracker.seeded:
@@ -480,19 +474,15 @@ class Worker:
             )
             self.service()
 
-        start = self.task.start_pulses(self.settings)
-        record = run_trial(
-            r.arm,
-            r.camera,
-            r.clock,
+        record = pilco_rig.trial(
+            r,
             self.tracker,
-            start,
+            self.task,
             self.episode,
-            None if policy is None else (lambda x: policy(x)),
+            policy,
             kind=kind,
             rng=self.rng,
             stop=self.stop,
-            truth=r if r.ground_truth else None,
             on_step=on_step,
         )
         self._commit_trial(job, record, t_start, prediction)
@@ -521,12 +511,9 @@ class Worker:
         )
 
         learner = self.learner
-        seen = record.states[1:][np.all(np.isfinite(record.states[1:]), 1)]
-        cost = float(np.sum(learner.cost(seen))) if len(seen) else None
-        distance = None
-        if self.robot.ground_truth:
-            true_target = self.robot.target_state()
-            distance = 100 * float(np.linalg.norm(record.true_states[-1] - true_target))
+        truth = self.robot.target_state() if self.robot.ground_truth else None
+        out = pilco_rig.outcome(record, learner, truth)
+        cost, distance = out.cost, out.distance_cm
         with Session(self.engine) as db:
             index = next_trial_index(db, self.session_id)
             predicted = None if prediction is None else float(np.sum(prediction[2]))

@@ -237,15 +237,6 @@ function renderTrials() {
 }
 
 // -- plots ---------------------------------------------------------------------------------
-function costAt(x, s, edge) {
-  const widths = [edge / 4, edge / 2, edge, 2 * edge];
-  const d2 = x.reduce((a, v, i) => a + (v - s.target[i]) ** 2, 0);
-  let c = 1 - widths.reduce((a, w) => a + Math.exp(-d2 / (2 * w * w)), 0) / widths.length;
-  const so = (0.75 * edge) ** 2;
-  for (const o of s.obstacles || []) c += Math.exp(-x.reduce((a, v, i) => a + (v - o[i]) ** 2, 0) / (2 * so));
-  return c;
-}
-
 async function plots() {
   const s = state.session;
   if (!s) return;
@@ -279,8 +270,7 @@ async function plots() {
     }
     Plot.draw($(`plot-${axis}`), series);
   });
-  const edge = 0.04;
-  const observed = trial.states.slice(1).map((x) => (x[0] === null ? null : costAt(x, s, edge)));
+  const observed = trial.step_costs.slice(1);  // the service's cost (server/cost_field.py)
   const cs = [{ x: steps.slice(1), y: observed, color: "#e65100", dots: true }];
   if (pred) cs.unshift({ x: steps.slice(1), y: pred.costs, color: "#1e88e5" });
   Plot.draw($("plot-cost"), cs);

@@ -214,6 +214,9 @@ class TrialPublic(TrialSummary):
     control_times: list[float]
     true_states: list[list[float]] | None
     lost: list[str]
+    step_costs: list[float | None] = Field(
+        description="c(x_t) of each tracked state under the session's cost (null where lost)"
+    )
 
 
 class TrialPatch(_In):

@@ -22,7 +22,7 @@ def _stats(samples) -> dict:
 
 def measure(seed: int = 0) -> dict:
     from server.headless import start_run
-    from server.robot.episode import run_trial
+    from server.pilco_rig import trial as random_trial
     from server.robot.tasks import Task
 
     run = start_run(Task(2, 1), seed)
@@ -44,17 +44,7 @@ def measure(seed: int = 0) -> dict:
     trial = []
     for _ in range(5):
         t = time.perf_counter()
-        run_trial(
-            robot.arm,
-            cam,
-            robot.clock,
-            run.tracker,
-            run.task.start_pulses(robot.settings),
-            run.episode,
-            None,
-            rng=run.rng,
-            truth=robot,
-        )
+        random_trial(robot, run.tracker, run.task, run.episode, None, rng=run.rng)
         trial.append(time.perf_counter() - t)
     robot.__exit__(None, None, None)
     return {

@@ -31,8 +31,7 @@ def plots(out: Path, res: dict) -> None:
 def _fig5b(out: Path, plt) -> None:
     """The cost over the slice through the target (x-z plane of the arm frame, setup 2, B4),
     with the tower's penalties, and the last training trajectory of a with-obstacles run."""
-    from learner import Cost, block_widths
-
+    from ..cost_field import cost_at
     from ..robot.config import SimSettings
     from ..robot.kinematics import camera_pose
     from ..robot.tasks import Task
@@ -43,10 +42,11 @@ def _fig5b(out: Path, plt) -> None:
     R, c = camera_pose(settings.camera.model_dump())
     edge = settings.block.edge
     target = task.target_position(settings)
-    obstacles = [
-        ((o - c) @ R, (0.75 * edge) ** 2 * np.eye(3), 1.0) for o in task.obstacles(settings)
-    ]
-    cost = Cost((target - c) @ R, block_widths(edge), obstacles)
+    centres = [(o - c) @ R for o in task.obstacles(settings)]
+
+    def cost(points):
+        return cost_at(points, (target - c) @ R, edge, centres)
+
     xs = np.linspace(target[0] - 0.12, target[0] + 0.12, 121)
     zs = np.linspace(0.0, target[2] + 0.12, 121)
     X, Z = np.meshgrid(xs, zs)

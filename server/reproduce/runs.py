@@ -14,33 +14,25 @@ from .plan import Plan, run_name
 
 
 def _outcome(record, true_target) -> dict:
+    from ..pilco_rig import outcome
+
+    o = outcome(record, None, true_target)
     return {
-        "distance_cm": 100 * float(np.linalg.norm(record.true_states[-1] - true_target)),
-        "collisions": int(record.collisions),
-        "deposit": bool(record.deposit),
-        "lost_steps": len(record.lost),
+        "distance_cm": o.distance_cm,
+        "collisions": int(o.collisions),
+        "deposit": bool(o.deposit),
+        "lost_steps": o.lost_steps,
     }
 
 
 def _shared_random(seed: int, setup: int):
     from ..headless import start_run
-    from ..robot.episode import run_trial
+    from ..pilco_rig import trial
     from ..robot.tasks import Task
 
     run = start_run(Task(2, setup), seed)
-    r = run.robot
-    rec = run_trial(
-        r.arm,
-        r.camera,
-        r.clock,
-        run.tracker,
-        run.task.start_pulses(r.settings),
-        run.episode,
-        None,
-        rng=run.rng,
-        truth=r,
-    )
-    r.__exit__(None, None, None)
+    rec = trial(run.robot, run.tracker, run.task, run.episode, None, rng=run.rng)
+    run.robot.__exit__(None, None, None)
     return rec
 
 
@@ -60,30 +52,19 @@ class _Session:
             self.run.learner.policy = learner.policy
 
     def trial(self, policy, kind: str):
-        from ..robot.episode import run_trial
+        from ..pilco_rig import trial
 
-        r, run = self.run.robot, self.run
-        return run_trial(
-            r.arm,
-            r.camera,
-            r.clock,
-            run.tracker,
-            run.task.start_pulses(r.settings),
-            run.episode,
-            policy,
-            kind=kind,
-            rng=run.rng,
-            truth=r,
-        )
+        run = self.run
+        return trial(run.robot, run.tracker, run.task, run.episode, policy, kind=kind, rng=run.rng)
 
     def learn(self) -> dict:
         """One learning iteration: fit, improve, one training trial (added to the data)."""
+        from ..pilco_rig import improve
+
         learner = self.run.learner
         t0 = time.perf_counter()
-        learner.fit_model()
-        learner.improve_policy()
+        predicted = float(np.sum(improve(learner)[2]))  # fit, improve, predict
         seconds = time.perf_counter() - t0
-        predicted = float(np.sum(learner.predict()[2]))
         rec = self.trial(learner.policy, "policy")
         learner.add_trial(rec.states, rec.controls)
         from ..db import arr

@@ -8,7 +8,8 @@ from typing import Annotated
 from fastapi import APIRouter, Depends, HTTPException, Query
 from sqlmodel import Session, select
 
-from ...db import EventRow, ModelSnapshotRow, PolicySnapshotRow, PredictionRow, TrialRow
+from ...cost_field import cost_at
+from ...db import EventRow, ModelSnapshotRow, PolicySnapshotRow, PredictionRow, SessionRow, TrialRow
 from .. import schemas
 from ..deps import DB, Ctx, DBInt, Row, active_job, auth
 
@@ -43,6 +44,18 @@ def trial_row(d: Session, session_id: int, index: int) -> TrialRow:
     return t
 
 
+def step_costs(row: SessionRow, states: list) -> list[float | None]:
+    """c(x_t) of each tracked state under the session's cost (null where lost or before the
+    capture)."""
+    if row.target is None:
+        return [None] * len(states)
+    edge = row.config.get("sim", {}).get("block", {}).get("edge", 0.04)
+    return [
+        None if x is None or None in x else float(cost_at(x, row.target, edge, row.obstacles or []))
+        for x in states
+    ]
+
+
 def of_session(d: Session, table, session_id: int, order):
     return d.exec(select(table).where(table.session_id == session_id).order_by(order)).all()
 
@@ -57,6 +70,7 @@ def get_trial(index: DBInt, row: Row, d: DB):
     t = trial_row(d, row.id, index)
     return {
         **summary(t),
+        "step_costs": step_costs(row, t.states),
         "states": t.states,
         "controls": t.controls,
         "state_times": t.state_times,

@@ -1,0 +1,156 @@
+"""PILCO on a rig, written once: the learner of a task, the capture of its start state and
+target, one learning iteration and one trial, and a trial's outcome. The session worker (the
+service), ``pilco-lab run`` (``server/headless.py``), the reproduction and the benchmarks all
+call these, on the simulation or the real arm.
+
+The initial policy holds the start pose (A = 0, b such that the squashed output equals the
+start pulses), so the first policy search starts from "do nothing" rather than from 1.5 ms on
+every servo.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.optimize import brentq
+
+from learner import Cost, Learner, LearnerConfig, LinearPolicy, block_widths, start_covariance
+
+from .cost_field import penalties
+from .robot.config import EpisodeSettings, SimSettings
+from .robot.episode import TrialRecord, run_trial
+from .robot.tasks import Task
+from .robot.tracker import Tracker
+
+if TYPE_CHECKING:  # the real arm's worker never loads MuJoCo
+    from .robot.sim import SimRobot
+
+#: Lower bound on the GP's noise std (m). With ~100 points in 7-D, evidence maximisation can
+#: explain the noise away with short length-scales; the paper's inferred noise was 0.5-2 cm,
+#: so 5 mm is a safe prior. (tests/robot checks the noise a GP infers without this floor.)
+NOISE_FLOOR = 0.005
+
+
+def holding_policy(pulses, state_dim: int, u_min, u_max) -> LinearPolicy:
+    """The squashed linear policy whose output is ``pulses`` whatever the state."""
+    u_min, u_max = np.asarray(u_min, float), np.asarray(u_max, float)
+    centre, half = (u_max + u_min) / 2, (u_max - u_min) / 2
+
+    def sat(v):
+        return (9 * np.sin(v) + np.sin(3 * v)) / 8
+
+    b = [
+        brentq(lambda v, r=r: sat(v) - r, -np.pi / 2, np.pi / 2)
+        for r in np.clip((np.asarray(pulses) - centre) / half, -0.999, 0.999)
+    ]
+    return LinearPolicy(np.zeros((len(b), state_dim)), b, u_min, u_max)
+
+
+def _observe(robot: SimRobot, seconds: float):
+    robot.clock.sleep_until(robot.clock.now() + seconds)
+    return robot.camera.latest()
+
+
+def make_learner(
+    task: Task,
+    settings: SimSettings,
+    x0,
+    target,
+    obstacle_centres,
+    seed: int,
+    episode: EpisodeSettings,
+    config: LearnerConfig | None = None,
+) -> Learner:
+    """The learner of a task: the holding policy, the saturating cost around ``target`` with
+    the tower's penalty per obstacle centre (``cost_field.penalties``), p(x_0) =
+    N(x0, (edge/4)^2 I)."""
+    edge = settings.block.edge
+    obstacles = penalties(obstacle_centres, edge)
+    lim = settings.limits
+    policy = holding_policy(task.start_pulses(settings), 3, [lim.u_min] * 4, [lim.u_max] * 4)
+    config = config or LearnerConfig(horizon=episode.horizon, noise_floor=NOISE_FLOOR, seed=seed)
+    return Learner(
+        policy, Cost(target, block_widths(edge), obstacles), x0, start_covariance(edge), config
+    )
+
+
+def capture_start_and_target(
+    robot: SimRobot, task: Task, tracker: Tracker, episode: EpisodeSettings
+) -> tuple[np.ndarray, np.ndarray]:
+    """Seed the tracker at the start pose (x_0), then measure the target with the block
+    placed on the tower's top; the block goes back into the gripper afterwards."""
+    settings = robot.settings
+    robot.arm.close_gripper()
+    robot.arm.move_to(task.start_pulses(settings), episode.ramp)
+    frame = _observe(robot, episode.observe)
+    x0 = tracker.seed(frame, *robot.block_pixel()).position
+    robot.world.place_block(task.target_position(settings))
+    frame = _observe(robot, 0.3)
+    target = Tracker(settings.block.edge, tracker.settings).seed(frame, *robot.block_pixel())
+    robot.arm.close_gripper()
+    return x0, target.position
+
+
+def trial(
+    rig,
+    tracker: Tracker,
+    task: Task,
+    episode: EpisodeSettings,
+    policy=None,
+    *,
+    kind: str | None = None,
+    rng: np.random.Generator | None = None,
+    stop=None,
+    on_step: Callable | None = None,
+) -> TrialRecord:
+    """One trial from the task's start pose: ``policy=None`` is the random trial. The
+    simulation's ground truth is recorded where the rig has it."""
+    return run_trial(
+        rig.arm,
+        rig.camera,
+        rig.clock,
+        tracker,
+        task.start_pulses(rig.settings),
+        episode,
+        policy,
+        kind=kind,
+        rng=rng,
+        stop=stop,
+        truth=rig if rig.ground_truth else None,
+        on_step=on_step,
+    )
+
+
+def improve(learner: Learner, progress: Callable | None = None):
+    """The model and policy steps of one learning iteration (Algorithm 1): fit the GP on every
+    trial, improve the policy on it, predict the trial to come: (means, covs, costs)."""
+    learner.fit_model()
+    learner.improve_policy(progress)
+    return learner.predict()
+
+
+@dataclass
+class Outcome:
+    cost: float | None  # sum_t c(x_t) over the tracked states (None: none tracked)
+    distance_cm: float | None  # true distance of the block centre to the target at T (sim)
+    collisions: int | None
+    deposit: bool | None
+    lost_steps: int
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def outcome(record: TrialRecord, learner: Learner | None, true_target=None) -> Outcome:
+    """How a trial went: the observed cost (under ``learner``'s cost, if given), and where
+    the rig knows the truth, the distance at T, the collisions and whether the block was
+    deposited."""
+    seen = record.states[1:][np.all(np.isfinite(record.states[1:]), 1)]
+    cost = float(np.sum(learner.cost(seen))) if learner is not None and len(seen) else None
+    distance = None
+    if true_target is not None and record.true_states is not None and len(record.true_states):
+        distance = 100 * float(np.linalg.norm(record.true_states[-1] - true_target))
+    return Outcome(cost, distance, record.collisions, record.deposit, len(record.lost))
