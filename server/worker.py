@@ -27,8 +27,6 @@ from pathlib import Path
 
 import numpy as np
 
-from learner.loop import jsonable
-
 from . import pilco_rig
 from .robot.base import EStopped
 from .rules import Action, Facts, blocked
@@ -53,13 +51,14 @@ class Worker:
         os.environ.setdefault("MUJOCO_GL", "egl")
         from learner import enable_compilation_cache
 
-        from .db import SessionRow, make_engine
+        from .db import make_engine
+        from .store import SessionStore
 
         enable_compilation_cache(os.environ.get("PILCO_JAX_CACHE") or Path(data_dir) / "jax-cache")
         self.session_id, self.conn, self.line, self.stop = session_id, conn, line, line.stop
         self.leaving: str | None = None
         self.robot = None
-        self.engine = make_engine(Path(db_path))
+        self.store = SessionStore(make_engine(Path(db_path)), session_id)
         self.dir = Path(data_dir) / "sessions" / str(session_id)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.job_id: int | None = None
@@ -67,11 +66,7 @@ class Worker:
             line, lambda: self.robot.arm if self.robot else None, self._leave, self._give_up
         )
         self.watchdog.start()
-        from sqlmodel import Session
-
-        with Session(self.engine) as db:
-            row = db.get(SessionRow, session_id)
-            self._open(row)
+        self._open(self.store.session())
 
     # -- set-up ------------------------------------------------------------------------------
     def _open(self, row) -> None:
@@ -97,7 +92,7 @@ class Worker:
         self.tracker = Tracker(
             self.settings.block.edge, TrackerSettings.model_validate(cfg.get("tracker", {}))
         )
-        self.rng = np.random.default_rng(row.seed + 1000 * self._trial_count())
+        self.rng = np.random.default_rng(row.seed + 1000 * self.store.trial_count())
         if row.limits_confirmed and not robot.arm.estopped:  # a real arm stays parked until
             with suppress(EStopped):  # the operator confirmed
                 self._approach()
@@ -117,24 +112,10 @@ class Worker:
             self.task.start_pulses(self.settings), self.episode.ramp
         ).tolist()
 
-    def _trial_count(self) -> int:
-        from sqlmodel import Session, select
-
-        from .db import TrialRow
-
-        with Session(self.engine) as db:
-            return len(
-                db.exec(select(TrialRow.id).where(TrialRow.session_id == self.session_id)).all()
-            )
-
     def _rebuild_learner(self, row):
         """The learner from the database: the committed trials of this session's ancestors
         (transfer) and its own, and the latest policy snapshot of the lineage."""
-        from sqlmodel import Session, select
-
         from learner.policies import policy_from_dict
-
-        from .db import PolicySnapshotRow, SessionRow, TrialRow, unarr
 
         learner = pilco_rig.make_learner(
             self.task,
@@ -145,28 +126,12 @@ class Worker:
             row.seed,
             self.episode,
         )
-        with Session(self.engine) as db:
-            lineage = [row]
-            while lineage[-1].parent_id is not None:
-                lineage.append(db.get(SessionRow, lineage[-1].parent_id))
-            snap = None
-            for r in reversed(lineage):  # the oldest ancestor's trials first
-                for t in db.exec(
-                    select(TrialRow).where(TrialRow.session_id == r.id).order_by(TrialRow.index)
-                ):
-                    if t.kind != "test":
-                        learner.add_trial(unarr(t.states), unarr(t.controls), t.excluded)
-                snap = (
-                    db.exec(
-                        select(PolicySnapshotRow)
-                        .where(PolicySnapshotRow.session_id == r.id)
-                        .order_by(PolicySnapshotRow.trial_index.desc())
-                    ).first()
-                    or snap
-                )
-        if snap is not None:
+        trials, policy = self.store.lineage_data(row)
+        for states, controls, excluded in trials:
+            learner.add_trial(states, controls, excluded)
+        if policy is not None:
             learner.policy = policy_from_dict(
-                {k: (np.asarray(v) if isinstance(v, list) else v) for k, v in snap.params.items()}
+                {k: (np.asarray(v) if isinstance(v, list) else v) for k, v in policy.items()}
             )
         return learner
 
@@ -175,7 +140,7 @@ class Worker:
         while self.leaving is None:
             if self.conn.poll(0.05):
                 self.service()
-            job = None if self.leaving else self._claim()
+            job = None if self.leaving else self.store.claim()
             if job is not None:
                 self._run_job(job)
         self.robot.__exit__(None, None, None)
@@ -205,7 +170,7 @@ class Worker:
         """The watchdog's last resort for an orphan whose main thread is stuck in a long
         computation (no trial is at stake there): mark the job and end the process."""
         if self.job_id is not None:
-            self._finish(self.job_id, "interrupted", self.leaving)
+            self.store.finish(self.job_id, "interrupted", self.leaving)
         os._exit(3)
 
     # -- quick requests ----------------------------------------------------------------------
@@ -245,7 +210,7 @@ class Worker:
             return _error(500, f"{type(e).__name__}: {e}")
 
     def _facts(self, args: dict) -> Facts:
-        row = self._session()
+        row = self.store.session()
         return Facts(
             estop=self.robot.arm.estopped or self.line.estop.is_set(),
             job=None if self.job_id is None else f"job {self.job_id} is running",
@@ -284,8 +249,8 @@ class Worker:
         mask[ys, xs] = 1
         contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
         outline = max(contours, key=len).reshape(-1, 2).tolist() if contours else []
-        self._update_session(seed_pixel=[u, v])
-        self._event("tracker", seeded=True, position=obs.position.tolist(), pixels=obs.pixels)
+        self.store.update(seed_pixel=[u, v])
+        self.store.event("tracker", seeded=True, position=obs.position.tolist(), pixels=obs.pixels)
         return Reply(
             True,
             {
@@ -308,8 +273,8 @@ class Worker:
             )
         except TrackerError as e:  # a fact of the frame, not of the request's form
             return _error(409, str(e))
-        self._update_session(target=target.tolist())
-        self._event("target", target=target.tolist(), pixel=[u, v])
+        self.store.update(target=target.tolist())
+        self.store.event("target", target=target.tolist(), pixel=[u, v])
         return Reply(True, {"target": target.tolist()})
 
     def _capture(self, args: dict) -> Reply:
@@ -319,7 +284,7 @@ class Worker:
         of centres, or (simulation) the tower's blocks for setup 2."""
         from .robot.tracker import Tracker, TrackerError
 
-        measured = self._session().target
+        measured = self.store.session().target
         if not self.robot.ground_truth and args.get("obstacles") is True:
             return _error(
                 409, "on the real arm give the obstacles as a list of centres (camera frame, m)"
@@ -363,45 +328,26 @@ class Worker:
                 if with_obstacles
                 else []
             )
-        self._update_session(start_state=x0.tolist(), target=target.tolist(), obstacles=centres)
-        self.learner = self._rebuild_learner(self._session())
-        self._event("capture", start_state=x0.tolist(), target=target.tolist())
+        self.store.update(start_state=x0.tolist(), target=target.tolist(), obstacles=centres)
+        self.learner = self._rebuild_learner(self.store.session())
+        self.store.event("capture", start_state=x0.tolist(), target=target.tolist())
         return Reply(
             True, {"start_state": x0.tolist(), "target": target.tolist(), "obstacles": centres}
         )
 
     # -- jobs --------------------------------------------------------------------------------
-    def _claim(self):
-        from sqlmodel import Session, select
-
-        from .db import JobRow, utcnow
-
-        with Session(self.engine) as db:
-            job = db.exec(
-                select(JobRow)
-                .where(JobRow.session_id == self.session_id, JobRow.status == "queued")
-                .order_by(JobRow.id)
-            ).first()
-            if job is None:
-                return None
-            job.status, job.started = "running", utcnow()
-            db.add(job)
-            db.commit()
-            db.refresh(job)
-            return job
-
     def _run_job(self, job) -> None:
         self.job_id = job.id
         self.stop.clear()
         status, error = "done", None
         try:
-            if self.line.estop.is_set() or self._session().estop:
+            if self.line.estop.is_set() or self.store.session().estop:
                 raise RuntimeError("e-stop is active")
             if job.kind == "random_trial":
                 self._trial(job, None, "random")
             elif job.kind == "learn":
                 for i in range(int(job.params.get("iterations", 1))):
-                    self._progress(job, iteration=i, phase="model")
+                    self.store.progress(job.id, iteration=i, phase="model")
                     self._learn_iteration(job)
             elif job.kind == "test":
                 for _ in range(int(job.params.get("runs", 1))):
@@ -419,26 +365,20 @@ class Worker:
             self.job_id = None
         if status == "cancelled" and self.leaving:  # the trial ended because of it
             status, error = "interrupted", self.leaving
-        self._finish(job.id, status, error)
+        self.store.finish(job.id, status, error)
 
     def _check(self, job) -> None:
-        from sqlmodel import Session
-
-        from .db import JobRow
-
         self.service()
         if self.leaving:
             raise ServiceGone(self.leaving)
         if self.line.estop.is_set():
             raise JobCancelled()
-        with Session(self.engine) as db:
-            row = db.get(JobRow, job.id)
-            if row.params.get("cancel") or self._session().estop:
-                raise JobCancelled()
+        if self.store.cancel_requested(job.id):
+            raise JobCancelled()
 
     def _learn_iteration(self, job) -> None:
         def progress(restart, iteration, J):
-            self._progress(job, phase="policy", optimisation_iteration=iteration, J=J)
+            self.store.progress(job.id, phase="policy", optimisation_iteration=iteration, J=J)
             try:
                 self._check(job)
             except JobCancelled:
@@ -463,8 +403,8 @@ class Worker:
 
         def on_step(k, frame, obs):
             self._write_jpeg(frame)
-            self._progress(
-                job,
+            self.store.progress(
+                job.id,
                 phase="trial",
                 step=k,
                 steps=self.episode.horizon,
@@ -495,151 +435,13 @@ class Worker:
             raise JobCancelled()
 
     def _commit_trial(self, job, record, t_start: float, prediction) -> None:
-        """The trial, its prediction, the model and policy it ran with: one transaction."""
-        from datetime import UTC, datetime
-
-        from sqlmodel import Session
-
-        from .db import (
-            ModelSnapshotRow,
-            PolicySnapshotRow,
-            PredictionRow,
-            TrialRow,
-            add_event,
-            arr,
-            next_trial_index,
-        )
-
-        learner = self.learner
         truth = self.robot.target_state() if self.robot.ground_truth else None
-        out = pilco_rig.outcome(record, learner, truth)
-        cost, distance = out.cost, out.distance_cm
-        with Session(self.engine) as db:
-            index = next_trial_index(db, self.session_id)
-            predicted = None if prediction is None else float(np.sum(prediction[2]))
-            db.add(
-                TrialRow(
-                    session_id=self.session_id,
-                    index=index,
-                    kind=record.kind,
-                    job_id=job.id,
-                    started=datetime.fromtimestamp(t_start, UTC),
-                    finished=datetime.now(UTC),
-                    complete=record.complete,
-                    states=arr(record.states),
-                    controls=arr(record.controls),
-                    state_times=arr(record.state_times),
-                    control_times=arr(record.control_times),
-                    true_states=arr(record.true_states),
-                    lost=record.lost,
-                    cost=cost,
-                    predicted_cost=predicted,
-                    distance_cm=distance,
-                    collisions=record.collisions,
-                    deposit=record.deposit,
-                )
-            )
-            if prediction is not None:
-                db.add(
-                    PredictionRow(
-                        session_id=self.session_id,
-                        trial_index=index,
-                        means=arr(prediction[0]),
-                        covs=arr(prediction[1]),
-                        costs=arr(prediction[2]),
-                    )
-                )
-            if learner.model is not None and record.kind == "policy":
-                m = learner.model
-                db.add(
-                    ModelSnapshotRow(
-                        session_id=self.session_id,
-                        trial_index=index,
-                        kind=type(m).__name__,
-                        n=len(m.X),
-                        log_hyp=arr(m.log_hyp),
-                        noise_std=arr(m.noise_std),
-                        snr=arr(m.snr),
-                    )
-                )
-            if record.kind == "policy":
-                history = learner.last_search.history if learner.last_search else []
-                db.add(
-                    PolicySnapshotRow(
-                        session_id=self.session_id,
-                        trial_index=index,
-                        kind=learner.policy.kind,
-                        params=jsonable(learner.policy.to_dict()),
-                        history=[float(h) for h in history],
-                    )
-                )
-            add_event(
-                db,
-                self.session_id,
-                "trial",
-                index=index,
-                trial_kind=record.kind,
-                distance_cm=distance,
-                collisions=record.collisions,
-                deposit=record.deposit,
-            )
-            db.commit()
+        out = pilco_rig.outcome(record, self.learner, truth)
+        self.store.commit_trial(job.id, record, t_start, out, prediction, self.learner)
         if record.kind != "test":
-            learner.add_trial(record.states, record.controls)
+            self.learner.add_trial(record.states, record.controls)
 
     # -- database helpers ----------------------------------------------------------------------
-    def _session(self):
-        from sqlmodel import Session
-
-        from .db import SessionRow
-
-        with Session(self.engine) as db:
-            return db.get(SessionRow, self.session_id)
-
-    def _update_session(self, **values) -> None:
-        from sqlmodel import Session
-
-        from .db import SessionRow
-
-        with Session(self.engine) as db:
-            row = db.get(SessionRow, self.session_id)
-            for k, v in values.items():
-                setattr(row, k, v)
-            db.add(row)
-            db.commit()
-
-    def _progress(self, job, **progress) -> None:
-        from sqlmodel import Session
-
-        from .db import JobRow
-
-        with Session(self.engine) as db:
-            row = db.get(JobRow, job.id)
-            row.progress = {**row.progress, **jsonable(progress)}
-            db.add(row)
-            db.commit()
-
-    def _finish(self, job_id: int, status: str, error: str | None) -> None:
-        from sqlmodel import Session
-
-        from .db import JobRow, add_event, utcnow
-
-        with Session(self.engine) as db:
-            row = db.get(JobRow, job_id)
-            row.status, row.error, row.finished = status, error, utcnow()
-            db.add(row)
-            add_event(db, self.session_id, "job", id=job_id, status=status, error=error)
-            db.commit()
-
-    def _event(self, kind: str, **payload) -> None:
-        from sqlmodel import Session
-
-        from .db import add_event
-
-        with Session(self.engine) as db:
-            add_event(db, self.session_id, kind, **payload)
-            db.commit()
-
     def _write_jpeg(self, frame) -> None:
         import cv2
 

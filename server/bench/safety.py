@@ -12,8 +12,6 @@ import json
 import os
 import platform
 import statistics
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -28,37 +26,10 @@ class Rig:
     """A service on free ports and one helper per operator action."""
 
     def __init__(self, data: Path):
-        import httpx
+        from .service import serve
 
-        from .service import _port
-
-        port = _port()
-        self.url = f"http://127.0.0.1:{port}"
-        env = {**os.environ, "PILCO_DATA": str(data)}
-        self.proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "server.cli",
-                "serve",
-                "--port",
-                str(port),
-                "--db",
-                str(data / "pilco.db"),
-                "--viser-port",
-                str(_port()),
-            ],
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        self.c = httpx.Client(base_url=self.url, timeout=300)
-        for _ in range(300):
-            try:
-                self.c.get("/api/health")
-                break
-            except httpx.TransportError:
-                time.sleep(0.1)
+        self.proc, self.c = serve(data)
+        self.url = str(self.c.base_url).rstrip("/")
 
     def close(self) -> None:
         self.c.close()

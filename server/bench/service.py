@@ -54,36 +54,45 @@ def _first_trial_seconds(client, sid: int, job: dict) -> float:
     return (first - started).total_seconds()
 
 
-def measure(data: Path, readers: int = 3, iterations: int = 2) -> dict:
+def serve(data: Path):
+    """``pilco-lab serve`` on free ports with a fresh database under ``data``, once it answers:
+    (the process, an httpx client on it)."""
     import httpx
 
     port = _port()
-    env = {**os.environ, "PILCO_DATA": str(data)}
+    cmd = [
+        sys.executable,
+        "-m",
+        "server.cli",
+        "serve",
+        "--port",
+        str(port),
+        "--db",
+        str(data / "pilco.db"),
+        "--viser-port",
+        str(_port()),
+    ]
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "server.cli",
-            "serve",
-            "--port",
-            str(port),
-            "--db",
-            str(data / "pilco.db"),
-            "--viser-port",
-            str(_port()),
-        ],
-        env=env,
+        cmd,
+        env={**os.environ, "PILCO_DATA": str(data)},
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
-    c = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=300)
+    client = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=300)
+    for _ in range(300):
+        try:
+            client.get("/api/health")
+            break
+        except httpx.TransportError:
+            time.sleep(0.1)
+    return proc, client
+
+
+def measure(data: Path, readers: int = 3, iterations: int = 2) -> dict:
+    import httpx
+
+    proc, c = serve(data)
     try:
-        for _ in range(200):
-            try:
-                c.get("/api/health")
-                break
-            except httpx.TransportError:
-                time.sleep(0.1)
         sid = c.post("/api/sessions", json={"driver": "sim"}).json()["id"]
         for r in (
             c.post(
