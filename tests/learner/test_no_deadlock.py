@@ -15,11 +15,11 @@ import sys
 
 import pytest
 
+pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
+
 FIT = """
 import numpy as np
 from learner import SparseGP
-
-pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
 rng = np.random.default_rng(0)
 X = rng.standard_normal((400, 7))
 Y = np.sin(X[:, :3]) + 0.05 * rng.standard_normal((400, 3))
