@@ -127,11 +127,11 @@ def run(args) -> int:
     import json
 
     from server.headless import next_trial, save_run, start_run
-    from server.robot.config import SimSettings
+    from server.robot.config import RigSettings
     from server.robot.tasks import Task
 
     task = Task(args.block, args.setup)
-    settings = SimSettings(realtime=args.realtime)
+    settings = RigSettings(realtime=args.realtime)
     started = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
     out = DATA / "runs" / f"B{task.block}-setup{task.setup}-seed{args.seed}-{started}"
     if not args.json:

@@ -24,7 +24,7 @@ import numpy as np
 from learner import Learner, LearnerConfig
 
 from .pilco_rig import capture_start_and_target, improve, make_learner, outcome, trial
-from .robot.config import EpisodeSettings, SimSettings, TrackerSettings
+from .robot.config import EpisodeSettings, RigSettings, TrackerSettings
 from .robot.episode import TrialRecord
 from .robot.sim import SimRobot
 from .robot.tasks import Task
@@ -68,18 +68,18 @@ class HeadlessRun:
 def start_run(
     task: Task,
     seed: int = 0,
-    settings: SimSettings | None = None,
+    settings: RigSettings | None = None,
     config: LearnerConfig | None = None,
     episode: EpisodeSettings | None = None,
     obstacles: bool | None = None,
 ) -> HeadlessRun:
-    settings = settings or SimSettings()
+    settings = settings or RigSettings()
     episode = episode or EpisodeSettings()
     robot = SimRobot(settings, task.n_tower, seed).__enter__()
     tracker = Tracker(settings.block.edge, TrackerSettings())
     x0, target = capture_start_and_target(robot, task, tracker, episode)
     use_obstacles = task.setup == 2 if obstacles is None else obstacles
-    centres = [robot.world.to_camera(c) for c in task.obstacles(settings)] if use_obstacles else []
+    centres = [robot.to_camera(c) for c in task.obstacles(settings)] if use_obstacles else []
     learner = make_learner(task, settings, x0, target, centres, seed, episode, config)
     run = HeadlessRun(task, learner, robot, target, robot.target_state())
     run.tracker, run.episode, run.rng = tracker, episode, np.random.default_rng(seed)

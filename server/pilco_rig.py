@@ -20,7 +20,7 @@ from scipy.optimize import brentq
 from learner import Cost, Learner, LearnerConfig, LinearPolicy, block_widths, start_covariance
 
 from .cost_field import penalties
-from .robot.config import EpisodeSettings, SimSettings
+from .robot.config import EpisodeSettings, RigSettings
 from .robot.episode import TrialRecord, run_trial
 from .robot.tasks import Task
 from .robot.tracker import Tracker
@@ -56,7 +56,7 @@ def _observe(robot: SimRobot, seconds: float):
 
 def make_learner(
     task: Task,
-    settings: SimSettings,
+    settings: RigSettings,
     x0,
     target,
     obstacle_centres,
@@ -87,7 +87,7 @@ def capture_start_and_target(
     robot.arm.move_to(task.start_pulses(settings), episode.ramp)
     frame = _observe(robot, episode.observe)
     x0 = tracker.seed(frame, *robot.block_pixel()).position
-    robot.world.place_block(task.target_position(settings))
+    robot.place_block(task.target_position(settings))
     frame = _observe(robot, 0.3)
     target = Tracker(settings.block.edge, tracker.settings).seed(frame, *robot.block_pixel())
     robot.arm.close_gripper()

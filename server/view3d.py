@@ -193,11 +193,11 @@ class SceneView:
     def _draw(self, row, trials, preds) -> None:
         from .cost_field import cost_at
         from .robot import kinematics
-        from .robot.config import SimSettings
+        from .robot.config import RigSettings
         from .robot.tasks import Task
 
         sc = self.server.scene
-        settings = SimSettings.model_validate(row.config.get("sim", {}))
+        settings = RigSettings.model_validate(row.config.get("sim", {}))
         cam = settings.camera.model_dump()
         R, c = camera_pose(cam)
 

@@ -70,14 +70,14 @@ class Worker:
 
     # -- set-up ------------------------------------------------------------------------------
     def _open(self, row) -> None:
-        from .robot.config import EpisodeSettings, SimSettings, TrackerSettings
+        from .robot.config import EpisodeSettings, RigSettings, TrackerSettings
         from .robot.hardware import HardwareSettings, open_robot
         from .robot.tasks import Task
         from .robot.tracker import Tracker
 
         self.task = Task(row.block, row.setup)
         cfg = row.config
-        self.settings = SimSettings.model_validate(cfg.get("sim", {}))
+        self.settings = RigSettings.model_validate(cfg.get("sim", {}))
         self.episode = EpisodeSettings.model_validate(cfg.get("episode", {}))
         hardware = HardwareSettings.model_validate(cfg["hardware"]) if "hardware" in cfg else None
         if not row.hardware_confirmed:
@@ -305,7 +305,7 @@ class Worker:
         elif measured is not None and not self.robot.ground_truth:
             target = np.asarray(measured, float)
         else:
-            r.world.place_block(self.task.target_position(self.settings))
+            r.place_block(self.task.target_position(self.settings))
             r.clock.sleep_until(r.clock.now() + 0.3)
             try:
                 target = (
@@ -324,7 +324,7 @@ class Worker:
             centres = [list(map(float, c)) for c in with_obstacles]
         else:
             centres = (
-                [r.world.to_camera(c).tolist() for c in self.task.obstacles(self.settings)]
+                [r.to_camera(c).tolist() for c in self.task.obstacles(self.settings)]
                 if with_obstacles
                 else []
             )

@@ -17,7 +17,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from ..robot.config import Driver, EpisodeSettings, SimSettings, TrackerSettings
+from ..robot.config import Driver, EpisodeSettings, RigSettings, TrackerSettings
 from .schemas import block_number
 
 ARCHIVE_FORMAT = "pilco-lab-session"
@@ -82,7 +82,7 @@ class ArchivedSession(_Row):
     @classmethod
     def _config(cls, v: dict) -> dict:
         """The settings a worker will be built from, checked now rather than at its start."""
-        SimSettings.model_validate(v.get("sim", {}))
+        RigSettings.model_validate(v.get("sim", {}))
         EpisodeSettings.model_validate(v.get("episode", {}))
         TrackerSettings.model_validate(v.get("tracker", {}))
         if "hardware" in v:

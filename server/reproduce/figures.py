@@ -32,11 +32,11 @@ def _fig5b(out: Path, plt) -> None:
     """The cost over the slice through the target (x-z plane of the arm frame, setup 2, B4),
     with the tower's penalties, and the last training trajectory of a with-obstacles run."""
     from ..cost_field import cost_at
-    from ..robot.config import SimSettings
+    from ..robot.config import RigSettings
     from ..robot.kinematics import camera_pose
     from ..robot.tasks import Task
 
-    settings = SimSettings()
+    settings = RigSettings()
     runs = sorted((out / "runs").glob("collision-*-with.json"))
     task = Task(int(runs[-1].name.split("-")[1][1:]) if runs else 4, 2)
     R, c = camera_pose(settings.camera.model_dump())

@@ -19,6 +19,7 @@ import threading
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
@@ -219,6 +220,40 @@ class Arm(ABC):
     @abstractmethod
     def _hold(self) -> np.ndarray:
         """Stop every servo where it is now; return that pose as the last command."""
+
+
+class Robot(Protocol):
+    """A rig: an arm, a camera and a clock, the geometry's settings, and whether it knows the
+    truth. Used as a context manager (connect on enter). The simulation adds ``GroundTruth``;
+    nothing outside ``server/robot/sim`` reaches into its world."""
+
+    arm: Arm
+    camera: Camera
+    clock: Clock
+    settings: object
+    ground_truth: bool
+
+    def __enter__(self) -> Robot: ...
+
+    def __exit__(self, *exc) -> None: ...
+
+
+class GroundTruth(Protocol):
+    """What only the simulation knows (the learner never sees it)."""
+
+    def true_state(self, frame: Frame | None = None) -> np.ndarray: ...
+
+    def target_state(self) -> np.ndarray: ...
+
+    def block_pixel(self, frame: Frame | None = None) -> tuple[int, int]: ...
+
+    def place_block(self, position) -> None: ...
+
+    def to_camera(self, p_world) -> np.ndarray: ...
+
+    def collisions_since(self, t: float) -> int: ...
+
+    def deposit_success(self) -> bool: ...
 
 
 class Camera(ABC):

@@ -115,8 +115,10 @@ class CameraSettings(_Settings):
     max_depth: float = Field(5.0, description="farthest measurable depth (m)")
 
 
-class SimSettings(_Settings):
-    """The MuJoCo simulation of the whole setup."""
+class RigSettings(_Settings):
+    """The rig's geometry and models: the arm, its servos and their limits, the block, the
+    tower and the camera. The real arm uses the geometry, the limits and the block; the
+    simulation all of it (stored in a session's config as ``sim``, its historical name)."""
 
     arm: ArmGeometry = ArmGeometry()
     servo: ServoModel = ServoModel()

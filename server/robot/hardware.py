@@ -7,7 +7,7 @@ from __future__ import annotations
 from pydantic import BaseModel, ConfigDict, Field
 
 from .cameras import open_camera
-from .config import Baud, Driver, SimSettings
+from .config import Baud, Driver, RigSettings
 from .lynx import LynxCalibration, SSC32Arm
 
 
@@ -31,7 +31,7 @@ class LynxRobot:
 
     ground_truth = False
 
-    def __init__(self, settings: SimSettings, hardware: HardwareSettings):
+    def __init__(self, settings: RigSettings, hardware: HardwareSettings):
         self.settings, self.hardware = settings, hardware
         self.arm = SSC32Arm(hardware.serial, hardware.baud, hardware.calibration, settings.limits)
         self.clock = self.arm.clock
@@ -53,7 +53,7 @@ class LynxRobot:
 
 def open_robot(
     driver: Driver,
-    settings: SimSettings,
+    settings: RigSettings,
     hardware: HardwareSettings | None,
     n_tower: int,
     seed: int,

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import kinematics
-from .config import SimSettings
+from .config import RigSettings
 
 #: Start position relative to the target (arm frame, m) per setup.
 START_OFFSETS = {1: (-0.03, -0.06, 0.06), 2: (-0.06, -0.06, -0.05)}
@@ -37,17 +37,17 @@ class Task:
     def name(self) -> str:
         return f"B{self.block}, setup {self.setup}"
 
-    def target_position(self, settings: SimSettings) -> np.ndarray:
+    def target_position(self, settings: RigSettings) -> np.ndarray:
         """The block centre resting on the tower's top (arm frame)."""
         tx, ty = settings.tower.position
         return np.array([tx, ty, (self.n_tower + 0.5) * settings.block.edge])
 
-    def start_position(self, settings: SimSettings) -> np.ndarray:
+    def start_position(self, settings: RigSettings) -> np.ndarray:
         p = self.target_position(settings) + START_OFFSETS[self.setup]
         p[2] = max(p[2], settings.block.edge / 2 + 0.012)  # clear of the table
         return p
 
-    def start_pulses(self, settings: SimSettings) -> np.ndarray:
+    def start_pulses(self, settings: RigSettings) -> np.ndarray:
         q = kinematics.inverse(self.start_position(settings), settings.arm)
         u = kinematics.degrees_to_pulses(q, settings.servo)
         lim = settings.limits
@@ -58,7 +58,7 @@ class Task:
             )
         return u
 
-    def obstacles(self, settings: SimSettings) -> list[np.ndarray]:
+    def obstacles(self, settings: RigSettings) -> list[np.ndarray]:
         """Centres of the tower's blocks (arm frame): the paper's Gaussian penalties."""
         tx, ty = settings.tower.position
         e = settings.block.edge

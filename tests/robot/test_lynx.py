@@ -8,7 +8,7 @@ import pytest
 
 from server.robot.base import DriverError
 from server.robot.lynx import LynxCalibration, SSC32Arm
-from server.robot.ssc32 import SimulatedSSC32
+from tests.robot.ssc32_double import SimulatedSSC32
 
 from .contract import ArmContract, Rig
 

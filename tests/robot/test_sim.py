@@ -6,16 +6,16 @@ import numpy as np
 import pytest
 
 from server.robot import kinematics
-from server.robot.config import CameraSettings, ServoModel, SimSettings
+from server.robot.config import CameraSettings, RigSettings, ServoModel
 from server.robot.sim import SimRobot
 from server.robot.sim.camera import degrade_depth
 from server.robot.tasks import Task
 
-QUIET = SimSettings(servo=ServoModel(jerk=0.0, sway=0.0, backlash=0.0, deadband=0.0))
+QUIET = RigSettings(servo=ServoModel(jerk=0.0, sway=0.0, backlash=0.0, deadband=0.0))
 
 
 def test_kinematics_inverse_is_forward_inverse():
-    arm = SimSettings().arm
+    arm = RigSettings().arm
     for p in [(0.15, 0.03, 0.06), (0.12, -0.03, 0.28), (0.09, -0.03, 0.032)]:
         assert np.allclose(kinematics.forward(kinematics.inverse(p, arm), arm), p, atol=1e-9)
     with pytest.raises(ValueError, match="reach"):
@@ -97,7 +97,7 @@ def test_deposit_success_is_the_truth_of_where_the_block_rests():
 
 def test_pushing_into_the_tower_is_a_collision_and_resting_on_top_is_not():
     task = Task(3, 1)
-    settings = SimSettings()
+    settings = RigSettings()
     with SimRobot(settings, n_tower=task.n_tower, seed=0) as robot:
         above = task.target_position(settings) + [-0.06, 0.0, 0.0]  # beside the top block
         beside = above + [0.0, 0.0, -0.04]  # level with the top block, 6 cm off its centre
@@ -165,7 +165,7 @@ def test_frames_arrive_late_and_jittered():
 
 
 def test_realtime_pacing():
-    with SimRobot(SimSettings(realtime=True), seed=0) as robot:
+    with SimRobot(RigSettings(realtime=True), seed=0) as robot:
         t0, w0 = robot.clock.now(), time.monotonic()
         robot.clock.sleep_until(t0 + 0.3)
         assert time.monotonic() - w0 >= 0.27
@@ -173,7 +173,7 @@ def test_realtime_pacing():
 
 @pytest.mark.parametrize("block", range(2, 7))
 def test_start_poses_of_both_setups(block):
-    settings = SimSettings()
+    settings = RigSettings()
     for setup, above in ((1, True), (2, False)):
         task = Task(block, setup)
         u = task.start_pulses(settings)  # reachable within the servo limits

@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from server.robot.ssc32 import SimulatedSSC32
+from tests.robot.ssc32_double import SimulatedSSC32
 
 from .conftest import Service
 

@@ -5,7 +5,7 @@ click, the tracker seeded by a click, the capture."""
 import pytest
 from playwright.sync_api import expect
 
-from server.robot.ssc32 import SimulatedSSC32
+from tests.robot.ssc32_double import SimulatedSSC32
 from tests.server.conftest import Service
 
 from .conftest import shot

@@ -3,14 +3,14 @@ the chi-square contour of a Gaussian."""
 
 import numpy as np
 
-from server.robot.config import SimSettings
+from server.robot.config import RigSettings
 from server.robot.kinematics import camera_pose
 from server.robot.sim import SimRobot
 from server.view3d import CHI2_3_95, SPHERE, cost_colours, ellipsoid
 
 
 def test_camera_pose_is_the_simulations():
-    settings = SimSettings()
+    settings = RigSettings()
     R, c = camera_pose(settings.camera.model_dump())
     robot = SimRobot(settings)
     R_sim, c_sim = robot.world.camera_pose()

@@ -22,10 +22,10 @@ ESTOP_WAIT = 1.0  # s: how long the e-stop route waits for the worker to report 
 @router.get("/limits", response_model=schemas.LimitsPublic)
 def get_limits(row: Row):
     """The workspace limits a real session's operator confirms before the first move."""
-    from ...robot.config import SimSettings
+    from ...robot.config import RigSettings
     from ...robot.tasks import Task
 
-    sim = SimSettings.model_validate(row.config.get("sim", {}))
+    sim = RigSettings.model_validate(row.config.get("sim", {}))
     hw = row.config.get("hardware")
     rest = hw["calibration"]["rest_ms"] if hw else [1.5] * 4
     return schemas.LimitsPublic(

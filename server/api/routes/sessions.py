@@ -40,11 +40,11 @@ OWNED = (EventRow, JobRow, PredictionRow, ModelSnapshotRow, PolicySnapshotRow, T
 
 @router.post("", status_code=201, response_model=schemas.SessionPublic)
 def create_session(body: schemas.SessionCreate, ctx: Ctx, d: DB):
-    from ...robot.config import EpisodeSettings, SimSettings, TrackerSettings
+    from ...robot.config import EpisodeSettings, RigSettings, TrackerSettings
 
     episode = EpisodeSettings(horizon=body.episode.horizon, rate=body.episode.rate)
     config = {
-        "sim": SimSettings().model_dump(mode="json"),
+        "sim": RigSettings().model_dump(mode="json"),
         "episode": episode.model_dump(mode="json"),
         "tracker": TrackerSettings().model_dump(mode="json"),
     }

@@ -10,7 +10,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported; osmesa i
 import numpy as np  # noqa: E402
 
 from ..base import Arm, Clock, Frame  # noqa: E402
-from ..config import SimSettings  # noqa: E402
+from ..config import RigSettings  # noqa: E402
 from .camera import SimCamera  # noqa: E402
 from .world import SimWorld, tower_top  # noqa: E402
 
@@ -58,7 +58,7 @@ class SimRobot:
 
     ground_truth = True
 
-    def __init__(self, settings: SimSettings | None = None, n_tower: int = 1, seed: int = 0):
+    def __init__(self, settings: RigSettings | None = None, n_tower: int = 1, seed: int = 0):
         self.world = SimWorld(settings, n_tower, seed)
         self.settings = self.world.settings
         self.arm = SimArm(self.world)
@@ -95,6 +95,15 @@ class SimRobot:
 
     def deposit_success(self) -> bool:
         return self.world.deposit_success()
+
+    def place_block(self, position) -> None:
+        """Put the released block at ``position`` (arm frame), upright and at rest: the
+        operator's hand (on the tower's top to measure the target)."""
+        self.world.place_block(position)
+
+    def to_camera(self, p_world) -> np.ndarray:
+        """Arm-frame points in the camera frame (the learner's state space)."""
+        return self.world.to_camera(p_world)
 
     def block_pixel(self, frame: Frame | None = None) -> tuple[int, int]:
         """Where the block's centre is in ``frame`` (default: the latest frame), as if the

@@ -23,7 +23,7 @@ import mujoco
 import numpy as np
 
 from .. import kinematics
-from ..config import SimSettings
+from ..config import RigSettings
 
 SERVO_DT = 0.01  # s between servo-model updates
 SWAY_DT = 0.1  # s between random torque pulses
@@ -47,11 +47,11 @@ def _fmt(v) -> str:
     return " ".join(f"{float(a):.6g}" for a in np.atleast_1d(v))
 
 
-def tower_top(settings: SimSettings, n_blocks: int) -> float:
+def tower_top(settings: RigSettings, n_blocks: int) -> float:
     return n_blocks * settings.block.edge
 
 
-def build_xml(settings: SimSettings, n_tower: int) -> str:
+def build_xml(settings: RigSettings, n_tower: int) -> str:
     """The MJCF of the world with ``n_tower`` blocks in the tower (B1..Bn)."""
     a, b, cam = settings.arm, settings.block, settings.camera
     e = b.edge / 2
@@ -124,8 +124,8 @@ class Capture:
 class SimWorld:
     """The whole simulated setup for one task: a tower of ``n_tower`` blocks."""
 
-    def __init__(self, settings: SimSettings | None = None, n_tower: int = 1, seed: int = 0):
-        self.settings = settings or SimSettings()
+    def __init__(self, settings: RigSettings | None = None, n_tower: int = 1, seed: int = 0):
+        self.settings = settings or RigSettings()
         self.n_tower = n_tower
         self.model = mujoco.MjModel.from_xml_string(build_xml(self.settings, n_tower))
         self.data = mujoco.MjData(self.model)
