@@ -191,27 +191,58 @@ class SceneView:
 
     # -- drawing -----------------------------------------------------------------------------
     def _draw(self, row, trials, preds) -> None:
-        from .cost_field import cost_at
-        from .robot import kinematics
         from .robot.config import RigSettings
         from .robot.tasks import Task
 
-        sc = self.server.scene
         settings = RigSettings.model_validate(row.config.get("sim", {}))
-        cam = settings.camera.model_dump()
-        R, c = camera_pose(cam)
-
-        def world(p):
-            return np.asarray(p, float) @ R.T + c
-
-        edge = settings.block.edge
+        R, c = camera_pose(settings.camera.model_dump())
         task = Task(row.block, row.setup)
+        show = {k: v.value for k, v in self.layers.items()}
+        chosen = (
+            trials[-1]
+            if trials and self.trial.value == "latest"
+            else next((t for t in trials if str(t.index) == self.trial.value), None)
+        )
+        self._draw_rig(settings, task, R, c, show, chosen)
+        text = [f"**session {row.id}**: B{row.block}, setup {row.setup}, {len(trials)} trials"]
+        if row.target is None:
+            self.status.content = "\n\n".join(text + ["capture the start state and target"])
+            return
+        edge = settings.block.edge
+        target, m0 = (np.asarray(p, float) @ R.T + c for p in (row.target, row.start_state))
+        sc = self.server.scene
+        sc.add_icosphere("/target", edge / 4, (30, 170, 60), position=target)
+        S0 = (edge / 4) ** 2 * np.eye(3)
+        sc.add_mesh_simple(
+            "/x0", ellipsoid(m0, R @ S0 @ R.T), SPHERE[1], color=(60, 160, 255), opacity=0.35
+        )
+        self._draw_trials(trials, chosen, R, c, show)
+        pred = preds.get(chosen.index) if chosen is not None else None
+        self._draw_prediction(pred, R, c, show)
+        if pred is not None:
+            text.append(
+                f"prediction of trial {chosen.index}: {len(pred.means)} steps, "
+                f"J = {sum(pred.costs):.2f}"
+            )
+        self._draw_cost(row, edge, target, R, c, show)
+        if chosen is not None:
+            known = chosen.distance_cm is not None  # the real arm knows no true distance
+            text.append(
+                f"trial {chosen.index} ({chosen.kind}): "
+                + (f"{chosen.distance_cm:.2f} cm from the target at T" if known else "tracked")
+            )
+        self.status.content = "\n\n".join(text)
+
+    def _draw_rig(self, settings, task, R, c, show, chosen) -> None:
+        """The table, the tower, the camera and the arm at the chosen trial's last command."""
+        from viser import transforms as tf
+
+        from .robot import kinematics
+
+        sc, cam, edge = self.server.scene, settings.camera.model_dump(), settings.block.edge
         sc.add_box("/table", (200, 185, 160), TABLE[1], position=TABLE[0])
         for j, centre in enumerate(task.obstacles(settings)):
             sc.add_box(f"/tower/B{j + 1}", (40, 90, 215), (edge,) * 3, position=centre)
-        show = {k: v.value for k, v in self.layers.items()}
-        from viser import transforms as tf
-
         sc.add_camera_frustum(
             "/camera",
             fov=2 * np.arctan(cam["height"] / 2 / cam["focal"]),
@@ -220,11 +251,6 @@ class SceneView:
             wxyz=tf.SO3.from_matrix(R).wxyz,
             position=c,
             visible=show["camera"],
-        )
-        chosen = (
-            trials[-1]
-            if trials and self.trial.value == "latest"
-            else next((t for t in trials if str(t.index) == self.trial.value), None)
         )
         pulses = (
             np.asarray(chosen.controls[-1])
@@ -239,77 +265,67 @@ class SceneView:
             thickness=0.012,
             visible=show["arm"],
         )
-        text = [f"**session {row.id}**: B{row.block}, setup {row.setup}, {len(trials)} trials"]
-        if row.target is None:
-            self.status.content = "\n\n".join(text + ["capture the start state and target"])
-            return
-        target, m0 = world(row.target), world(row.start_state)
-        sc.add_icosphere("/target", edge / 4, (30, 170, 60), position=target)
-        S0 = (edge / 4) ** 2 * np.eye(3)
-        sc.add_mesh_simple(
-            "/x0", ellipsoid(m0, R @ S0 @ R.T), SPHERE[1], color=(60, 160, 255), opacity=0.35
-        )
-        # observed trajectories: the chosen one highlighted
+
+    def _draw_trials(self, trials, chosen, R, c, show) -> None:
+        """Every observed trajectory, the chosen one highlighted."""
         for t in trials:
             states = np.array([s if s[0] is not None else [np.nan] * 3 for s in t.states], float)
-            ok = np.all(np.isfinite(states), 1)
-            w = world(states[ok])
+            w = states[np.all(np.isfinite(states), 1)] @ R.T + c
             hot = chosen is not None and t.index == chosen.index
             if len(w) >= 2:
-                sc.add_line_segments(
+                self.server.scene.add_line_segments(
                     f"/trials/{t.index}",
                     np.stack([w[:-1], w[1:]], 1),
                     (255, 140, 0) if hot else (150, 150, 150),
                     thickness=0.004 if hot else 0.0015,
                     visible=show["trajectories"],
                 )
-        # predicted state distribution of the chosen trial's policy
-        pred = preds.get(chosen.index) if chosen is not None else None
+
+    def _draw_prediction(self, pred, R, c, show) -> None:
+        """The predicted p(x_t) of the chosen trial's policy, as 95% ellipsoids."""
         for handle in self._predictions:
             handle.remove()
         self._predictions = []
-        if pred is not None:
-            for k, (m, S) in enumerate(zip(pred.means, pred.covs)):
-                shade = int(255 * (k + 1) / len(pred.means))
-                self._predictions.append(
-                    sc.add_mesh_simple(
-                        f"/prediction/{k}",
-                        ellipsoid(world(m), R @ np.array(S) @ R.T),
-                        SPHERE[1],
-                        color=(255, 255 - shade // 2, 60),
-                        opacity=0.3,
-                        visible=show["predictions"],
-                    )
+        if pred is None:
+            return
+        for k, (m, S) in enumerate(zip(pred.means, pred.covs)):
+            shade = int(255 * (k + 1) / len(pred.means))
+            self._predictions.append(
+                self.server.scene.add_mesh_simple(
+                    f"/prediction/{k}",
+                    ellipsoid(np.asarray(m) @ R.T + c, R @ np.array(S) @ R.T),
+                    SPHERE[1],
+                    color=(255, 255 - shade // 2, 60),
+                    opacity=0.3,
+                    visible=show["predictions"],
                 )
-            text.append(
-                f"prediction of trial {chosen.index}: {len(pred.means)} steps, "
-                f"J = {sum(pred.costs):.2f}"
             )
-        # the cost function: slice at the target's height, and optionally a cloud
+
+    def _draw_cost(self, row, edge, target, R, c, show) -> None:
+        """The cost function: a slice at the target's height, and optionally a cloud."""
+        from .cost_field import cost_at
 
         def cost(points):
-            return cost_at(points, row.target, edge, row.obstacles or [])
+            return cost_at((points - c) @ R, row.target, edge, row.obstacles or [])
 
+        sc = self.server.scene
         g = np.linspace(-0.15, 0.15, 61)
         X, Y = np.meshgrid(g, g)
         plane = np.stack(
             [X.ravel() + target[0], Y.ravel() + target[1], np.full(X.size, target[2])], 1
         )
-        values = cost((plane - c) @ R)
         sc.add_point_cloud(
-            "/cost/slice", plane, cost_colours(values), point_size=0.005, visible=show["cost slice"]
+            "/cost/slice",
+            plane,
+            cost_colours(cost(plane)),
+            point_size=0.005,
+            visible=show["cost slice"],
         )
         if show["cost cloud"]:
             g3 = np.linspace(-0.12, 0.12, 17)
             cloud = np.stack(np.meshgrid(g3, g3, g3 / 1.5), -1).reshape(-1, 3) + target
-            v = cost((cloud - c) @ R)
+            v = cost(cloud)
             keep = v > 0.5
             sc.add_point_cloud("/cost/cloud", cloud[keep], cost_colours(v[keep]), point_size=0.006)
         else:
             sc.add_point_cloud("/cost/cloud", np.zeros((1, 3)), (0, 0, 0), visible=False)
-        if chosen is not None:
-            text.append(
-                f"trial {chosen.index} ({chosen.kind}): "
-                f"{chosen.distance_cm:.2f} cm from the target at T"
-            )
-        self.status.content = "\n\n".join(text)

@@ -38,3 +38,46 @@ def test_ellipsoid_is_the_95_percent_contour():
 def test_cost_colours_run_from_blue_to_red():
     c = cost_colours(np.array([0.0, 0.5, 1.0]))
     assert c.dtype == np.uint8 and c[0, 2] > c[0, 0] and c[-1, 0] > c[-1, 2]
+
+
+def test_scene_draws_a_real_arm_session_without_ground_truth(tmp_path):
+    """A real-arm trial has no true distance (null): the 3-D view draws it and says so."""
+    from sqlmodel import Session
+
+    from server.db import SessionRow, TrialRow, make_engine
+    from server.view3d import SceneView
+    from tests.server.conftest import free_port
+
+    engine = make_engine(tmp_path / "pilco.db")
+    target, x0 = [0.0, 0.05, 1.1], [0.02, 0.0, 1.05]
+    with Session(engine) as d:
+        d.add(
+            SessionRow(
+                driver="lynx",
+                block=2,
+                setup=2,
+                target=target,
+                start_state=x0,
+                obstacles=[[0.0, 0.09, 1.1]],
+            )
+        )
+        d.commit()
+        d.add(
+            TrialRow(
+                session_id=1,
+                index=0,
+                kind="random",
+                states=[x0, [0.01, 0.02, 1.08]],
+                controls=[[1.5, 1.4, 1.6, 1.5]],
+                state_times=[0.0, 0.5],
+                control_times=[0.0],
+                distance_cm=None,
+            )
+        )
+        d.commit()
+    view = SceneView(engine, "127.0.0.1", free_port())
+    try:
+        view.redraw(force=True)
+        assert "trial 0 (random): tracked" in view.status.content, view.status.content
+    finally:
+        view.close()
