@@ -56,22 +56,12 @@ def test_arm_noise_is_about_a_centimetre_and_mostly_vertical():
 
 def test_same_seed_same_trial():
     from server.headless import start_run
-    from server.robot.episode import run_trial
+    from server.pilco_rig import trial
 
     def one(seed):
         run = start_run(Task(2, 1), seed)
         r = run.robot
-        rec = run_trial(
-            r.arm,
-            r.camera,
-            r.clock,
-            run.tracker,
-            run.task.start_pulses(r.settings),
-            run.episode,
-            None,
-            rng=run.rng,
-            truth=r,
-        )
+        rec = trial(r, run.tracker, run.task, run.episode, None, rng=run.rng)
         r.__exit__(None, None, None)
         return rec
 

@@ -5,7 +5,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from server.robot.episode import run_trial
+from server.pilco_rig import trial
 from server.robot.tasks import Task
 from server.robot.tracker import Tracker, TrackerError
 
@@ -60,17 +60,7 @@ def test_accuracy_over_whole_trials():
     r = run.robot
     errors, lost = [], 0
     for _ in range(4):
-        rec = run_trial(
-            r.arm,
-            r.camera,
-            r.clock,
-            run.tracker,
-            run.task.start_pulses(r.settings),
-            run.episode,
-            None,
-            rng=run.rng,
-            truth=r,
-        )
+        rec = trial(r, run.tracker, run.task, run.episode, None, rng=run.rng)
         ok = np.all(np.isfinite(rec.states), 1)
         errors.extend(np.linalg.norm(rec.states[ok] - rec.true_states[ok], axis=1))
         lost += int((~ok).sum())
