@@ -14,10 +14,10 @@ and stop therefore travel on process-shared events instead:
 - ``stop``: end the current trial within one control period (the arm holds its pose).
 
 The watchdog also watches the web process itself: when it is gone (SIGKILL of uvicorn alone,
-the OOM killer's way), the worker holds the arm, ends the trial so that it is committed as
-incomplete, marks its job ``interrupted`` and exits (``Worker``), and if its main thread does
-not get there within ``ORPHAN_GRACE`` seconds (a long GP fit, with no trial at stake), the
-watchdog marks the job itself and ends the process.
+the OOM killer's way), the worker e-stops the arm (a ramp in flight ends at its next step),
+ends the trial so that it is committed as incomplete, marks its job ``interrupted`` and exits
+(``Worker``); if its main thread does not get there within ``ORPHAN_GRACE`` seconds (a long
+GP fit, with no trial at stake), the watchdog marks the job itself and ends the process.
 """
 
 from __future__ import annotations
@@ -77,7 +77,7 @@ class Watchdog(threading.Thread):
                 self.hold()
             if self.orphan_since is None and self.parent is not None and not self.parent.is_alive():
                 self.orphan_since = time.monotonic()
-                self.hold(estop=False)
+                self.hold()  # latched: a ramp in flight is cut at its next step
                 self.line.stop.set()
                 self.orphaned("the service went away while the job ran")
             elif (
@@ -88,12 +88,9 @@ class Watchdog(threading.Thread):
                 return
             time.sleep(POLL)
 
-    def hold(self, estop: bool = True) -> None:
+    def hold(self) -> None:
         arm = self.arm()
         if arm is None:
             return  # the worker checks the event itself right after it opens the arm
-        if estop:
-            arm.estop()
-            self.line.held.set()
-        else:
-            arm.stop()
+        arm.estop()
+        self.line.held.set()

@@ -8,8 +8,10 @@ import signal
 import socket
 import sqlite3
 import struct
+import threading
 import time
 
+import httpx
 import pytest
 
 from .conftest import Service
@@ -96,6 +98,38 @@ def test_uvicorn_killed_alone_in_the_policy_search_interrupts_the_job(tmp_path):
     )
     assert rows(s.db, f"SELECT status FROM jobs WHERE id = {job['id']}") == [("interrupted",)]
     assert len(rows(s.db, f"SELECT id FROM trials WHERE session_id = {sid}")) == 1
+
+
+def test_uvicorn_killed_alone_mid_jog_cuts_the_jog(tmp_path):
+    """The worker of a dead service latches the arm's e-stop: an 8 s jog in flight ends at its
+    next ramp step, and the worker exits at once instead of ramping on to the goal."""
+    s = Service(tmp_path)
+    try:
+        c = s.client
+        sid = c.post("/api/sessions", json={"realtime": True}).json()["id"]
+        c.post(
+            f"/api/sessions/{sid}/tracker/seed",
+            json=c.get(f"/api/sessions/{sid}/tracker/suggest").json(),
+        )
+        assert c.post(f"/api/sessions/{sid}/capture", json={}).status_code == 200
+        pid = c.get(f"/api/sessions/{sid}").json()["worker_pid"]
+        jog = threading.Thread(
+            target=lambda: httpx.post(
+                f"{s.url}/api/sessions/{sid}/arm/move",
+                json={"pulses": [1.2, 1.8, 1.2, 1.6], "duration": 8},
+                timeout=30,
+            )
+        )
+        jog.start()
+        time.sleep(1.0)
+        s.proc.kill()
+        s.proc.wait()
+        t0 = time.monotonic()
+        assert wait_gone(pid, 30)
+        assert time.monotonic() - t0 < 3.0, "the jog ran on after the service died"
+        jog.join(30)
+    finally:
+        s.close()
 
 
 def _abort(sock: socket.socket) -> None:
