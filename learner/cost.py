@@ -9,22 +9,27 @@ value under a Gaussian state in closed form.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Iterable
+from typing import Any, NamedTuple, TypeAlias
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import _jax  # float64, and the compiler options of every jit
+from .arrays import Array, ArrayLike
 from .moments import gaussian_bump_expectation
+
+#: A Gaussian obstacle penalty: centre (D,), covariance (D, D) and weight nu.
+Obstacle: TypeAlias = tuple[ArrayLike, ArrayLike, float]
 
 
 class CostArrays(NamedTuple):
-    target: jnp.ndarray  # (D,)
-    widths: jnp.ndarray  # (K,)
-    obs_centres: jnp.ndarray  # (J, D)
-    obs_covs: jnp.ndarray  # (J, D, D)
-    obs_weights: jnp.ndarray  # (J,)
+    target: Array  # (D,)
+    widths: Array  # (K,)
+    obs_centres: Array  # (J, D)
+    obs_covs: Array  # (J, D, D)
+    obs_weights: Array  # (J,)
 
 
 def block_widths(edge: float) -> np.ndarray:
@@ -39,7 +44,7 @@ def start_covariance(edge: float, dim: int = 3) -> np.ndarray:
     return (edge / 4) ** 2 * np.eye(dim)
 
 
-def expected_cost(c: CostArrays, m, s):
+def expected_cost(c: CostArrays, m: Array, s: Array) -> Array:
     """E[c(x)] for x ~ N(m, s) (pure jax)."""
     D = m.shape[0]
     eye = jnp.eye(D)
@@ -52,7 +57,7 @@ def expected_cost(c: CostArrays, m, s):
     return 1.0 - target + jnp.sum(c.obs_weights * obstacles)
 
 
-def point_cost(c: CostArrays, x):
+def point_cost(c: CostArrays, x: Array) -> Array:
     """c(x) at one state (pure jax)."""
     d = x - c.target
     target = jnp.mean(jnp.exp(-0.5 * (d @ d) / c.widths**2))
@@ -70,7 +75,7 @@ _point_jit = _jax.jit(jax.vmap(point_cost, in_axes=(None, 0)))
 class Cost:
     """``Cost(target, widths, obstacles=[(centre, cov, weight), ...])``."""
 
-    def __init__(self, target, widths, obstacles=()):
+    def __init__(self, target: ArrayLike, widths: ArrayLike, obstacles: Iterable[Obstacle] = ()):
         self.target = np.asarray(target, float).reshape(-1)
         self.widths = np.atleast_1d(np.asarray(widths, float))
         if np.any(self.widths <= 0):
@@ -88,21 +93,21 @@ class Cost:
             jnp.asarray(np.array([o[2] for o in self.obstacles], dtype=float)),
         )
 
-    def expected(self, m, s) -> float:
+    def expected(self, m: ArrayLike, s: ArrayLike) -> float:
         """E[c(x)] for x ~ N(m, s), in closed form."""
         m = np.asarray(m, float).reshape(-1)
         return float(_expected_jit(self.arrays, m, np.asarray(s, float).reshape(len(m), len(m))))
 
-    def __call__(self, x) -> np.ndarray | float:
+    def __call__(self, x: ArrayLike) -> np.ndarray | float:
         """c(x) at a state (D,) or at a batch (N, D) (for observed trajectories, cost fields)."""
         x = np.asarray(x, float)
         out = np.asarray(_point_jit(self.arrays, np.atleast_2d(x)))
         return float(out[0]) if x.ndim == 1 else out
 
-    def with_target(self, target) -> Cost:
+    def with_target(self, target: ArrayLike) -> Cost:
         return Cost(target, self.widths, self.obstacles)
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         return {
             "target": self.target,
             "widths": self.widths,
@@ -110,7 +115,7 @@ class Cost:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> Cost:
+    def from_dict(cls, d: dict[str, Any]) -> Cost:
         return cls(d["target"], d["widths"], d.get("obstacles", ()))
 
     def __repr__(self) -> str:

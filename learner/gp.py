@@ -12,8 +12,12 @@ trajectory, policy gradient) sees one shape per bucket and results equal the unp
 
 from __future__ import annotations
 
+import functools
+import operator
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import partial
+from typing import TypeAlias
 
 import jax
 import jax.numpy as jnp
@@ -22,7 +26,11 @@ import scipy.linalg as sla
 import scipy.optimize as sopt
 
 from . import _jax  # float64, and the compiler options of every jit
+from .arrays import Array, ArrayLike
 from .moments import MMArrays, gp_moments
+
+ValueAndGrad: TypeAlias = Callable[[Array], tuple[Array, Array]]
+BoxBounds: TypeAlias = Sequence[tuple[float | None, float | None]]
 
 DEFAULT_BUCKET = 64
 CURB_POWER = 30  # the original code's hypCurb: penalty (x / log(limit))^30, a soft wall
@@ -87,14 +95,14 @@ class Curb:
 DEFAULT_CURB = Curb()
 
 
-def _curb_penalty(lh: jnp.ndarray, log_std_x: jnp.ndarray, curb: Curb) -> jnp.ndarray:
+def _curb_penalty(lh: Array, log_std_x: Array, curb: Curb) -> Array:
     D = log_std_x.shape[0]
     ls = jnp.sum(((lh[:D] - log_std_x[:, None]) / np.log(curb.ls)) ** CURB_POWER)
     snr = jnp.sum(((lh[D] - lh[D + 1]) / np.log(curb.snr)) ** CURB_POWER)
     return ls + snr
 
 
-def _neg_log_evidence_one(lh_e, X, y, mask):
+def _neg_log_evidence_one(lh_e: Array, X: Array, y: Array, mask: Array) -> Array:
     """-log p(y | X, theta) for one output, with masked (padding) points contributing nothing."""
     D = X.shape[1]
     Xs = X / jnp.exp(lh_e[:D])
@@ -108,7 +116,7 @@ def _neg_log_evidence_one(lh_e, X, y, mask):
     return 0.5 * ym @ alpha + jnp.sum(jnp.log(jnp.diagonal(L))) + 0.5 * n * np.log(2 * np.pi)
 
 
-def neg_log_evidence(log_hyp, X, Y, mask):
+def neg_log_evidence(log_hyp: Array, X: Array, Y: Array, mask: Array) -> Array:
     """Sum over outputs of -log evidence; ``log_hyp`` (D+2, E), ``Y`` (n, E), ``mask`` (n,).
 
     One output at a time, not ``vmap``: jaxlib 0.10's batched LAPACK kernels (Cholesky,
@@ -116,31 +124,39 @@ def neg_log_evidence(log_hyp, X, Y, mask):
     the pieces finish, so two of them running at once on a two-thread pool wait for each other
     for ever. An unbatched factorisation has no batch to split (``tests/learner/test_no_deadlock``).
     """
-    return sum(_neg_log_evidence_one(log_hyp[:, e], X, Y[:, e], mask) for e in range(Y.shape[1]))
+    terms = [_neg_log_evidence_one(log_hyp[:, e], X, Y[:, e], mask) for e in range(Y.shape[1])]
+    return functools.reduce(operator.add, terms)  # as sum(), without its int 0
 
 
 @partial(_jax.jit, static_argnames=("curb",))
-def _fit_objective(flat, X, Y, mask, log_std_x, curb: Curb):
-    def f(flat):
+def _fit_objective(
+    flat: Array, X: Array, Y: Array, mask: Array, log_std_x: Array, curb: Curb
+) -> tuple[Array, Array]:
+    def f(flat: Array) -> Array:
         lh = flat.reshape(X.shape[1] + 2, Y.shape[1])
         return neg_log_evidence(lh, X, Y, mask) + _curb_penalty(lh, log_std_x, curb)
 
     return jax.value_and_grad(f)(flat)
 
 
-def finite_or_penalty(value, grad) -> tuple[float, np.ndarray]:
+def finite_or_penalty(value: ArrayLike, grad: ArrayLike) -> tuple[float, np.ndarray]:
     """(value, grad) as numpy, or (1e10, 0) where either is not finite, so that L-BFGS-B's
     line search backs off from a failed Cholesky instead of stopping on NaN."""
-    value, grad = float(value), np.asarray(grad, dtype=float)
-    if not np.isfinite(value) or not np.all(np.isfinite(grad)):
-        return 1e10, np.zeros_like(grad)
-    return value, grad
+    v, g = float(value), np.asarray(grad, dtype=float)  # type: ignore[arg-type]
+    if not np.isfinite(v) or not np.all(np.isfinite(g)):
+        return 1e10, np.zeros_like(g)
+    return v, g
 
 
-def minimize_lbfgsb(fun_and_grad, x0: np.ndarray, bounds=None, maxiter: int = 300):
+def minimize_lbfgsb(
+    fun_and_grad: ValueAndGrad,
+    x0: np.ndarray,
+    bounds: BoxBounds | None = None,
+    maxiter: int = 300,
+) -> sopt.OptimizeResult:
     """scipy L-BFGS-B on a jax (value, grad) function; non-finite values count as +1e10."""
 
-    def f(x):
+    def f(x: np.ndarray) -> tuple[float, np.ndarray]:
         return finite_or_penalty(*fun_and_grad(jnp.asarray(x)))
 
     return sopt.minimize(
@@ -148,7 +164,7 @@ def minimize_lbfgsb(fun_and_grad, x0: np.ndarray, bounds=None, maxiter: int = 30
     )
 
 
-def noise_floor_array(Y: np.ndarray, noise_floor) -> np.ndarray:
+def noise_floor_array(Y: np.ndarray, noise_floor: ArrayLike | None) -> np.ndarray:
     """Per-output lower bound on the noise std: given (scalar or per output), or 1e-3 std(y)."""
     E = Y.shape[1]
     if noise_floor is None:
@@ -157,11 +173,11 @@ def noise_floor_array(Y: np.ndarray, noise_floor) -> np.ndarray:
 
 
 def fit_log_hyp(
-    X,
-    Y,
+    X: ArrayLike,
+    Y: ArrayLike,
     *,
-    init=None,
-    noise_floor=None,
+    init: ArrayLike | None = None,
+    noise_floor: ArrayLike | None = None,
     curb: Curb = DEFAULT_CURB,
     maxiter: int = 300,
     bucket: int | None = DEFAULT_BUCKET,
@@ -176,9 +192,10 @@ def fit_log_hyp(
     mask = pad_rows(np.ones(n), size)
     log_std_x = np.log(np.maximum(np.std(X, axis=0, ddof=1), 1e-6))
     floor = np.log(noise_floor_array(Y, noise_floor))
-    bounds = [(None, None)] * ((D + 1) * E) + [(f, None) for f in floor]
+    bounds: list[tuple[float | None, float | None]] = [(None, None)] * ((D + 1) * E)
+    bounds += [(float(f), None) for f in floor]
 
-    def objective(flat):
+    def objective(flat: Array) -> tuple[Array, Array]:
         return _fit_objective(flat, Xp, Yp, mask, log_std_x, curb)
 
     # The original start (sn = sf / 10) can end in a short-length-scale optimum that fits the
@@ -188,7 +205,8 @@ def fit_log_hyp(
     starts = [initial_log_hyp(X, Y), noisy] + (
         [np.asarray(init, float)] if init is not None else []
     )
-    best, best_f = None, np.inf
+    best: np.ndarray | None = None
+    best_f = np.inf
     for lh0 in starts:
         lh0 = lh0.copy()
         lh0[D + 1] = np.maximum(lh0[D + 1], floor + 1e-6)
@@ -201,14 +219,16 @@ def fit_log_hyp(
 
 
 @_jax.jit
-def _moments_jit(model: MMArrays, m, s):
+def _moments_jit(model: MMArrays, m: Array, s: Array) -> tuple[Array, Array, Array]:
     return gp_moments(model, m, s, True)
 
 
 class GP:
     """Independent SE-ARD GPs per output, with moment matching at Gaussian inputs."""
 
-    def __init__(self, X, Y, log_hyp, *, bucket: int | None = DEFAULT_BUCKET):
+    def __init__(
+        self, X: ArrayLike, Y: ArrayLike, log_hyp: ArrayLike, *, bucket: int | None = DEFAULT_BUCKET
+    ):
         self.X = np.atleast_2d(np.asarray(X, dtype=float))
         self.Y = np.asarray(Y, dtype=float).reshape(len(self.X), -1)
         self.log_hyp = np.asarray(log_hyp, dtype=float)
@@ -236,11 +256,11 @@ class GP:
     @classmethod
     def fit(
         cls,
-        X,
-        Y,
+        X: ArrayLike,
+        Y: ArrayLike,
         *,
-        init=None,
-        noise_floor=None,
+        init: ArrayLike | None = None,
+        noise_floor: ArrayLike | None = None,
         curb: Curb = DEFAULT_CURB,
         maxiter: int = 300,
         bucket: int | None = DEFAULT_BUCKET,
@@ -277,10 +297,10 @@ class GP:
     def log_evidence(self) -> float:
         """log p(Y | X, log_hyp), summed over outputs."""
         mask = np.ones(len(self.X))
-        return -float(neg_log_evidence(jnp.asarray(self.log_hyp), self.X, self.Y, mask))
+        return -float(neg_log_evidence(*map(jnp.asarray, (self.log_hyp, self.X, self.Y, mask))))
 
     # -- prediction --------------------------------------------------------------------------
-    def predict(self, Xs, include_noise: bool = False):
+    def predict(self, Xs: ArrayLike, include_noise: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Point predictions at test inputs ``Xs`` (m, D): mean (m, E) and variance (m, E)."""
         Xs = np.atleast_2d(np.asarray(Xs, dtype=float))
         centres, beta, iK = self._centres_beta_iK()
@@ -295,7 +315,7 @@ class GP:
                 var[:, e] += np.exp(2 * self.log_hyp[D + 1, e])
         return mean, np.maximum(var, 0.0)
 
-    def _centres_beta_iK(self):
+    def _centres_beta_iK(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self.X, self.beta, self.iK
 
     def _moment_bucket(self) -> int | None:
@@ -320,7 +340,7 @@ class GP:
             jnp.asarray(self.log_hyp),
         )
 
-    def moments(self, m, s):
+    def moments(self, m: ArrayLike, s: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Moment matching at x ~ N(m, s): mean M (E), covariance S (E, E), C = cov[x, f] (D, E).
 
         S is the latent covariance (no noise sn^2); s may be zero or singular.

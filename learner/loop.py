@@ -12,9 +12,11 @@ from __future__ import annotations
 import json
 import os
 from dataclasses import asdict, dataclass, replace
+from typing import Any
 
 import numpy as np
 
+from .arrays import ArrayLike
 from .cost import Cost
 from .gp import GP
 from .policies import Policy, policy_from_dict
@@ -51,7 +53,14 @@ class Trial:
 class Learner:
     """PILCO's Algorithm 1: add trials, fit the model, improve the policy, predict."""
 
-    def __init__(self, policy: Policy, cost: Cost, m0, S0, config: LearnerConfig | None = None):
+    def __init__(
+        self,
+        policy: Policy,
+        cost: Cost,
+        m0: ArrayLike,
+        S0: ArrayLike,
+        config: LearnerConfig | None = None,
+    ):
         self.policy = policy
         self.cost = cost
         self.m0 = np.asarray(m0, float).reshape(-1)
@@ -67,11 +76,11 @@ class Learner:
         return len(self.m0)
 
     # -- data --------------------------------------------------------------------------------
-    def add_trial(self, states, controls, excluded: bool = False) -> int:
+    def add_trial(self, states: ArrayLike, controls: ArrayLike, excluded: bool = False) -> int:
         """Store a trial (x_0..x_T, u_0..u_{T-1}); returns its index. Nothing is renumbered."""
-        states = np.asarray(states, float).reshape(-1, self.state_dim)
-        controls = np.asarray(controls, float).reshape(len(states) - 1, self.policy.control_dim)
-        self.trials.append(Trial(states.copy(), controls.copy(), excluded))
+        x = np.asarray(states, float).reshape(-1, self.state_dim)
+        u = np.asarray(controls, float).reshape(len(x) - 1, self.policy.control_dim)
+        self.trials.append(Trial(x.copy(), u.copy(), excluded))
         return len(self.trials) - 1
 
     def exclude(self, index: int, excluded: bool = True) -> None:
@@ -82,11 +91,11 @@ class Learner:
         """Inputs (x_{t-1}, u_{t-1}) and targets x_t - x_{t-1} of all included trials; steps
         with a non-finite value (a lost track) are left out."""
         D, U = self.state_dim, self.policy.control_dim
-        X = [np.hstack([t.states[:-1], t.controls]) for t in self.trials if not t.excluded]
-        Y = [np.diff(t.states, axis=0) for t in self.trials if not t.excluded]
-        if not X:
+        used = [t for t in self.trials if not t.excluded]
+        if not used:
             return np.zeros((0, D + U)), np.zeros((0, D))
-        X, Y = np.vstack(X), np.vstack(Y)
+        X = np.vstack([np.hstack([t.states[:-1], t.controls]) for t in used])
+        Y = np.vstack([np.diff(t.states, axis=0) for t in used])
         ok = np.all(np.isfinite(X), 1) & np.all(np.isfinite(Y), 1)
         return X[ok], Y[ok]
 
@@ -132,7 +141,7 @@ class Learner:
         self.policy = self.last_search.policy
         return self.last_search
 
-    def predict(self):
+    def predict(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Predicted p(x_1..x_T) under the current policy and model: means, covs, E[c(x_t)]."""
         if self.model is None:
             raise RuntimeError("no model yet")
@@ -142,7 +151,11 @@ class Learner:
 
     # -- transfer ----------------------------------------------------------------------------
     def transfer(
-        self, cost: Cost | None = None, m0=None, S0=None, config: LearnerConfig | None = None
+        self,
+        cost: Cost | None = None,
+        m0: ArrayLike | None = None,
+        S0: ArrayLike | None = None,
+        config: LearnerConfig | None = None,
     ) -> Learner:
         """A learner for a related task that starts from this one's data, model and policy."""
         new = Learner(
@@ -168,7 +181,7 @@ class Learner:
             "excluded": [t.excluded for t in self.trials],
             "model": None if self.model is None else type(self.model).__name__,
         }
-        arrays = {"m0": self.m0, "S0": self.S0}
+        arrays: dict[str, Any] = {"m0": self.m0, "S0": self.S0}
         for i, t in enumerate(self.trials):
             arrays[f"trial{i}_states"], arrays[f"trial{i}_controls"] = t.states, t.controls
         pol = self.policy.to_dict()
@@ -215,7 +228,7 @@ class Learner:
         return learner
 
 
-def jsonable(x):
+def jsonable(x: Any) -> Any:
     """Nested dicts, lists and numpy arrays or scalars as plain JSON-ready Python values."""
     if isinstance(x, dict):
         return {k: jsonable(v) for k, v in x.items()}

@@ -23,36 +23,39 @@ from jax.custom_derivatives import SymbolicZero
 from jax.scipy.linalg import cho_solve
 
 from . import _jax  # noqa: F401  (float64)
+from .arrays import Array
 
 
 class MMArrays(NamedTuple):
     """What moment matching needs of a (full or sparse) GP."""
 
-    centres: jnp.ndarray  # (n, D)
-    beta: jnp.ndarray  # (n, E)
-    iK: jnp.ndarray  # (E, n, n)
-    log_hyp: jnp.ndarray  # (D+2, E)
+    centres: Array  # (n, D)
+    beta: Array  # (n, E)
+    iK: Array  # (E, n, n)
+    log_hyp: Array  # (D+2, E)
 
 
-def _sym(a: jnp.ndarray) -> jnp.ndarray:
+def _sym(a: Array) -> Array:
     return (a + jnp.swapaxes(a, -1, -2)) / 2
 
 
-def _given(t) -> bool:
+def _given(t: object) -> bool:
     return not isinstance(t, SymbolicZero)
 
 
-def _exp_matrix(qa, qb, Q, Xa, Xb):
+def _exp_matrix(qa: Array, qb: Array, Q: Array, Xa: Array, Xb: Array) -> Array:
     """``L_pij = exp(qa_pi + qb_pj + 2 Xa_pi Q_p Xb_pj^T)`` (the O(n^2) exponentials)."""
     return jnp.exp(qa[:, :, None] + qb[:, None, :] + 2.0 * ((Xa @ Q) @ jnp.swapaxes(Xb, 1, 2)))
 
 
-def _with_ones(X):
+def _with_ones(X: Array) -> Array:
     return jnp.concatenate([X, jnp.ones(X.shape[:2] + (1,))], -1)
 
 
 @jax.custom_jvp
-def _cross_sums(qa, qb, Q, Xa, Xb, ba, bb):
+def _cross_sums(
+    qa: Array, qb: Array, Q: Array, Xa: Array, Xb: Array, ba: Array, bb: Array
+) -> Array:
     """``ba_p^T L_p bb_p`` per output pair p, with L from ``_exp_matrix``.
 
     The second moments' O(n^2) core for the pairs a != b (and every pair of gp2), whose weights
@@ -65,7 +68,7 @@ def _cross_sums(qa, qb, Q, Xa, Xb, ba, bb):
 
 
 @partial(_cross_sums.defjvp, symbolic_zeros=True)
-def _cross_sums_jvp(primals, tangents):
+def _cross_sums_jvp(primals: tuple[Array, ...], tangents: tuple[Array, ...]) -> tuple[Array, Array]:
     """With ``G = diag(ba) L diag(bb)``: d/dqa = G 1, d/dqb = G^T 1, d/dQ = 2 Xa^T G Xb,
     d/dXa = 2 G Xb Q^T, d/dXb = 2 G^T Xa Q, d/dba = L bb, d/dbb = L^T ba."""
     qa, qb, Q, Xa, Xb, ba, bb = primals
@@ -96,7 +99,7 @@ def _cross_sums_jvp(primals, tangents):
 
 
 @jax.custom_jvp
-def _symmetric_sums(q, Q, X, b, iK):
+def _symmetric_sums(q: Array, Q: Array, X: Array, b: Array, iK: Array) -> Array:
     """``sum_ij (b_i b_j - iK_ij) L_ij`` per output a, with ``L_ij = exp(q_i + q_j +
     2 X_i Q X_j^T)`` for a symmetric Q and iK: the pairs (a, a) of gp0, with the model
     variance's ``- tr(iK L)`` (PILCO-CONVENTIONS, E_x[sigma^2(x)]).
@@ -108,7 +111,9 @@ def _symmetric_sums(q, Q, X, b, iK):
 
 
 @partial(_symmetric_sums.defjvp, symbolic_zeros=True)
-def _symmetric_sums_jvp(primals, tangents):
+def _symmetric_sums_jvp(
+    primals: tuple[Array, ...], tangents: tuple[Array, ...]
+) -> tuple[Array, Array]:
     """d/dq = 2 G 1, d/dQ = 2 X^T G X, d/dX = 2 G X (Q + Q^T), d/db = 2 L b, d/diK = -L."""
     q, Q, X, b, iK = primals
     dq, dQ, dX, db, diK = tangents
@@ -131,7 +136,7 @@ def _symmetric_sums_jvp(primals, tangents):
 
 
 @jax.custom_jvp
-def _unit_shifted_inverse(w, s):
+def _unit_shifted_inverse(w: Array, s: Array) -> tuple[Array, Array]:
     """Inverses and ``1 / sqrt(det)`` of ``A_k = diag(w_k) s diag(w_k) + I`` for each row w_k.
 
     gp0 needs these for every output (B, w = Lambda^-1/2) and output pair (Z, w = P^1/2). Their
@@ -147,7 +152,9 @@ def _unit_shifted_inverse(w, s):
 
 
 @_unit_shifted_inverse.defjvp
-def _unit_shifted_inverse_jvp(primals, tangents):
+def _unit_shifted_inverse_jvp(
+    primals: tuple[Array, ...], tangents: tuple[Array, ...]
+) -> tuple[tuple[Array, Array], tuple[Array, Array]]:
     (w, s), (dw, ds) = primals, tangents
     inv, rdet = _unit_shifted_inverse(w, s)
     dA = w[:, :, None] * ds * w[:, None, :]
@@ -155,7 +162,9 @@ def _unit_shifted_inverse_jvp(primals, tangents):
     return (inv, rdet), (-inv @ dA @ inv, -0.5 * rdet * jnp.sum(inv * dA, (-2, -1)))
 
 
-def gp_moments(model: MMArrays, m: jnp.ndarray, s: jnp.ndarray, model_variance: bool = True):
+def gp_moments(
+    model: MMArrays, m: Array, s: Array, model_variance: bool = True
+) -> tuple[Array, Array, Array]:
     """Mean M (E), covariance S (E, E) and cross-covariance C = cov[x, f] (D, E) at N(m, s).
 
     ``model_variance=True`` is gp0/gp1: S holds Var_x[mu(x)] + E_x[sigma^2(x)] on its diagonal
@@ -221,7 +230,9 @@ def gp_moments(model: MMArrays, m: jnp.ndarray, s: jnp.ndarray, model_variance: 
     return M, S, s @ V
 
 
-def sin_saturation(m: jnp.ndarray, s: jnp.ndarray, center: jnp.ndarray, halfrange: jnp.ndarray):
+def sin_saturation(
+    m: Array, s: Array, center: Array, halfrange: Array
+) -> tuple[Array, Array, Array]:
     """Moments of ``u = center + halfrange * (9 sin v + sin 3v) / 8`` for ``v ~ N(m, s)``.
 
     The original code's gSat (through gSin on the augmented input [v; 3v] with weights
@@ -247,7 +258,7 @@ def sin_saturation(m: jnp.ndarray, s: jnp.ndarray, center: jnp.ndarray, halfrang
     return M, _sym(S), cv[:U] + 3.0 * cv[U:]
 
 
-def gaussian_bump_expectation(m, s, centre, cov):
+def gaussian_bump_expectation(m: Array, s: Array, centre: Array, cov: Array) -> Array:
     """E[exp(-1/2 (x-c)^T cov^-1 (x-c))] for x ~ N(m, s), in closed form.
 
     ``= det(I + s W)^-1/2 exp(-1/2 (m-c)^T W (I + s W)^-1 (m-c))`` with ``W = cov^-1``, written as

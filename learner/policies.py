@@ -10,24 +10,33 @@ static functions so that compiled trajectory code is shared by every policy of a
 
 from __future__ import annotations
 
-from typing import ClassVar
+from collections.abc import Callable, Mapping
+from typing import Any, ClassVar, TypeAlias
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import _jax  # float64, and the compiler options of every jit
+from .arrays import Array, ArrayLike, Params
 from .moments import MMArrays, gp_moments, sin_saturation
+
+Moments: TypeAlias = tuple[Array, Array, Array]
+RawMoments: TypeAlias = Callable[[Params, Array, Array], Moments]
+RawPoint: TypeAlias = Callable[[Params, Array], Array]
+Bounds: TypeAlias = tuple[Array, Array]  # (centre, half range) of the saturation
 
 RBF_NOISE_STD = 0.01  # congp: a GP with signal std 1 and noise std 0.01
 
 
-def saturate(v, center, halfrange):
+def saturate(v: Array, center: Array, halfrange: Array) -> Array:
     """``center + halfrange * (9 sin v + sin 3v) / 8``: maps R onto [center - h, center + h]."""
     return center + halfrange * (9 * jnp.sin(v) + jnp.sin(3 * v)) / 8
 
 
-def policy_moments(raw_moments, squash: bool, params, bounds, m, s):
+def policy_moments(
+    raw_moments: RawMoments, squash: bool, params: Params, bounds: Bounds, m: Array, s: Array
+) -> Moments:
     """Moments of u at x ~ N(m, s): M (U), S (U, U), C = cov[x, u] (D, U)."""
     Mv, Sv, Cv = raw_moments(params, m, s)
     if not squash:
@@ -36,7 +45,9 @@ def policy_moments(raw_moments, squash: bool, params, bounds, m, s):
     return M, S, Cv * r[None, :]
 
 
-def policy_point(raw_point, squash: bool, params, bounds, x):
+def policy_point(
+    raw_point: RawPoint, squash: bool, params: Params, bounds: Bounds, x: Array
+) -> Array:
     v = raw_point(params, x)
     return saturate(v, bounds[0], bounds[1]) if squash else v
 
@@ -47,22 +58,25 @@ class Policy:
     kind: ClassVar[str]
     param_names: ClassVar[tuple[str, ...]]
 
-    def __init__(self, params: dict, control_dim: int, u_min=None, u_max=None):
-        self.params = {k: np.asarray(params[k], dtype=float) for k in self.param_names}
+    def __init__(
+        self,
+        params: Mapping[str, ArrayLike],
+        control_dim: int,
+        u_min: ArrayLike | None = None,
+        u_max: ArrayLike | None = None,
+    ):
+        self.params: dict[str, np.ndarray] = {
+            k: np.asarray(params[k], dtype=float) for k in self.param_names
+        }
         if (u_min is None) != (u_max is None):
             raise ValueError("give both u_min and u_max, or neither")
-        self.u_min = (
-            None
-            if u_min is None
-            else np.broadcast_to(np.asarray(u_min, float), (control_dim,)).copy()
-        )
-        self.u_max = (
-            None
-            if u_max is None
-            else np.broadcast_to(np.asarray(u_max, float), (control_dim,)).copy()
-        )
-        if self.u_min is not None and np.any(self.u_max <= self.u_min):
-            raise ValueError("u_max must exceed u_min")
+        self.u_min: np.ndarray | None = None
+        self.u_max: np.ndarray | None = None
+        if u_min is not None and u_max is not None:
+            self.u_min = np.broadcast_to(np.asarray(u_min, float), (control_dim,)).copy()
+            self.u_max = np.broadcast_to(np.asarray(u_max, float), (control_dim,)).copy()
+            if np.any(self.u_max <= self.u_min):
+                raise ValueError("u_max must exceed u_min")
         self.control_dim = control_dim
 
     @property
@@ -72,11 +86,11 @@ class Policy:
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """(centre, half range) of the saturation; (0, 1) when not squashed (unused then)."""
-        if not self.squashed:
+        if self.u_min is None or self.u_max is None:
             return np.zeros(self.control_dim), np.ones(self.control_dim)
         return (self.u_max + self.u_min) / 2, (self.u_max - self.u_min) / 2
 
-    def with_params(self, params: dict) -> Policy:
+    def with_params(self, params: Mapping[str, ArrayLike]) -> Policy:
         new = object.__new__(type(self))
         new.__dict__.update(self.__dict__)
         new.params = {
@@ -91,16 +105,17 @@ class Policy:
             {k: v + scale * rng.standard_normal(v.shape) for k, v in self.params.items()}
         )
 
-    def moments(self, m, s):
+    def moments(self, m: ArrayLike, s: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Exact moments of u for x ~ N(m, s): mean (U), covariance (U, U), cov[x, u] (D, U)."""
         m = np.asarray(m, float).reshape(-1)
         s = np.asarray(s, float).reshape(len(m), len(m))
         out = _moments_jit(
             type(self).raw_moments, self.squashed, self.jax_params(), self.bounds, m, s
         )
-        return tuple(np.asarray(a) for a in out)
+        M, S, C = (np.asarray(a) for a in out)
+        return M, S, C
 
-    def __call__(self, x) -> np.ndarray:
+    def __call__(self, x: ArrayLike) -> np.ndarray:
         """The control at state x (D,) or at a batch of states (N, D)."""
         x = np.asarray(x, float)
         u = np.asarray(
@@ -114,10 +129,10 @@ class Policy:
         )
         return u[0] if x.ndim == 1 else u
 
-    def jax_params(self) -> dict:
+    def jax_params(self) -> Params:
         return {k: jnp.asarray(v) for k, v in self.params.items()}
 
-    def to_dict(self) -> dict:
+    def to_dict(self) -> dict[str, Any]:
         """Everything needed to rebuild the policy (see ``policy_from_dict``)."""
         return {
             "kind": self.kind,
@@ -126,6 +141,16 @@ class Policy:
             "control_dim": self.control_dim,
             **self.params,
         }
+
+    @staticmethod
+    def raw_moments(params: Params, m: Array, s: Array) -> Moments:
+        """Moments of the unsquashed output v at x ~ N(m, s): M, S, cov[x, v] (pure jax)."""
+        raise NotImplementedError
+
+    @staticmethod
+    def raw_point(params: Params, x: Array) -> Array:
+        """The unsquashed output v at the state x (pure jax)."""
+        raise NotImplementedError
 
     def __repr__(self) -> str:
         shapes = {k: v.shape for k, v in self.params.items()}
@@ -144,14 +169,26 @@ class LinearPolicy(Policy):
     kind = "linear"
     param_names = ("A", "b")
 
-    def __init__(self, A, b, u_min=None, u_max=None):
+    def __init__(
+        self,
+        A: ArrayLike,
+        b: ArrayLike,
+        u_min: ArrayLike | None = None,
+        u_max: ArrayLike | None = None,
+    ):
         A = np.atleast_2d(np.asarray(A, float))
         super().__init__(
             {"A": A, "b": np.asarray(b, float).reshape(A.shape[0])}, A.shape[0], u_min, u_max
         )
 
     @classmethod
-    def zeros(cls, state_dim: int, control_dim: int, u_min=None, u_max=None) -> LinearPolicy:
+    def zeros(
+        cls,
+        state_dim: int,
+        control_dim: int,
+        u_min: ArrayLike | None = None,
+        u_max: ArrayLike | None = None,
+    ) -> LinearPolicy:
         """The paper's initialisation psi = 0 (the centre of the control range)."""
         return cls(np.zeros((control_dim, state_dim)), np.zeros(control_dim), u_min, u_max)
 
@@ -164,12 +201,12 @@ class LinearPolicy(Policy):
         return self.params["b"]
 
     @staticmethod
-    def raw_moments(params, m, s):
+    def raw_moments(params: Params, m: Array, s: Array) -> Moments:
         A, b = params["A"], params["b"]
         return A @ m + b, A @ s @ A.T, s @ A.T
 
     @staticmethod
-    def raw_point(params, x):
+    def raw_point(params: Params, x: Array) -> Array:
         return params["A"] @ x + params["b"]
 
 
@@ -180,7 +217,14 @@ class RBFPolicy(Policy):
     kind = "rbf"
     param_names = ("centres", "targets", "log_ell")
 
-    def __init__(self, centres, targets, log_ell=None, u_min=None, u_max=None):
+    def __init__(
+        self,
+        centres: ArrayLike,
+        targets: ArrayLike,
+        log_ell: ArrayLike | None = None,
+        u_min: ArrayLike | None = None,
+        u_max: ArrayLike | None = None,
+    ):
         centres = np.atleast_2d(np.asarray(centres, float))
         targets = np.asarray(targets, float).reshape(len(centres), -1)
         if log_ell is None:
@@ -196,13 +240,13 @@ class RBFPolicy(Policy):
     @classmethod
     def random(
         cls,
-        m0,
-        S0,
+        m0: ArrayLike,
+        S0: ArrayLike,
         n_basis: int,
         control_dim: int,
         rng: np.random.Generator,
-        u_min=None,
-        u_max=None,
+        u_min: ArrayLike | None = None,
+        u_max: ArrayLike | None = None,
     ) -> RBFPolicy:
         """The original code's start: centres drawn from p(x0), targets 0.1 N(0, 1), and
         length-scales the initial state std."""
@@ -215,7 +259,7 @@ class RBFPolicy(Policy):
         )
 
     @staticmethod
-    def _mm_arrays(params) -> MMArrays:
+    def _mm_arrays(params: Params) -> MMArrays:
         X, Y, lell = params["centres"], params["targets"], params["log_ell"]
         n, U = Y.shape
         lh = jnp.concatenate([lell, jnp.zeros((1, U)), jnp.full((1, U), np.log(RBF_NOISE_STD))])
@@ -226,11 +270,11 @@ class RBFPolicy(Policy):
         return MMArrays(X, beta, jnp.zeros((U, n, n)), lh)
 
     @staticmethod
-    def raw_moments(params, m, s):
+    def raw_moments(params: Params, m: Array, s: Array) -> Moments:
         return gp_moments(RBFPolicy._mm_arrays(params), m, s, model_variance=False)
 
     @staticmethod
-    def raw_point(params, x):
+    def raw_point(params: Params, x: Array) -> Array:
         M, _, _ = gp_moments(RBFPolicy._mm_arrays(params), x, jnp.zeros((len(x), len(x))), False)
         return M
 
@@ -238,7 +282,7 @@ class RBFPolicy(Policy):
 POLICY_KINDS: dict[str, type[Policy]] = {"linear": LinearPolicy, "rbf": RBFPolicy}
 
 
-def policy_from_dict(d: dict) -> Policy:
+def policy_from_dict(d: dict[str, Any]) -> Policy:
     """Inverse of ``Policy.to_dict``."""
     cls = POLICY_KINDS[str(d["kind"])]
     policy = object.__new__(cls)

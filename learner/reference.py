@@ -9,19 +9,25 @@ implementation for the tests. It follows the MATLAB code literally (``R \\ s``, 
 
 from __future__ import annotations
 
+from typing import TypeAlias
+
 import numpy as np
 
+Moments: TypeAlias = tuple[np.ndarray, np.ndarray, np.ndarray]
+# (X, beta, iK, hyp): training inputs, gp0_factor's beta and iK, log hyper-parameters
+FactoredGP: TypeAlias = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
 
-def _maha(a, b, Q):
+
+def _maha(a: np.ndarray, b: np.ndarray, Q: np.ndarray) -> np.ndarray:
     return np.sum((a @ Q) * a, 1)[:, None] + np.sum((b @ Q) * b, 1)[None, :] - 2 * a @ Q @ b.T
 
 
-def gp0(X, Y, hyp, m, s):
+def gp0(X: np.ndarray, Y: np.ndarray, hyp: np.ndarray, m: np.ndarray, s: np.ndarray) -> Moments:
     """gp0.m: M (E), S (E, E) and V = inv(s) cov[x, f] (D, E), for training data X, Y."""
     return gp_moments_from(X, *gp0_factor(X, Y, hyp), hyp, m, s)
 
 
-def gp0_factor(X, Y, hyp):
+def gp0_factor(X: np.ndarray, Y: np.ndarray, hyp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """gp0.m step 1 (cached there between calls): beta (n, E) and iK (E, n, n)."""
     n, D = X.shape
     E = Y.shape[1]
@@ -36,7 +42,14 @@ def gp0_factor(X, Y, hyp):
     return beta, iK
 
 
-def gp_moments_from(centres, beta, iK, hyp, m, s):
+def gp_moments_from(
+    centres: np.ndarray,
+    beta: np.ndarray,
+    iK: np.ndarray,
+    hyp: np.ndarray,
+    m: np.ndarray,
+    s: np.ndarray,
+) -> Moments:
     """Steps 2-4 of gp0.m (and gp1.m with pseudo-inputs as centres)."""
     n, D = centres.shape
     E = beta.shape[1]
@@ -73,7 +86,7 @@ def gp_moments_from(centres, beta, iK, hyp, m, s):
     return M, S - np.outer(M, M), V
 
 
-def gsat(m, v, max_u):
+def gsat(m: np.ndarray, v: np.ndarray, max_u: np.ndarray) -> Moments:
     """gSat.m on a control-only Gaussian: M, S and inv(v) cov[v, u] (U, U)."""
     d = len(m)
     P = np.vstack([np.eye(d), 3 * np.eye(d)])
@@ -92,14 +105,22 @@ def gsat(m, v, max_u):
     return Pc @ M2, Pc @ S2 @ Pc.T, Q @ C2 @ Pc.T
 
 
-def conlin_gsat(A, b, max_u, m, s):
+def conlin_gsat(
+    A: np.ndarray, b: np.ndarray, max_u: np.ndarray, m: np.ndarray, s: np.ndarray
+) -> Moments:
     """conCat(@conlin, @gSat): M, S and inv(s) cov[x, u] (D, U)."""
     Mv, Sv, Vv = A @ m + b, A @ s @ A.T, A.T
     M, S, R = gsat(Mv, Sv, max_u)
     return M, (S + S.T) / 2, Vv @ R
 
 
-def loss_sat_mixture(target, widths, obstacles, m, s):
+def loss_sat_mixture(
+    target: np.ndarray,
+    widths: np.ndarray,
+    obstacles: list[tuple[np.ndarray, np.ndarray, float]],
+    m: np.ndarray,
+    s: np.ndarray,
+) -> float:
     """1 - mean_k E[exp(-|x-z|^2 / 2 sigma_k^2)] + sum_j nu_j E[obstacle bump] (lossSat.m form)."""
     D = len(m)
     L = 1.0
@@ -120,7 +141,15 @@ def loss_sat_mixture(target, widths, obstacles, m, s):
     return L
 
 
-def propagate(gp, A, b, max_u, m, s, u_center=0.0):
+def propagate(
+    gp: FactoredGP,
+    A: np.ndarray,
+    b: np.ndarray,
+    max_u: np.ndarray,
+    m: np.ndarray,
+    s: np.ndarray,
+    u_center: float | np.ndarray = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
     """propagate.m without angles: p(x_{t-1}) -> p(x_t) for a linear sine-saturated policy;
     ``gp = (X, beta, iK, hyp)`` with beta and iK from ``gp0_factor``."""
     D = len(m)
@@ -135,7 +164,19 @@ def propagate(gp, A, b, max_u, m, s, u_center=0.0):
     return m + Mf, (Sn + Sn.T) / 2
 
 
-def expected_return(gp, A, b, max_u, target, widths, obstacles, m0, S0, horizon, u_center=0.0):
+def expected_return(
+    gp: FactoredGP,
+    A: np.ndarray,
+    b: np.ndarray,
+    max_u: np.ndarray,
+    target: np.ndarray,
+    widths: np.ndarray,
+    obstacles: list[tuple[np.ndarray, np.ndarray, float]],
+    m0: np.ndarray,
+    S0: np.ndarray,
+    horizon: int,
+    u_center: float | np.ndarray = 0.0,
+) -> float:
     """J = sum_{t=1..T} E[c(x_t)] for ``u = u_center + max_u sat(A x + b)``, with
     ``gp = (centres, beta, iK, hyp)`` (``gp0_factor`` for a full GP)."""
     m, s, J = m0, S0, 0.0

@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import scipy.optimize as sopt
 
+from .arrays import ArrayLike
 from .cost import Cost
 from .gp import GP, finite_or_penalty
 from .policies import Policy
@@ -21,6 +22,7 @@ from .trajectory import _check, flatten, objective_and_grad, param_spec
 
 #: ``progress(restart, iteration, J) -> stop?`` called after every L-BFGS iteration.
 Progress = Callable[[int, int, float], bool | None]
+Objective = Callable[[np.ndarray], tuple[float, np.ndarray]]  # x -> (J, dJ/dx)
 
 
 @dataclass
@@ -52,22 +54,25 @@ class _Stop(Exception):
     pass
 
 
-def _run(f, x0: np.ndarray, maxiter: int, progress: Progress | None, restart: int):
+def _run(
+    f: Objective, x0: np.ndarray, maxiter: int, progress: Progress | None, restart: int
+) -> tuple[np.ndarray, SearchRun]:
     evals = [0]
 
-    def fun(x):
+    def fun(x: np.ndarray) -> tuple[float, np.ndarray]:
         evals[0] += 1
         return f(x)
 
     J0 = fun(x0)[0]
     history = [J0]
-    best = {"x": x0, "J": J0}
+    best_x, best_J = x0, J0
 
-    def cb(intermediate_result):
+    def cb(intermediate_result: sopt.OptimizeResult) -> None:
+        nonlocal best_x, best_J
         J = float(intermediate_result.fun)
         history.append(J)
-        if best["J"] > J:
-            best.update(x=np.array(intermediate_result.x), J=J)
+        if best_J > J:
+            best_x, best_J = np.array(intermediate_result.x), J
         if progress is not None and progress(restart, len(history) - 1, J):
             raise _Stop
 
@@ -75,19 +80,19 @@ def _run(f, x0: np.ndarray, maxiter: int, progress: Progress | None, restart: in
         res = sopt.minimize(
             fun, x0, jac=True, method="L-BFGS-B", callback=cb, options={"maxiter": maxiter}
         )
-        if res.fun <= best["J"]:
-            best.update(x=res.x, J=float(res.fun))
-        return best["x"], SearchRun(history, best["J"], evals[0], str(res.message))
+        if res.fun <= best_J:
+            best_x, best_J = res.x, float(res.fun)
+        return best_x, SearchRun(history, best_J, evals[0], str(res.message))
     except _Stop:
-        return best["x"], SearchRun(history, best["J"], evals[0], "stopped by caller", True)
+        return best_x, SearchRun(history, best_J, evals[0], "stopped by caller", True)
 
 
 def optimize_policy(
     gp: GP,
     policy: Policy,
     cost: Cost,
-    m0,
-    S0,
+    m0: ArrayLike,
+    S0: ArrayLike,
     horizon: int,
     *,
     maxiter: int = 150,
@@ -101,22 +106,23 @@ def optimize_policy(
     ``restarts`` extra runs start from ``policy.perturbed(rng, restart_scale)``; the policy
     with the lowest predicted J over all runs is returned.
     """
-    m0, D = _check(gp, policy, m0)
-    S0 = jnp.asarray(np.asarray(S0, float).reshape(D, D))
+    m, D = _check(gp, policy, m0)
+    S0j = jnp.asarray(np.asarray(S0, float).reshape(D, D))
     spec = param_spec(policy)
     kind, squash, bounds = type(policy).raw_moments, policy.squashed, policy.bounds
-    model, carr, m0j = gp.mm_arrays(), cost.arrays, jnp.asarray(m0)
+    model, carr, m0j = gp.mm_arrays(), cost.arrays, jnp.asarray(m)
 
-    def f(x):
+    def f(x: np.ndarray) -> tuple[float, np.ndarray]:
         return finite_or_penalty(
             *objective_and_grad(
-                kind, squash, spec, int(horizon), jnp.asarray(x), bounds, model, carr, m0j, S0
+                kind, squash, spec, int(horizon), jnp.asarray(x), bounds, model, carr, m0j, S0j
             )
         )
 
     rng = np.random.default_rng(seed)
     starts = [policy] + [policy.perturbed(rng, restart_scale) for _ in range(restarts)]
-    best_x, best_i, runs = None, 0, []
+    best_x: np.ndarray | None = None
+    best_i, runs = 0, []
     for i, start in enumerate(starts):
         x, run = _run(f, flatten(start.params, spec), maxiter, progress, i)
         runs.append(run)
@@ -124,6 +130,7 @@ def optimize_policy(
             best_x, best_i = x, i
         if run.stopped:
             break
+    assert best_x is not None  # starts holds at least the policy itself
     sizes = [int(np.prod(s)) for _, s in spec]
     parts = np.split(best_x, np.cumsum(sizes)[:-1])
     best = policy.with_params({name: p.reshape(shape) for (name, shape), p in zip(spec, parts)})

@@ -11,6 +11,8 @@ hyperparameters on the FITC evidence.
 
 from __future__ import annotations
 
+import functools
+import operator
 from functools import partial
 
 import jax
@@ -19,6 +21,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from . import _jax  # float64, and the compiler options of every jit
+from .arrays import Array, ArrayLike
 from .gp import (
     DEFAULT_BUCKET,
     DEFAULT_CURB,
@@ -37,14 +40,14 @@ from .gp import (
 RIDGE = 1e-6
 
 
-def _se(A, B, lh_e):
+def _se(A: Array, B: Array, lh_e: Array) -> Array:
     D = A.shape[1]
     a, b = A / jnp.exp(lh_e[:D]), B / jnp.exp(lh_e[:D])
     sq = jnp.sum((a[:, None, :] - b[None, :, :]) ** 2, -1)
     return jnp.exp(2 * lh_e[D] - sq / 2)
 
 
-def _fitc_nle_one(lh_e, Zu, X, y, mask):
+def _fitc_nle_one(lh_e: Array, Zu: Array, X: Array, y: Array, mask: Array) -> Array:
     """-log FITC evidence of one output; masked points have Lambda = 1 and zero K_mn columns."""
     D = X.shape[1]
     m = Zu.shape[0]
@@ -62,20 +65,25 @@ def _fitc_nle_one(lh_e, Zu, X, y, mask):
     return 0.5 * (ys @ ys - c @ c) + 0.5 * logdet + 0.5 * n * np.log(2 * np.pi)
 
 
-def fitc_neg_log_evidence(log_hyp, inducing, X, Y, mask):
+def fitc_neg_log_evidence(
+    log_hyp: Array, inducing: Array, X: Array, Y: Array, mask: Array
+) -> Array:
     """Sum over outputs of -log FITC evidence (pseudo-inputs shared by the outputs).
 
     One output at a time, not ``vmap``, for the reason in ``gp.neg_log_evidence``: with m = 200
     pseudo-inputs the batched triangular solves deadlocked every unpinned two-core fit.
     """
-    return sum(_fitc_nle_one(log_hyp[:, e], inducing, X, Y[:, e], mask) for e in range(Y.shape[1]))
+    terms = [_fitc_nle_one(log_hyp[:, e], inducing, X, Y[:, e], mask) for e in range(Y.shape[1])]
+    return functools.reduce(operator.add, terms)  # as sum(), without its int 0
 
 
 @partial(_jax.jit, static_argnames=("curb", "m"))
-def _fitc_objective(flat, X, Y, mask, log_std_x, curb: Curb, m: int):
+def _fitc_objective(
+    flat: Array, X: Array, Y: Array, mask: Array, log_std_x: Array, curb: Curb, m: int
+) -> tuple[Array, Array]:
     D, E = X.shape[1], Y.shape[1]
 
-    def f(flat):
+    def f(flat: Array) -> Array:
         lh = flat[: (D + 2) * E].reshape(D + 2, E)
         Zu = flat[(D + 2) * E :].reshape(m, D)
         return fitc_neg_log_evidence(lh, Zu, X, Y, mask) + _curb_penalty(lh, log_std_x, curb)
@@ -86,7 +94,15 @@ def _fitc_objective(flat, X, Y, mask, log_std_x, curb: Curb, m: int):
 class SparseGP(GP):
     """FITC sparse GP; the same ``moments``, ``predict``, ``noise_std`` and ``snr`` as ``GP``."""
 
-    def __init__(self, X, Y, log_hyp, inducing, *, bucket: int | None = DEFAULT_BUCKET):
+    def __init__(
+        self,
+        X: ArrayLike,
+        Y: ArrayLike,
+        log_hyp: ArrayLike,
+        inducing: ArrayLike,
+        *,
+        bucket: int | None = DEFAULT_BUCKET,
+    ):
         self.inducing = np.atleast_2d(np.asarray(inducing, dtype=float))
         super().__init__(X, Y, log_hyp, bucket=bucket)
         if self.inducing.shape[1] != self.input_dim:
@@ -112,7 +128,7 @@ class SparseGP(GP):
             self.beta[:, e] = sla.cho_solve((LB, True), Kmn @ (self.Y[:, e] / lam))
             self.iK[e] = sla.cho_solve((Lm, True), np.eye(m)) - sla.cho_solve((LB, True), np.eye(m))
 
-    def _centres_beta_iK(self):
+    def _centres_beta_iK(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return self.inducing, self.beta, self.iK
 
     def _moment_bucket(self) -> None:
@@ -122,19 +138,21 @@ class SparseGP(GP):
         """log of the FITC evidence, summed over outputs."""
         mask = np.ones(len(self.X))
         return -float(
-            fitc_neg_log_evidence(jnp.asarray(self.log_hyp), self.inducing, self.X, self.Y, mask)
+            fitc_neg_log_evidence(
+                *map(jnp.asarray, (self.log_hyp, self.inducing, self.X, self.Y, mask))
+            )
         )
 
     @classmethod
     def fit(
         cls,
-        X,
-        Y,
+        X: ArrayLike,
+        Y: ArrayLike,
         *,
         n_inducing: int = 200,
-        init=None,
-        inducing=None,
-        noise_floor=None,
+        init: ArrayLike | None = None,
+        inducing: ArrayLike | None = None,
+        noise_floor: ArrayLike | None = None,
         curb: Curb = DEFAULT_CURB,
         maxiter: int = 300,
         seed: int = 0,
@@ -149,8 +167,8 @@ class SparseGP(GP):
         rng = np.random.default_rng(seed)
         if inducing is None:
             inducing = X[rng.choice(n, size=min(n_inducing, n), replace=False)]
-        inducing = np.asarray(inducing, float)
-        m = len(inducing)
+        Zu = np.asarray(inducing, float)
+        m = len(Zu)
         if init is None:
             subset = rng.choice(n, size=min(n, max(m, 2 * D)), replace=False)
             init = fit_log_hyp(
@@ -167,16 +185,15 @@ class SparseGP(GP):
         floor = np.log(noise_floor_array(Y, noise_floor))
         lh0 = np.asarray(init, float).copy()
         lh0[D + 1] = np.maximum(lh0[D + 1], floor + 1e-6)
-        bounds = (
-            [(None, None)] * ((D + 1) * E) + [(f, None) for f in floor] + [(None, None)] * (m * D)
-        )
+        bounds: list[tuple[float | None, float | None]] = [(None, None)] * ((D + 1) * E)
+        bounds += [(float(f), None) for f in floor] + [(None, None)] * (m * D)
 
-        def objective(flat):
+        def objective(flat: Array) -> tuple[Array, Array]:
             return _fitc_objective(flat, Xp, Yp, mask, log_std_x, curb, m)
 
         res = minimize_lbfgsb(
             objective,
-            np.concatenate([lh0.ravel(), inducing.ravel()]),
+            np.concatenate([lh0.ravel(), Zu.ravel()]),
             bounds=bounds,
             maxiter=maxiter,
         )
@@ -185,20 +202,20 @@ class SparseGP(GP):
 
 
 def fit_dynamics(
-    X,
-    Y,
+    X: ArrayLike,
+    Y: ArrayLike,
     *,
     sparse_threshold: int = 400,
     n_inducing: int = 200,
-    init=None,
-    noise_floor=None,
+    init: ArrayLike | None = None,
+    noise_floor: ArrayLike | None = None,
     maxiter: int = 300,
     seed: int = 0,
     bucket: int | None = DEFAULT_BUCKET,
 ) -> GP:
     """A full GP below ``sparse_threshold`` training points, FITC from there on (the paper:
     sparse for n >= 400)."""
-    if len(X) >= sparse_threshold:
+    if np.shape(X)[0] >= sparse_threshold:
         return SparseGP.fit(
             X,
             Y,

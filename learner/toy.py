@@ -9,9 +9,18 @@ tracking noise. State x: the block centre (m); control u: the four pulse widths 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+
+from .arrays import ArrayLike
+from .cost import Cost, block_widths, start_covariance
+from .loop import Learner, LearnerConfig
+from .policies import LinearPolicy
+
+#: ``policy(state, t) -> pulse widths``
+ToyPolicy = Callable[[np.ndarray, int], ArrayLike]
 
 U_MIN, U_MAX = 0.75, 2.25
 
@@ -26,7 +35,7 @@ class ToyArm:
     joint_noise_deg: float = 0.5  # gear slop per command
     obs_noise: float = 0.007  # tracking noise std per axis (m): about 1 cm in all
 
-    def forward(self, u) -> np.ndarray:
+    def forward(self, u: ArrayLike) -> np.ndarray:
         """Block centre (..., 3) for pulse widths u (..., 4): all 1.5 ms is upper arm up,
         forearm level, wrist down."""
         q = np.deg2rad((np.asarray(u, float) - 1.5) * self.deg_per_ms)
@@ -37,13 +46,15 @@ class ToyArm:
         z = self.base + self.upper * np.cos(a1) + self.fore * np.cos(a2) + self.wrist * np.cos(a3)
         return np.stack([r * np.cos(q[..., 0]), r * np.sin(q[..., 0]), z], -1)
 
-    def step(self, u, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    def step(self, u: ArrayLike, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """Apply u for one step: (true block centre, observed block centre)."""
         slop = rng.normal(0.0, self.joint_noise_deg / self.deg_per_ms, 4)
-        true = self.forward(np.clip(u, U_MIN, U_MAX) + slop)
+        true = self.forward(np.clip(np.asarray(u, float), U_MIN, U_MAX) + slop)
         return true, true + rng.normal(0.0, self.obs_noise, 3)
 
-    def rollout(self, policy, u_start, horizon: int, rng: np.random.Generator):
+    def rollout(
+        self, policy: ToyPolicy, u_start: ArrayLike, horizon: int, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One trial from the start pose: observed states (T+1, 3), controls (T, 4), true
         states (T+1, 3). ``policy`` maps a state to pulse widths."""
         true, obs = self.step(np.asarray(u_start, float), rng)
@@ -57,11 +68,13 @@ class ToyArm:
         return np.array(states), np.array(controls), np.array(trues)
 
 
-def random_walk_policy(u_start, rng: np.random.Generator, step_ms: float = 0.08):
+def random_walk_policy(
+    u_start: ArrayLike, rng: np.random.Generator, step_ms: float = 0.08
+) -> ToyPolicy:
     """The random first trial: a gentle random walk of the pulse widths from the start pose."""
     u = np.array(u_start, float)
 
-    def policy(_x, _t):
+    def policy(_x: np.ndarray, _t: int) -> np.ndarray:
         nonlocal u
         u = np.clip(u + rng.normal(0.0, step_ms, len(u)), U_MIN, U_MAX)
         return u
@@ -73,7 +86,7 @@ def random_walk_policy(u_start, rng: np.random.Generator, step_ms: float = 0.08)
 class ToySession:
     """Result of ``learn_toy``: per trial the true final distance to the target (m)."""
 
-    learner: object
+    learner: Learner
     final_distances: list[float]
     predicted_final: list[np.ndarray]  # predicted mean of x_T before each policy trial
 
@@ -81,18 +94,14 @@ class ToySession:
 def learn_toy(
     trials: int = 10,
     seed: int = 0,
-    u_start=(1.5, 1.5, 1.5, 1.5),
-    u_target=(1.8, 1.7, 1.3, 1.5),
+    u_start: tuple[float, ...] = (1.5, 1.5, 1.5, 1.5),
+    u_target: tuple[float, ...] = (1.8, 1.7, 1.3, 1.5),
     edge: float = 0.04,
-    config=None,
-    on_trial=None,
+    config: LearnerConfig | None = None,
+    on_trial: Callable[[int, float], object] | None = None,
 ) -> ToySession:
     """Algorithm 1 on the toy arm: one random trial, then learning iterations up to ``trials``
     trials in all. ``on_trial(index, distance)`` is called after each trial."""
-    from .cost import Cost, block_widths, start_covariance
-    from .loop import Learner, LearnerConfig
-    from .policies import LinearPolicy
-
     rng = np.random.default_rng(seed)
     arm = ToyArm()
     config = config or LearnerConfig(noise_floor=0.003, seed=seed)
@@ -103,7 +112,7 @@ def learn_toy(
     learner = Learner(policy, Cost(target, block_widths(edge)), m0, start_covariance(edge), config)
     session = ToySession(learner, [], [])
 
-    def record(states, controls, trues):
+    def record(states: np.ndarray, controls: np.ndarray, trues: np.ndarray) -> None:
         learner.add_trial(states, controls)
         d = float(np.linalg.norm(trues[-1] - true_target))
         session.final_distances.append(d)

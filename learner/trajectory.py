@@ -12,20 +12,33 @@ Time is a ``lax.scan``: compile time does not grow with the horizon.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from functools import partial
+from typing import TypeAlias
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import _jax  # float64, and the compiler options of every jit
-from .cost import Cost, expected_cost
+from .arrays import Array, ArrayLike, Params
+from .cost import Cost, CostArrays, expected_cost
 from .gp import GP
-from .moments import gp_moments
-from .policies import Policy, policy_moments
+from .moments import MMArrays, gp_moments
+from .policies import Bounds, Moments, Policy, RawMoments, policy_moments
+
+Spec: TypeAlias = tuple[tuple[str, tuple[int, ...]], ...]  # ((name, shape), ...) of a policy
 
 
-def propagate(raw_moments, squash, params, bounds, model, m, s):
+def propagate(
+    raw_moments: RawMoments,
+    squash: bool,
+    params: Params,
+    bounds: Bounds,
+    model: MMArrays,
+    m: Array,
+    s: Array,
+) -> tuple[Array, Array]:
     """One step ``p(x_{t-1}) -> p(x_t)`` (pure jax)."""
     D = m.shape[0]
     Mu, Su, Cxu = policy_moments(raw_moments, squash, params, bounds, m, s)
@@ -37,10 +50,21 @@ def propagate(raw_moments, squash, params, bounds, model, m, s):
     return m + Mf, (S1 + S1.T) / 2
 
 
-def rollout(raw_moments, squash, params, bounds, model, m0, S0, horizon: int):
+def rollout(
+    raw_moments: RawMoments,
+    squash: bool,
+    params: Params,
+    bounds: Bounds,
+    model: MMArrays,
+    m0: Array,
+    S0: Array,
+    horizon: int,
+) -> tuple[Array, Array]:
     """Means (T, D) and covariances (T, D, D) of x_1..x_T (pure jax)."""
 
-    def step(carry, _):
+    def step(
+        carry: tuple[Array, Array], _: None
+    ) -> tuple[tuple[Array, Array], tuple[Array, Array]]:
         nxt = propagate(raw_moments, squash, params, bounds, model, *carry)
         return nxt, nxt
 
@@ -48,9 +72,10 @@ def rollout(raw_moments, squash, params, bounds, model, m0, S0, horizon: int):
     return ms, Ss
 
 
-def unflatten(flat, spec):
+def unflatten(flat: Array, spec: Spec) -> Params:
     """Split a flat parameter vector into the named arrays of ``spec = ((name, shape), ...)``."""
-    out, i = {}, 0
+    out: Params = {}
+    i = 0
     for name, shape in spec:
         size = int(np.prod(shape))
         out[name] = flat[i : i + size].reshape(shape)
@@ -58,15 +83,26 @@ def unflatten(flat, spec):
     return out
 
 
-def flatten(params: dict, spec) -> np.ndarray:
+def flatten(params: Mapping[str, ArrayLike], spec: Spec) -> np.ndarray:
     return np.concatenate([np.asarray(params[name], float).ravel() for name, _ in spec])
 
 
-def param_spec(policy: Policy):
+def param_spec(policy: Policy) -> Spec:
     return tuple((k, policy.params[k].shape) for k in policy.param_names)
 
 
-def _objective(raw_moments, squash, spec, horizon, flat, bounds, model, cost, m0, S0):
+def _objective(
+    raw_moments: RawMoments,
+    squash: bool,
+    spec: Spec,
+    horizon: int,
+    flat: Array,
+    bounds: Bounds,
+    model: MMArrays,
+    cost: CostArrays,
+    m0: Array,
+    S0: Array,
+) -> Array:
     ms, Ss = rollout(raw_moments, squash, unflatten(flat, spec), bounds, model, m0, S0, horizon)
     return jnp.sum(jax.vmap(expected_cost, in_axes=(None, 0, 0))(cost, ms, Ss))
 
@@ -78,48 +114,62 @@ objective_and_grad = _jax.jit(
 
 
 @partial(_jax.jit, static_argnums=(0, 1, 7))
-def _rollout_costs(raw_moments, squash, params, bounds, model, m0, S0, horizon, cost):
+def _rollout_costs(
+    raw_moments: RawMoments,
+    squash: bool,
+    params: Params,
+    bounds: Bounds,
+    model: MMArrays,
+    m0: Array,
+    S0: Array,
+    horizon: int,
+    cost: CostArrays,
+) -> Moments:
     ms, Ss = rollout(raw_moments, squash, params, bounds, model, m0, S0, horizon)
     return ms, Ss, jax.vmap(expected_cost, in_axes=(None, 0, 0))(cost, ms, Ss)
 
 
-def _check(gp: GP, policy: Policy, m0) -> tuple[np.ndarray, int]:
-    m0 = np.asarray(m0, float).reshape(-1)
-    D = len(m0)
+def _check(gp: GP, policy: Policy, m0: ArrayLike) -> tuple[np.ndarray, int]:
+    m = np.asarray(m0, float).reshape(-1)
+    D = len(m)
     if gp.output_dim != D or gp.input_dim != D + policy.control_dim:
         raise ValueError(
             f"the GP must map (state, control) of dimension {D + policy.control_dim}"
             f" to {D} state differences; it maps {gp.input_dim} to {gp.output_dim}"
         )
-    return m0, D
+    return m, D
 
 
-def predict_trajectory(gp: GP, policy: Policy, m0, S0, horizon: int):
+def predict_trajectory(
+    gp: GP, policy: Policy, m0: ArrayLike, S0: ArrayLike, horizon: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Predicted state distributions p(x_1), ..., p(x_T): means (T, D), covariances (T, D, D)."""
-    m0, D = _check(gp, policy, m0)
+    m, D = _check(gp, policy, m0)
     ms, Ss = _rollout_jit(
         type(policy).raw_moments,
         policy.squashed,
         policy.jax_params(),
         policy.bounds,
         gp.mm_arrays(),
-        m0,
+        m,
         np.asarray(S0, float).reshape(D, D),
         int(horizon),
     )
     return np.asarray(ms), np.asarray(Ss)
 
 
-def predict_costs(gp: GP, policy: Policy, cost: Cost, m0, S0, horizon: int):
+def predict_costs(
+    gp: GP, policy: Policy, cost: Cost, m0: ArrayLike, S0: ArrayLike, horizon: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Means, covariances and expected costs E[c(x_t)] (T,) of the predicted trajectory."""
-    m0, D = _check(gp, policy, m0)
+    m, D = _check(gp, policy, m0)
     ms, Ss, cs = _rollout_costs(
         type(policy).raw_moments,
         policy.squashed,
         policy.jax_params(),
         policy.bounds,
         gp.mm_arrays(),
-        m0,
+        m,
         np.asarray(S0, float).reshape(D, D),
         int(horizon),
         cost.arrays,
@@ -127,6 +177,8 @@ def predict_costs(gp: GP, policy: Policy, cost: Cost, m0, S0, horizon: int):
     return np.asarray(ms), np.asarray(Ss), np.asarray(cs)
 
 
-def expected_return(gp: GP, policy: Policy, cost: Cost, m0, S0, horizon: int) -> float:
+def expected_return(
+    gp: GP, policy: Policy, cost: Cost, m0: ArrayLike, S0: ArrayLike, horizon: int
+) -> float:
     """J(psi) = sum_{t=1..T} E[c(x_t)] (the initial state is not costed)."""
     return float(np.sum(predict_costs(gp, policy, cost, m0, S0, horizon)[2]))

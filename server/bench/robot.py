@@ -27,11 +27,10 @@ def measure(seed: int = 0) -> dict:
 
     run = start_run(Task(2, 1), seed)
     robot, cam = run.robot, run.robot.camera
-    qpos = robot.world.data.qpos.copy()
     render, frame_t, track_t = [], [], []
     for _ in range(30):
         t = time.perf_counter()
-        cam.render_state(qpos)
+        cam.render_state()
         render.append(time.perf_counter() - t)
     for _ in range(30):
         robot.clock.sleep_until(robot.clock.now() + 0.034)

@@ -19,11 +19,12 @@ import threading
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, Self
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from .config import ServoLimits
+from .config import RigSettings, ServoLimits
 
 N_SERVOS = 4
 
@@ -47,12 +48,12 @@ class Intrinsics:
     cx: float
     cy: float
 
-    def deproject(self, u, v, z) -> np.ndarray:
+    def deproject(self, u: ArrayLike, v: ArrayLike, z: ArrayLike) -> np.ndarray:
         """Points (..., 3) in the camera frame (x right, y down, z forward; metres)."""
         u, v, z = (np.asarray(a, float) for a in (u, v, z))
         return np.stack([(u - self.cx) * z / self.fx, (v - self.cy) * z / self.fy, z], -1)
 
-    def project(self, p) -> np.ndarray:
+    def project(self, p: ArrayLike) -> np.ndarray:
         """Pixel coordinates (..., 2) of camera-frame points (..., 3)."""
         p = np.asarray(p, float)
         return np.stack(
@@ -70,7 +71,9 @@ class Frame:
     index: int  # frame counter: equal indices are the same frame
 
 
-def clamp_command(requested, previous, limits: ServoLimits) -> np.ndarray:
+def clamp_command(
+    requested: ArrayLike, previous: ArrayLike | None, limits: ServoLimits
+) -> np.ndarray:
     """The command a driver may send: within [u_min, u_max] and at most ``max_step`` from the
     previous command on every servo. Non-finite or mis-shaped requests are refused."""
     u = np.asarray(requested, float).reshape(-1)
@@ -83,7 +86,9 @@ def clamp_command(requested, previous, limits: ServoLimits) -> np.ndarray:
     return u
 
 
-def ramp(start, goal, limits: ServoLimits, duration: float) -> list[tuple[np.ndarray, float]]:
+def ramp(
+    start: ArrayLike, goal: ArrayLike, limits: ServoLimits, duration: float
+) -> list[tuple[np.ndarray, float]]:
     """Commands (pulses, duration) from ``start`` to ``goal`` that respect ``max_step`` and
     take at least ``duration`` seconds in all: a smooth ramp, no jump."""
     start, goal = np.asarray(start, float), np.asarray(goal, float)
@@ -140,11 +145,11 @@ class Arm(ABC):
     def __enter__(self) -> Arm:
         return self.connect()
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.disconnect()
 
     # -- commands ----------------------------------------------------------------------------
-    def send(self, pulses, duration: float) -> np.ndarray:
+    def send(self, pulses: ArrayLike, duration: float) -> np.ndarray:
         """Command the four servos to ``pulses`` (ms) over ``duration`` (s); returns the
         command actually sent (clamped)."""
         with self._lock:
@@ -155,7 +160,7 @@ class Arm(ABC):
             self.last_command = u
             return u.copy()
 
-    def move_to(self, pulses, duration: float) -> np.ndarray:
+    def move_to(self, pulses: ArrayLike, duration: float) -> np.ndarray:
         """Ramp from the last command to ``pulses`` over at least ``duration`` seconds
         (blocking on the driver's clock); returns the final command sent."""
         goal = clamp_command(pulses, None, self.limits)
@@ -218,8 +223,9 @@ class Arm(ABC):
     def _gripper(self, open_: bool) -> None: ...
 
     @abstractmethod
-    def _hold(self) -> np.ndarray:
-        """Stop every servo where it is now; return that pose as the last command."""
+    def _hold(self) -> np.ndarray | None:
+        """Stop every servo where it is now; return that pose as the last command (None when
+        the pose is not known: nothing was ever sent and the board cannot say)."""
 
 
 class Robot(Protocol):
@@ -227,15 +233,24 @@ class Robot(Protocol):
     truth. Used as a context manager (connect on enter). The simulation adds ``GroundTruth``;
     nothing outside ``server/robot/sim`` reaches into its world."""
 
-    arm: Arm
-    camera: Camera
-    clock: Clock
-    settings: object
-    ground_truth: bool
+    @property
+    def arm(self) -> Arm: ...
 
-    def __enter__(self) -> Robot: ...
+    @property
+    def camera(self) -> Camera: ...
 
-    def __exit__(self, *exc) -> None: ...
+    @property
+    def clock(self) -> Clock: ...
+
+    @property
+    def settings(self) -> RigSettings: ...
+
+    @property
+    def ground_truth(self) -> bool: ...
+
+    def __enter__(self) -> Self: ...
+
+    def __exit__(self, *exc: object) -> None: ...
 
 
 class GroundTruth(Protocol):
@@ -247,9 +262,9 @@ class GroundTruth(Protocol):
 
     def block_pixel(self, frame: Frame | None = None) -> tuple[int, int]: ...
 
-    def place_block(self, position) -> None: ...
+    def place_block(self, position: ArrayLike) -> None: ...
 
-    def to_camera(self, p_world) -> np.ndarray: ...
+    def to_camera(self, p_world: ArrayLike) -> np.ndarray: ...
 
     def collisions_since(self, t: float) -> int: ...
 
@@ -257,7 +272,7 @@ class GroundTruth(Protocol):
 
 
 class Camera(ABC):
-    def __init__(self):
+    def __init__(self) -> None:
         self.connected = False
 
     def connect(self) -> Camera:
@@ -274,7 +289,7 @@ class Camera(ABC):
     def __enter__(self) -> Camera:
         return self.connect()
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.disconnect()
 
     def latest(self) -> Frame:

@@ -18,9 +18,14 @@ from __future__ import annotations
 
 import math
 import threading
+from abc import abstractmethod
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from typing_extensions import Buffer
 
 from .base import Camera, Clock, DriverError, Frame, Intrinsics, WallClock
 
@@ -31,7 +36,10 @@ def record(
     """Record ``frames`` distinct frames from a connected camera to one ``.npz`` file."""
     K = camera.intrinsics
     period = period or 1 / 30
-    rgb, depth, stamps, last = [], [], [], None
+    rgb: list[np.ndarray] = []
+    depth: list[np.ndarray] = []
+    stamps: list[float] = []
+    last = None
     while len(rgb) < frames:
         f = camera.latest()
         if f.index != last:
@@ -122,6 +130,7 @@ class StreamingCamera(Camera):
             )
 
     def _loop(self) -> None:
+        K = self.intrinsics  # set by _connect before the thread starts
         while self._running:
             try:
                 rgb, depth = self._grab()
@@ -129,7 +138,7 @@ class StreamingCamera(Camera):
                 self._error = e
                 continue
             self._index += 1
-            self._frame = Frame(rgb, depth, self.clock.now(), self._K, self._index)
+            self._frame = Frame(rgb, depth, self.clock.now(), K, self._index)
             self._got.set()
 
     def _disconnect(self) -> None:
@@ -143,10 +152,15 @@ class StreamingCamera(Camera):
             raise DriverError(f"{type(self).__name__}: no frame yet ({self._error})")
         return self._frame
 
-    def _start(self) -> Intrinsics: ...
+    @abstractmethod
+    def _start(self) -> Intrinsics:
+        """Open the device and start its streams; the colour stream's intrinsics."""
 
-    def _grab(self) -> tuple[np.ndarray, np.ndarray]: ...
+    @abstractmethod
+    def _grab(self) -> tuple[np.ndarray, np.ndarray]:
+        """The next RGB (uint8) and depth (float32 metres) pair; blocks until it comes."""
 
+    @abstractmethod
     def _stop(self) -> None: ...
 
 
@@ -166,7 +180,7 @@ class RealSenseCamera(StreamingCamera):
         height: int = 480,
         fps: int = 30,
         serial: str | None = None,
-        device=None,
+        device: Any = None,  # a pyrealsense2 device (untyped)
         clock: Clock | None = None,
     ):
         super().__init__(clock)
@@ -218,7 +232,7 @@ class RealSenseCamera(StreamingCamera):
         k = color.as_video_stream_profile().get_intrinsics()
         return Intrinsics(k.width, k.height, k.fx, k.fy, k.ppx, k.ppy)
 
-    def _synced(self, timeout_ms: int = 1000):
+    def _synced(self, timeout_ms: int = 1000) -> Any:
         frames = self._sync.wait_for_frames(timeout_ms)
         while frames.size() < 2:  # the syncer hands out a lone frame until it has a pair
             frames = self._sync.wait_for_frames(timeout_ms)
@@ -254,9 +268,9 @@ def fov_intrinsics(width: int, height: int, hfov: float, vfov: float) -> Intrins
     )
 
 
-def openni_depth_m(buffer, width: int, height: int, millimetres: bool = True) -> np.ndarray:
+def openni_depth_m(buffer: Buffer, width: int, height: int, millimetres: bool = True) -> np.ndarray:
     """An OpenNI2 depth buffer (uint16, 1 mm or 100 um units) as metres, 0 where unknown."""
-    z = np.frombuffer(buffer, np.uint16, width * height).reshape(height, width)
+    z = np.frombuffer(memoryview(buffer), np.uint16, width * height).reshape(height, width)
     return z.astype(np.float32) * np.float32(1e-3 if millimetres else 1e-4)
 
 

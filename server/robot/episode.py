@@ -17,10 +17,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 
-from .base import Arm, Camera, Clock, DriverError
+from .base import Arm, Camera, Clock, DriverError, Frame, GroundTruth
 from .config import EpisodeSettings
-from .tracker import Tracker
+from .tracker import Observation, Tracker
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -41,10 +42,12 @@ class TrialRecord:
     deposit: bool | None = None  # the released block rests on the tower (simulation)
 
 
-def random_walk(start, rng: np.random.Generator, step: float, lo: float, hi: float) -> Policy:
+def random_walk(
+    start: ArrayLike, rng: np.random.Generator, step: float, lo: float, hi: float
+) -> Policy:
     u = np.array(start, float)
 
-    def policy(_x):
+    def policy(_x: np.ndarray) -> np.ndarray:
         nonlocal u
         u = np.clip(u + rng.normal(0.0, step, len(u)), lo, hi)
         return u
@@ -57,15 +60,15 @@ def run_trial(
     camera: Camera,
     clock: Clock,
     tracker: Tracker,
-    start_pulses,
+    start_pulses: ArrayLike,
     settings: EpisodeSettings,
     policy: Policy | None = None,
     *,
     kind: str | None = None,
     rng: np.random.Generator | None = None,
     stop: threading.Event | None = None,
-    truth=None,
-    on_step: Callable | None = None,
+    truth: GroundTruth | None = None,
+    on_step: Callable[[int, Frame, Observation], object] | None = None,
 ) -> TrialRecord:
     """Run one trial. ``policy=None`` is a random trial. ``truth`` (optional) is a simulation
     that knows ``true_state(frame)``, ``collisions_since(t)`` and ``deposit_success()``.
@@ -114,9 +117,10 @@ def run_trial(
         if k == T or not complete:
             break
         try:
-            if obs.ok:
+            if obs.position is not None:
                 u = arm.send(policy(obs.position), settings.command_duration)
-            else:  # hold: there is no state to act on
+            else:  # hold: there is no state to act on (move_to has set last_command)
+                assert arm.last_command is not None
                 u = arm.send(arm.last_command, settings.command_duration)
         except DriverError as e:  # the hardware went away: keep what was recorded
             lost.append(f"step {k}: driver error: {e}")

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from .base import Robot
 from .cameras import open_camera
 from .config import Baud, Driver, RigSettings
 from .lynx import LynxCalibration, SSC32Arm
@@ -46,7 +47,7 @@ class LynxRobot:
             raise
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.camera.disconnect()
         self.arm.disconnect()
 
@@ -57,7 +58,7 @@ def open_robot(
     hardware: HardwareSettings | None,
     n_tower: int,
     seed: int,
-):
+) -> Robot:
     """The (not yet connected) rig of a session; use it as a context manager."""
     if driver == "sim":
         from .sim import SimRobot

@@ -7,20 +7,24 @@ the arm's frame (x forward, z up, origin on the table under the base axis).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from typing import Any
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .config import ArmGeometry, ServoModel
 
 
-def pulses_to_degrees(u, servo: ServoModel) -> np.ndarray:
+def pulses_to_degrees(u: ArrayLike, servo: ServoModel) -> np.ndarray:
     return (np.asarray(u, float) - servo.centre) * 1000.0 / servo.us_per_degree
 
 
-def degrees_to_pulses(q, servo: ServoModel) -> np.ndarray:
+def degrees_to_pulses(q: ArrayLike, servo: ServoModel) -> np.ndarray:
     return servo.centre + np.asarray(q, float) * servo.us_per_degree / 1000.0
 
 
-def forward(q_deg, arm: ArmGeometry) -> np.ndarray:
+def forward(q_deg: ArrayLike, arm: ArmGeometry) -> np.ndarray:
     """Block centre (..., 3) for joint angles (..., 4) in degrees."""
     q = np.deg2rad(np.asarray(q_deg, float))
     a1 = q[..., 1]
@@ -36,7 +40,7 @@ def forward(q_deg, arm: ArmGeometry) -> np.ndarray:
     return np.stack([r * np.cos(q[..., 0]), r * np.sin(q[..., 0]), z], -1)
 
 
-def inverse(p, arm: ArmGeometry) -> np.ndarray:
+def inverse(p: ArrayLike, arm: ArmGeometry) -> np.ndarray:
     """Joint angles (degrees) that put the block centre at ``p`` with the wrist pointing
     straight down, elbow up. Raises ValueError when ``p`` is out of reach."""
     x, y, z = np.asarray(p, float)
@@ -47,7 +51,9 @@ def inverse(p, arm: ArmGeometry) -> np.ndarray:
     l1, l2 = arm.upper_arm, arm.forearm
     c = (d2 - l1**2 - l2**2) / (2 * l1 * l2)
     if not -1.0 <= c <= 1.0:
-        raise ValueError(f"block position {np.round(p, 3).tolist()} is out of the arm's reach")
+        raise ValueError(
+            f"block position {np.round(np.asarray(p, float), 3).tolist()} is out of the arm's reach"
+        )
     elbow = np.arccos(c)  # the angle between the upper arm and the forearm's extension
     # The upper arm's angle from the vertical, elbow up: the forearm bends down from it.
     phi = np.arctan2(r, dz)  # direction of the wrist from the vertical
@@ -57,7 +63,7 @@ def inverse(p, arm: ArmGeometry) -> np.ndarray:
     return np.rad2deg(q)
 
 
-def chain(q_deg, arm: ArmGeometry) -> np.ndarray:
+def chain(q_deg: ArrayLike, arm: ArmGeometry) -> np.ndarray:
     """Points of the chain (5, 3): base, shoulder, elbow, wrist, block centre (arm frame)."""
     q = np.deg2rad(np.asarray(q_deg, float))
     angles = np.cumsum([q[1], q[2] + np.pi / 2, q[3] + np.pi / 2])  # each link from vertical
@@ -69,7 +75,7 @@ def chain(q_deg, arm: ArmGeometry) -> np.ndarray:
     return np.stack([rz[:, 0] * np.cos(q[0]), rz[:, 0] * np.sin(q[0]), rz[:, 1]], -1)
 
 
-def camera_pose(cam: dict) -> tuple[np.ndarray, np.ndarray]:
+def camera_pose(cam: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     """(R, c): the OpenCV camera axes (columns) and centre in the arm's frame, the same
     look-at construction as the MJCF camera."""
     c = np.asarray(cam["position"], float)

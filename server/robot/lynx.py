@@ -15,9 +15,10 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
+from numpy.typing import ArrayLike
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from . import ssc32
@@ -51,7 +52,7 @@ class LynxCalibration(BaseModel):
     )
 
     @model_validator(mode="after")
-    def _channels(self):
+    def _channels(self) -> LynxCalibration:
         chans = (*self.channels, self.gripper_channel)
         if len(set(chans)) != len(chans):
             raise ValueError("the five channels are distinct")
@@ -78,25 +79,31 @@ class SSC32Arm(Arm):
         self.port, self.baud, self.timeout = port, baud, timeout
         self.calibration = calibration or LynxCalibration()
         self.clock = WallClock()
-        self.serial = None
+        self.serial: Any = None  # a serial.Serial while connected (pyserial has no types)
         self.version = ""
 
     # -- the wire ------------------------------------------------------------------------------
     def _write(self, data: bytes) -> None:
         try:
-            self.serial.write(data)
-            self.serial.flush()
+            self._port.write(data)
+            self._port.flush()
         except Exception as e:  # serial.SerialException and OSError alike
             raise DriverError(f"SSC-32 on {self.port}: write failed: {e}") from e
 
     def _read(self, n: int | None = None, until: bytes | None = None) -> bytes:
         try:
-            data = self.serial.read_until(until) if until else self.serial.read(n)
+            data = self._port.read_until(until) if until else self._port.read(n)
         except Exception as e:
             raise DriverError(f"SSC-32 on {self.port}: read failed: {e}") from e
-        return data
+        return bytes(data)
 
-    def _pulses_us(self, pulses_ms) -> dict[int, int]:
+    @property
+    def _port(self) -> Any:
+        if self.serial is None:
+            raise DriverError(f"the SSC-32 on {self.port} is not connected")
+        return self.serial
+
+    def _pulses_us(self, pulses_ms: ArrayLike) -> dict[int, int]:
         c = self.calibration
         out = {}
         for i, u in enumerate(np.asarray(pulses_ms, float)):
@@ -162,7 +169,7 @@ class SSC32Arm(Arm):
         self._write(ssc32.group_move(self._pulses_us(pulses), int(round(1000 * duration))))
         self.moving()
 
-    def command(self, pulses_ms, duration_s: float) -> np.ndarray:
+    def command(self, pulses_ms: ArrayLike, duration_s: float) -> np.ndarray:
         """Four pulse widths (ms) over ``duration_s``; returns what was sent (clamped)."""
         return self.send(pulses_ms, duration_s)
 
@@ -173,7 +180,7 @@ class SSC32Arm(Arm):
 
     def _qp(self) -> bytes:
         """``QP`` of the four servos: one byte each, pulse width / 10, 0 if never driven."""
-        self.serial.reset_input_buffer()
+        self._port.reset_input_buffer()
         self._write(ssc32.query_pulses(self.calibration.channels))
         return self._read(len(self.calibration.channels))
 
@@ -189,7 +196,7 @@ class SSC32Arm(Arm):
         return np.array([self._ms(10 * b, i) for i, b in enumerate(data)])
 
     def moving(self) -> bool:
-        self.serial.reset_input_buffer()
+        self._port.reset_input_buffer()
         self._write(b"Q\r")
         data = self._read(1)
         if not data:
@@ -198,7 +205,7 @@ class SSC32Arm(Arm):
             raise DriverError(f"the SSC-32 on {self.port} gave {data!r} to Q")
         return data == b"+"
 
-    def _hold(self) -> np.ndarray:
+    def _hold(self) -> np.ndarray | None:
         self._write(ssc32.stop(self.calibration.channels))
         time.sleep(0.02)
         try:

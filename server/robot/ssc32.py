@@ -12,6 +12,8 @@ commanded once its position is unknown, and that first move ignores S and T (ful
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 VERSION = b"SSC32-V2.50USB"
 MAX_T_MS = 65535
 
@@ -22,9 +24,9 @@ def group_move(pulses_us: dict[int, int], duration_ms: int) -> bytes:
     return f"{parts} T{max(0, min(int(duration_ms), MAX_T_MS))}\r".encode()
 
 
-def query_pulses(channels) -> bytes:
+def query_pulses(channels: Sequence[int]) -> bytes:
     return ("".join(f"QP {ch} " for ch in channels).strip() + "\r").encode()
 
 
-def stop(channels) -> bytes:
+def stop(channels: Sequence[int]) -> bytes:
     return "".join(f"STOP {ch}\r" for ch in channels).encode()

@@ -23,7 +23,7 @@ class Task:
     block: int  # k in Bk: 2..6 (B1 lies on the table)
     setup: int  # 1: start above the tower's top; 2: below it
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if not 2 <= self.block <= 6:
             raise ValueError(f"block B{self.block}: the tower is B1..B6 and B1 is given")
         if self.setup not in START_OFFSETS:

@@ -24,6 +24,7 @@ position.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypeAlias
 
 import cv2
 import numpy as np
@@ -48,6 +49,9 @@ class Observation:
 
 def _hsv(rgb: np.ndarray) -> np.ndarray:
     return cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2HSV)
+
+
+Window: TypeAlias = tuple[int, int, int, int]  # x0, y0, x1, y1 (pixels, end exclusive)
 
 
 class Tracker:
@@ -124,13 +128,14 @@ class Tracker:
     # -- tracking ------------------------------------------------------------------------------
     def track(self, frame: Frame, near: tuple[float, float] | None = None) -> Observation:
         """Find the block near its last position (or near ``near``, a pixel)."""
-        if not self.seeded:
+        if not self.seeded or self.seed_pixel is None:
             raise TrackerError("the tracker is not seeded: click the block first")
         s = self.settings
+        last = self.last if self.last is not None and self.last.position is not None else None
         if near is None:
-            near = self.last.pixel if self.last is not None and self.last.ok else self.seed_pixel
-        z = self.last.position[2] if self.last is not None and self.last.ok else 1.2
-        window = self._window(frame, *near, z, s.search)
+            near = last.pixel if last is not None and last.pixel is not None else self.seed_pixel
+        z = float(last.position[2]) if last is not None and last.position is not None else 1.2
+        window = self._window(frame, near[0], near[1], z, s.search)
         found = self._find(frame, window, near, z)
         if found is None:  # not near the last position: look in the whole image
             H, W = frame.depth.shape
@@ -139,19 +144,22 @@ class Tracker:
         if found is None:
             return self._lost(frame, "no region of the block's colour in the image")
         obs = self._measure(frame, found, window[0], window[1])
-        if obs.ok and self.last is not None and self.last.ok:
-            dt = max(frame.timestamp - self.last.timestamp, 1e-3)
-            jump = float(np.linalg.norm(obs.position - self.last.position))
+        if obs.position is not None and last is not None and last.position is not None:
+            dt = max(frame.timestamp - last.timestamp, 1e-3)
+            jump = float(np.linalg.norm(obs.position - last.position))
             if jump > s.max_speed * dt + 2 * self.edge:
                 return self._lost(frame, f"implausible jump of {100 * jump:.1f} cm in {dt:.2f} s")
         self.last = obs
         return obs
 
-    def _find(self, frame: Frame, window, near, z: float) -> np.ndarray | None:
+    def _find(
+        self, frame: Frame, window: Window, near: tuple[float, float], z: float
+    ) -> np.ndarray | None:
         """The block-coloured region in ``window``: colour matches are grouped across gaps
         narrower than a third of a block (the gripper's fingers split the block's image),
         and the group scored by its size and closeness to ``near`` wins."""
         x0, y0, x1, y1 = window
+        assert self.lo is not None and self.hi is not None  # seeded
         mask = cv2.inRange(_hsv(frame.rgb[y0:y1, x0:x1]), self.lo, self.hi)
         size = self._block_pixels(z, frame.intrinsics.fx)
         k = max(3, int(size / 3) | 1)
@@ -182,7 +190,7 @@ class Tracker:
     def _block_pixels(self, z: float, f: float = 525.0) -> float:
         return f * self.edge / max(z, 0.3)
 
-    def _window(self, frame: Frame, u, v, z, blocks):
+    def _window(self, frame: Frame, u: float, v: float, z: float, blocks: float) -> Window:
         H, W = frame.depth.shape
         half = int(max(24, blocks * frame.intrinsics.fx * self.edge / max(float(z), 0.3)))
         u, v = int(round(u)), int(round(v))

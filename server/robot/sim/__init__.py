@@ -8,6 +8,7 @@ import os
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported; osmesa is the fallback
 
 import numpy as np  # noqa: E402
+from numpy.typing import ArrayLike  # noqa: E402
 
 from ..base import Arm, Clock, Frame  # noqa: E402
 from ..config import RigSettings  # noqa: E402
@@ -70,7 +71,7 @@ class SimRobot:
         self.camera.connect()
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.camera.disconnect()
         self.arm.disconnect()
 
@@ -96,12 +97,12 @@ class SimRobot:
     def deposit_success(self) -> bool:
         return self.world.deposit_success()
 
-    def place_block(self, position) -> None:
+    def place_block(self, position: ArrayLike) -> None:
         """Put the released block at ``position`` (arm frame), upright and at rest: the
         operator's hand (on the tower's top to measure the target)."""
         self.world.place_block(position)
 
-    def to_camera(self, p_world) -> np.ndarray:
+    def to_camera(self, p_world: ArrayLike) -> np.ndarray:
         """Arm-frame points in the camera frame (the learner's state space)."""
         return self.world.to_camera(p_world)
 

@@ -100,9 +100,10 @@ class SimCamera(Camera):
         self._depth.close()
         self._cache = None
 
-    def render_state(self, qpos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Noise-free RGB and z-depth of the world in configuration ``qpos``."""
-        self._scratch.qpos[:] = qpos
+    def render_state(self, qpos: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Noise-free RGB and z-depth of the world in configuration ``qpos`` (default: the
+        world's configuration now)."""
+        self._scratch.qpos[:] = self.world.data.qpos if qpos is None else qpos
         mujoco.mj_kinematics(self.world.model, self._scratch)
         mujoco.mj_camlight(self.world.model, self._scratch)
         self._rgb.update_scene(self._scratch, "kinect")

@@ -21,6 +21,7 @@ from string import Template
 
 import mujoco
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .. import kinematics
 from ..config import RigSettings
@@ -33,7 +34,7 @@ JERK_GAIN = np.array([0.5, 2.0, 2.0, 1.0])  # per joint, times ServoModel.jerk
 SWAY_GAIN = np.array([0.3, 1.0, 1.0, 0.3])  # per joint, times ServoModel.sway
 
 
-def _look_at(pos, target) -> str:
+def _look_at(pos: ArrayLike, target: ArrayLike) -> str:
     """MuJoCo ``xyaxes`` of a camera at ``pos`` looking at ``target`` (z up in the image)."""
     f = np.asarray(target, float) - np.asarray(pos, float)
     f /= np.linalg.norm(f)
@@ -43,7 +44,7 @@ def _look_at(pos, target) -> str:
     return " ".join(f"{v:.6f}" for v in (*x, *y))
 
 
-def _fmt(v) -> str:
+def _fmt(v: ArrayLike) -> str:
     return " ".join(f"{float(a):.6g}" for a in np.atleast_1d(v))
 
 
@@ -185,7 +186,7 @@ class SimWorld:
         return self.data.qvel[self._block_v : self._block_v + 6].copy()
 
     # -- servos --------------------------------------------------------------------------------
-    def command(self, pulses, duration: float) -> None:
+    def command(self, pulses: ArrayLike, duration: float) -> None:
         """A group move: every servo to ``pulses`` (ms) over ``duration`` (s)."""
         sv = self.settings.servo
         target = kinematics.pulses_to_degrees(pulses, sv)
@@ -215,7 +216,7 @@ class SimWorld:
         self.data.ctrl[:] = np.deg2rad(output)
 
     # -- gripper -------------------------------------------------------------------------------
-    def _relative_block_pose(self):
+    def _relative_block_pose(self) -> tuple[np.ndarray, np.ndarray]:
         d = self.data
         wq, bq = d.xquat[self._wrist_body], d.xquat[self._block_body]
         iw = np.zeros(4)
@@ -242,7 +243,7 @@ class SimWorld:
     def release(self) -> None:
         self.data.eq_active[self._hold] = 0
 
-    def place_block(self, position) -> None:
+    def place_block(self, position: ArrayLike) -> None:
         """Put the (released) block at ``position`` (world frame), upright and at rest."""
         self.release()
         d = self.data
@@ -331,11 +332,11 @@ class SimWorld:
         R = self.data.cam_xmat[self._cam].reshape(3, 3) @ np.diag([1.0, -1.0, -1.0])
         return R, self.data.cam_xpos[self._cam].copy()
 
-    def to_camera(self, p_world) -> np.ndarray:
+    def to_camera(self, p_world: ArrayLike) -> np.ndarray:
         R, c = self.camera_pose()
         return (np.asarray(p_world, float) - c) @ R
 
-    def to_world(self, p_cam) -> np.ndarray:
+    def to_world(self, p_cam: ArrayLike) -> np.ndarray:
         R, c = self.camera_pose()
         return np.asarray(p_cam, float) @ R.T + c
 
