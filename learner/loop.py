@@ -42,6 +42,24 @@ class LearnerConfig:
     bucket: int = 64  # pad training sets to multiples of this (one compile per bucket)
     seed: int = 0  # restarts and pseudo-input initialisation
 
+    def __post_init__(self) -> None:
+        at_least = {
+            "horizon": 1,
+            "policy_maxiter": 1,
+            "restarts": 0,
+            "gp_maxiter": 1,
+            "sparse_threshold": 1,
+            "n_inducing": 1,
+            "bucket": 0,
+        }
+        for name, low in at_least.items():
+            if getattr(self, name) < low:
+                raise ValueError(f"{name} must be >= {low}, got {getattr(self, name)}")
+        if self.restart_scale < 0:
+            raise ValueError(f"restart_scale must be >= 0, got {self.restart_scale}")
+        if self.noise_floor is not None and not self.noise_floor > 0:
+            raise ValueError(f"noise_floor must be > 0 (or None), got {self.noise_floor}")
+
 
 @dataclass
 class Trial:

@@ -11,9 +11,13 @@
   Algorithm 1 on the MuJoCo simulation (server/headless.py): one line per trial (or one JSON
   object per trial with ``--json``), a progress bar on stderr; trials and the learner state go
   to ``data/runs/<block>-setup<k>-seed<s>-<time>/``.
-- ``pilco-lab reproduce independent|sequential|collision|all|report``: the paper's experiments
-  on the simulation (server/reproduce/), report under ``data/reports/rss2011/``.
-- ``pilco-lab bench learner|robot|service|safety``: benchmark tables (``data/bench/<what>.json``).
+- ``pilco-lab reproduce independent|sequential|collision|all|report [--ray [ADDRESS]]``: the
+  paper's experiments on the simulation (server/reproduce/), report under
+  ``data/reports/rss2011/``.
+- ``pilco-lab sweep --blocks B2 --setups 1 --seeds 0-7 --set sim.servo.jerk=0,0.9,1.8 --out DIR
+  [--ray [ADDRESS]]``: headless sessions over a grid of settings and seeds (server/sweep/).
+- ``pilco-lab bench learner|robot|service|safety|sweep``: benchmark tables
+  (``data/bench/<what>.json``).
 """
 
 from __future__ import annotations
@@ -116,6 +120,47 @@ def _block(text: str) -> int:
     return k
 
 
+def parse_seeds(texts: list[str]) -> list[int]:
+    """``["0-3", "7"]`` -> ``[0, 1, 2, 3, 7]``."""
+    seeds: list[int] = []
+    for text in texts:
+        first, dash, last = text.partition("-")
+        lo, hi = int(first), int(last) if dash else int(first)
+        if hi < lo:
+            raise ValueError(f"seed range {text}: the end is before the start")
+        seeds += [s for s in range(lo, hi + 1) if s not in seeds]
+    return seeds
+
+
+def _seeds(parser: argparse.ArgumentParser, texts: list[str]) -> list[int]:
+    try:
+        return parse_seeds(texts)
+    except ValueError as e:
+        parser.error(f"--seeds: {e}")
+
+
+def _backend(args):
+    from server.experiments.executor import Backend
+
+    return Backend(processes=args.processes, ray=args.ray, retries=args.retries)
+
+
+def _add_backend(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--processes", type=int, default=None, help="default: all cores")
+    p.add_argument(
+        "--ray",
+        nargs="?",
+        const="local",
+        default=None,
+        metavar="ADDRESS",
+        help="run on Ray: 'local' (the default) starts a cluster here, 'auto' or an address "
+        "joins one (pip install -e '.[ray]')",
+    )
+    p.add_argument(
+        "--retries", type=int, default=2, help="re-runs of a run whose worker died (default 2)"
+    )
+
+
 def _bar(done: int, total: int, width: int = 24) -> str:
     filled = round(width * done / max(total, 1))
     return f"[{'#' * filled}{'.' * (width - filled)}] {done}/{total}"
@@ -158,25 +203,49 @@ def run(args) -> int:
     return 0
 
 
-def reproduce(args) -> int:
-    _setup_numerics()
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    os.environ.setdefault("PILCO_JAX_CACHE", str(DATA / "jax-cache"))
+def reproduce(args, parser: argparse.ArgumentParser) -> int:
     from server.reproduce import Plan
     from server.reproduce import main as run_reproduction
 
     plan = Plan(
         blocks=tuple(args.blocks),
-        seeds=tuple(args.seeds),
+        seeds=tuple(_seeds(parser, args.seeds)),
         iterations=args.iterations,
         test_runs=args.test_runs,
         sequential_trials=args.sequential_trials,
         collision_trials=args.collision_trials,
     )
     out = args.out or DATA / "reports" / "rss2011"
-    report = run_reproduction(args.what, out, plan, args.processes)
+    report, outcome = run_reproduction(args.what, out, plan, _backend(args))
     print(f"report: {report} (raw results: {out / 'results.json'})")
+    return _failed(outcome)
+
+
+def _failed(outcome) -> int:
+    if outcome.failed:
+        print(f"{len(outcome.failed)} runs failed: {', '.join(outcome.failed)}", file=sys.stderr)
+        return 1
     return 0
+
+
+def sweep(args, parser: argparse.ArgumentParser) -> int:
+    from server.sweep import SettingError, make_plan
+    from server.sweep import main as run_sweep
+
+    try:
+        plan = make_plan(
+            args.blocks,
+            args.setups,
+            _seeds(parser, args.seeds),
+            args.iterations,
+            args.test_runs,
+            args.set,
+        )
+    except SettingError as e:
+        parser.error(str(e))
+    summary, outcome = run_sweep(plan, args.out, _backend(args))
+    print(f"summary: {summary} (every run: {args.out / 'results.json'})")
+    return _failed(outcome)
 
 
 def bench(what: str, cpu: int | None, tries: int = 5) -> int:
@@ -190,6 +259,11 @@ def bench(what: str, cpu: int | None, tries: int = 5) -> int:
         from server.bench.service import run as run_service
 
         run_service(DATA / "bench")
+        return 0
+    if what == "sweep":
+        from server.bench.sweep import run as run_sweep_bench
+
+        run_sweep_bench(DATA / "bench")
         return 0
     if what == "robot":
         os.environ.setdefault("MUJOCO_GL", "egl")
@@ -265,15 +339,31 @@ def main(argv: list[str] | None = None) -> int:
     rp.add_argument(
         "--out", type=Path, default=None, help="report folder (default data/reports/rss2011)"
     )
-    rp.add_argument("--blocks", type=int, nargs="+", default=[2, 3, 4, 5, 6])
-    rp.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
+    rp.add_argument("--blocks", type=_block, nargs="+", default=[2, 3, 4, 5, 6])
+    rp.add_argument("--seeds", nargs="+", default=["0-3"], help="seeds or ranges (0-3)")
     rp.add_argument("--iterations", type=int, default=9)
     rp.add_argument("--test-runs", type=int, default=10)
     rp.add_argument("--sequential-trials", type=int, default=2)
     rp.add_argument("--collision-trials", type=int, default=10)
-    rp.add_argument("--processes", type=int, default=None, help="default: all cores")
-    b = sub.add_parser("bench", help="benchmarks: learner, robot, service, safety")
-    b.add_argument("what", choices=["learner", "robot", "service", "safety"])
+    _add_backend(rp)
+    sw = sub.add_parser("sweep", help="headless sessions over a grid of settings and seeds")
+    sw.add_argument("--blocks", type=_block, nargs="+", default=[2], help="default B2")
+    sw.add_argument("--setups", type=int, nargs="+", choices=[1, 2], default=[1])
+    sw.add_argument("--seeds", nargs="+", default=["0-3"], help="seeds or ranges (0-7)")
+    sw.add_argument("--iterations", type=int, default=10, help="after the random trial")
+    sw.add_argument("--test-runs", type=int, default=5, help="runs of the final policy")
+    sw.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="PATH=V1,V2",
+        help="sweep a setting: a dotted path into sim (the rig), episode or learner, and its "
+        "values, e.g. sim.servo.jerk=0,0.9,1.8 (repeat for a grid)",
+    )
+    sw.add_argument("--out", type=Path, required=True, help="the sweep's folder (resumable)")
+    _add_backend(sw)
+    b = sub.add_parser("bench", help="benchmarks: learner, robot, service, safety, sweep")
+    b.add_argument("what", choices=["learner", "robot", "service", "safety", "sweep"])
     b.add_argument("--cpu", type=int, default=None, help="pin to this CPU")
     b.add_argument("--tries", type=int, default=5, help="safety: e-stops per state")
     args = parser.parse_args(argv)
@@ -284,7 +374,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "run":
         return run(args)
     if args.command == "reproduce":
-        return reproduce(args)
+        return reproduce(args, rp)
+    if args.command == "sweep":
+        return sweep(args, sw)
     return bench(args.what, args.cpu, args.tries)
 
 

@@ -23,7 +23,14 @@ import numpy as np
 
 from learner import Learner, LearnerConfig
 
-from .pilco_rig import capture_start_and_target, improve, make_learner, outcome, trial
+from .pilco_rig import (
+    capture_start_and_target,
+    coverage,
+    improve,
+    make_learner,
+    outcome,
+    trial,
+)
 from .robot.config import EpisodeSettings, RigSettings, TrackerSettings
 from .robot.episode import TrialRecord
 from .robot.sim import SimRobot
@@ -42,6 +49,13 @@ class TrialReport:
     observed_cost: float  # sum_t c(x_t) on the tracked states
     lost_steps: int
     seconds: float
+    # the policy trials' calibration (pilco_rig.coverage): the tracked states in the predicted
+    # 95% ellipsoids of the observation (GP noise included), the true states in the latent ones
+    coverage: float | None = None
+    coverage_true: float | None = None
+    # the policy search before the trial: L-BFGS-B iterations of the best run, and how it ended
+    search_iterations: int | None = None
+    search_message: str | None = None
 
     def line(self) -> str:
         pred = "   -  " if self.predicted_cost is None else f"{self.predicted_cost:6.2f}"
@@ -90,11 +104,24 @@ def next_trial(run: HeadlessRun) -> TrialReport:
     """The random trial first, then one learning iteration (fit, improve, run) per call."""
     t0 = time.perf_counter()
     learner, robot = run.learner, run.robot
-    predicted, policy = None, None
+    predicted, policy, prediction = None, None, None
     if run.trials:
-        predicted = float(np.sum(improve(learner)[2]))
+        prediction = improve(learner)
+        predicted = float(np.sum(prediction[2]))
         policy = learner.policy
     record = trial(robot, run.tracker, run.task, run.episode, policy, rng=run.rng)
+    calibration: dict = {}
+    if prediction is not None:
+        means, covs, _ = prediction
+        search = learner.last_search
+        calibration = {
+            "coverage": coverage(record.states[1:], means, covs, learner.model.noise_std**2),
+            "coverage_true": None
+            if record.true_states is None
+            else coverage(record.true_states[1:], means, covs),
+            "search_iterations": len(search.history) - 1,
+            "search_message": search.runs[search.best_run].message,
+        }
     learner.add_trial(record.states, record.controls)
     run.trials.append(record)
     out = outcome(record, learner, run.true_target)
@@ -108,6 +135,7 @@ def next_trial(run: HeadlessRun) -> TrialReport:
         out.cost or 0.0,
         out.lost_steps,
         time.perf_counter() - t0,
+        **calibration,
     )
     run.reports.append(report)
     return report

@@ -11,11 +11,12 @@ every servo.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.optimize import brentq
+from scipy.stats import chi2
 
 from learner import Cost, Learner, LearnerConfig, LinearPolicy, block_widths, start_covariance
 
@@ -32,6 +33,16 @@ if TYPE_CHECKING:  # the real arm's worker never loads MuJoCo
 #: explain the noise away with short length-scales; the paper's inferred noise was 0.5-2 cm,
 #: so 5 mm is a safe prior. (tests/robot checks the noise a GP infers without this floor.)
 NOISE_FLOOR = 0.005
+
+#: The 95% ellipsoid of a 3-D Gaussian: Mahalanobis distance^2 up to chi^2_3's 95% quantile.
+ELLIPSOID_95 = float(chi2.ppf(0.95, 3))
+
+
+def default_learner_config(episode: EpisodeSettings, seed: int, **changes) -> LearnerConfig:
+    """The learner's settings on a rig: the episode's horizon, the noise floor, the seed;
+    ``changes`` replace any of them but the horizon and the seed (a sweep's ``learner.*``)."""
+    base = LearnerConfig(horizon=episode.horizon, noise_floor=NOISE_FLOOR, seed=seed)
+    return replace(base, **changes)
 
 
 def holding_policy(pulses, state_dim: int, u_min, u_max) -> LinearPolicy:
@@ -71,7 +82,7 @@ def make_learner(
     obstacles = penalties(obstacle_centres, edge)
     lim = settings.limits
     policy = holding_policy(task.start_pulses(settings), 3, [lim.u_min] * 4, [lim.u_max] * 4)
-    config = config or LearnerConfig(horizon=episode.horizon, noise_floor=NOISE_FLOOR, seed=seed)
+    config = config or default_learner_config(episode, seed)
     return Learner(
         policy, Cost(target, block_widths(edge), obstacles), x0, start_covariance(edge), config
     )
@@ -154,3 +165,20 @@ def outcome(record: TrialRecord, learner: Learner | None, true_target=None) -> O
     if true_target is not None and record.true_states is not None and len(record.true_states):
         distance = 100 * float(np.linalg.norm(record.true_states[-1] - true_target))
     return Outcome(cost, distance, record.collisions, record.deposit, len(record.lost))
+
+
+def coverage(states, means, covs, noise_var=None) -> float | None:
+    """The fraction of ``states`` x_1..x_T (finite rows only) inside the 95% ellipsoid of the
+    predicted N(means[t], covs[t] + diag(noise_var)): a calibrated model covers about 95%.
+    With the GP's noise variance this is the predicted distribution of the tracked state; with
+    ``noise_var=None`` of the latent state (the simulation's true states)."""
+    n = min(len(states), len(means))  # a trial stopped early has fewer states
+    x, m, S = (np.asarray(a, float)[:n] for a in (states, means, covs))
+    if noise_var is not None:
+        S = S + np.diag(np.asarray(noise_var, float))
+    ok = np.all(np.isfinite(x), 1)
+    if not ok.any():
+        return None
+    d = x[ok] - m[ok]
+    m2 = np.einsum("td,td->t", d, np.linalg.solve(S[ok], d[..., None])[..., 0])
+    return float(np.mean(m2 <= ELLIPSOID_95))

@@ -1,7 +1,8 @@
 """``pilco-lab reproduce``: the paper's experiments on the simulated arm (Tables I-III, Fig. 5).
 
-Runs (each one process, stored as JSON the moment it finishes, so an interrupted reproduction
-resumes; spread over the machine's cores):
+Runs (each one process on the local pool or one Ray task with ``--ray``, stored as JSON by the
+command's process the moment it comes back, so an interrupted reproduction resumes;
+``server/experiments/executor.py``):
 
 - independent (block, seed), setup 1: the seed's shared random trial, then ``iterations``
   learning iterations; after each, ``test_runs`` test runs of the current policy;

@@ -3,15 +3,15 @@
 from __future__ import annotations
 
 import json
-import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+from ..experiments.executor import Backend, Outcome
 from .figures import plots
 from .plan import EXPERIMENTS, Plan, run_name
-from .runs import execute
+from .runs import execute_plan
 
 PAPER = {  # the paper's Tables I-III (RSS 2011)
     "table1": {
@@ -281,30 +281,14 @@ def _findings(res: dict) -> list[str]:
     return out
 
 
-@dataclass
-class _Bar:
-    start: float = field(default_factory=time.monotonic)
-
-    def __call__(self, done: int, total: int, last) -> None:
-        import sys
-
-        width = 30
-        filled = round(width * done / max(total, 1))
-        tail = f"  {last[0]} ({last[1]:.0f} s)" if last else ""
-        print(
-            f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{total} runs  "
-            f"[{time.monotonic() - self.start:6.0f} s]{tail}" + " " * 10,
-            end="",
-            file=sys.stderr,
-            flush=True,
-        )
-        if done == total:
-            print(file=sys.stderr)
-
-
-def main(what: str, out: Path, plan: Plan, processes: int | None) -> Path:
+def main(
+    what: str, out: Path, plan: Plan, backend: Backend, env: dict[str, str] | None = None
+) -> tuple[Path, Outcome]:
+    """Run the experiment ``what`` (or ``all``) where not stored yet, then write the report
+    from everything stored; ``report`` only writes it."""
+    outcome = Outcome()
     if what != "report":
         experiments = EXPERIMENTS if what == "all" else (what,)
         plan = Plan(**{**asdict(plan), "experiments": experiments})
-        execute(plan, out, processes, progress=_Bar())
-    return write_report(out)
+        outcome = execute_plan(plan, out, backend, env)
+    return write_report(out), outcome

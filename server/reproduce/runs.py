@@ -1,15 +1,17 @@
-"""Running the plan: one headless run per process, each stored as JSON the moment it ends."""
+"""Running the plan: one headless run per process (the local pool or Ray), each stored as JSON
+by the command's process the moment it comes back."""
 
 from __future__ import annotations
 
 import json
-import os
 import time
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
+from ..experiments.executor import Backend, Job, Outcome, ResultStore
+from ..experiments.executor import execute as run_jobs
 from .plan import Plan, run_name
 
 
@@ -148,44 +150,38 @@ def run_one(spec: tuple, plan: Plan) -> dict:
     return {"kind": kind, "name": run_name(spec), **out, "wall_seconds": time.perf_counter() - t0}
 
 
-def _worker(args):
-    spec, plan_dict, runs_dir = args
-    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-    os.environ.setdefault("MUJOCO_GL", "egl")
-    from learner import enable_compilation_cache
-
-    enable_compilation_cache(os.environ.get("PILCO_JAX_CACHE", "data/jax-cache"))
-    plan = Plan(**{k: tuple(v) if isinstance(v, list) else v for k, v in plan_dict.items()})
-    result = run_one(tuple(spec), plan)
-    path = Path(runs_dir) / f"{run_name(tuple(spec))}.json"
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(result))
-    os.replace(tmp, path)  # a run is stored whole or not at all
-    return result["name"], result["wall_seconds"]
+def run_reproduction_job(spec: list, plan: dict) -> dict:
+    """One run in its own process (``server/experiments/executor.py``)."""
+    p = Plan(**{k: tuple(v) if isinstance(v, list) else v for k, v in plan.items()})
+    return run_one(tuple(spec), p)
 
 
-def execute(plan: Plan, out: Path, processes: int | None = None, progress=None) -> list[str]:
-    """Run what is not stored yet, in parallel; returns the names of the runs done now."""
-    import multiprocessing as mp
+def execute(
+    plan: Plan,
+    out: Path,
+    processes: int | None = None,
+    backend: Backend | None = None,
+    env: dict[str, str] | None = None,
+) -> list[str]:
+    """Run what is not stored yet, on the local pool of ``processes`` (or on ``backend``);
+    returns the names of the runs done now. Failed runs are in ``runs/failed.json``."""
+    return execute_plan(plan, out, backend or Backend(processes=processes), env).done
 
-    runs_dir = out / "runs"
-    runs_dir.mkdir(parents=True, exist_ok=True)
+
+def execute_plan(
+    plan: Plan, out: Path, backend: Backend, env: dict[str, str] | None = None
+) -> Outcome:
+    (out / "runs").mkdir(parents=True, exist_ok=True)
     (out / "plan.json").write_text(json.dumps(asdict(plan)))
-    todo = [s for s in plan.runs() if not (runs_dir / f"{run_name(s)}.json").exists()]
-    done_before = len(plan.runs()) - len(todo)
-    finished = []
-    if progress:
-        progress(done_before, len(plan.runs()), None)
-    if todo:
-        ctx = mp.get_context("spawn")
-        with ctx.Pool(processes or os.cpu_count() or 1, maxtasksperchild=1) as pool:
-            for name, seconds in pool.imap_unordered(
-                _worker, [(list(s), asdict(plan), str(runs_dir)) for s in todo]
-            ):
-                finished.append(name)
-                if progress:
-                    progress(done_before + len(finished), len(plan.runs()), (name, seconds))
-    return finished
+    jobs = [
+        Job(
+            run_name(s),
+            "server.reproduce.runs:run_reproduction_job",
+            {"spec": list(s), "plan": asdict(plan)},
+        )
+        for s in plan.runs()
+    ]
+    return run_jobs(jobs, ResultStore(out / "runs"), backend, env=env, desc="reproduce")
 
 
 # -- aggregation and the report ----------------------------------------------------------------

@@ -43,30 +43,35 @@ class ServoModel(_Settings):
 
     centre: float = Field(1.5, description="pulse width at the joint's zero angle (ms)")
     us_per_degree: float = Field(10.0, description="pulse width per degree (microseconds)")
-    speed: float = Field(200.0, description="speed limit under load (degrees per second)")
-    deadband: float = Field(0.4, description="setpoint changes smaller than this are ignored (deg)")
+    speed: float = Field(200.0, gt=0, description="speed limit under load (degrees per second)")
+    deadband: float = Field(
+        0.4, ge=0, description="setpoint changes smaller than this are ignored (deg)"
+    )
     backlash: float = Field(
         1.2,
+        ge=0,
         description="gear play: the output lags the motor by up to "
         "half of this, depending on direction (deg)",
     )
     jerk: float = Field(
         1.8,
+        ge=0,
         description="std of the random error of each move (deg); "
         "shoulder and elbow get twice this (vertical noise)",
     )
-    stiffness: float = Field(6.0, description="servo loop stiffness (N m / rad)")
-    damping: float = Field(0.06, description="servo loop damping (N m s / rad)")
+    stiffness: float = Field(6.0, gt=0, description="servo loop stiffness (N m / rad)")
+    damping: float = Field(0.06, ge=0, description="servo loop damping (N m s / rad)")
     sway: float = Field(
         0.05,
+        ge=0,
         description="std of random torque pulses that make the plastic "
         "arm swing (N m), applied every 0.1 s",
     )
 
 
 class BlockSettings(_Settings):
-    edge: float = Field(0.04, description="foam block edge length (m)")
-    mass: float = Field(0.01, description="foam block mass (kg)")
+    edge: float = Field(0.04, gt=0, description="foam block edge length (m)")
+    mass: float = Field(0.01, gt=0, description="foam block mass (kg)")
     rgba: tuple[float, float, float, float] = Field(
         (0.95, 0.45, 0.05, 1.0), description="uniform block colour"
     )
@@ -95,7 +100,7 @@ class CameraSettings(_Settings):
     )
     rate: float = Field(30.0, description="frame rate (Hz)")
     delay: float = Field(0.045, description="capture-to-delivery latency (s)")
-    jitter: float = Field(0.004, description="std of the capture time around its tick (s)")
+    jitter: float = Field(0.004, ge=0, description="std of the capture time around its tick (s)")
     baseline: float = Field(0.075, description="projector-camera baseline (m): quantisation")
     subpixel: float = Field(
         0.125,
@@ -104,13 +109,14 @@ class CameraSettings(_Settings):
     )
     depth_noise: float = Field(
         1.425e-3,
+        ge=0,
         description="depth noise std per z^2 (1/m): sigma_z = k z^2 (Khoshelham & Elberink)",
     )
     noise_patch: int = Field(
         8, description="depth noise is correlated over patches of this many pixels (block matching)"
     )
-    dropout: float = Field(0.02, description="fraction of pixels with no depth")
-    rgb_noise: float = Field(3.0, description="std of the colour noise (8-bit levels)")
+    dropout: float = Field(0.02, ge=0, le=1, description="fraction of pixels with no depth")
+    rgb_noise: float = Field(3.0, ge=0, description="std of the colour noise (8-bit levels)")
     min_depth: float = Field(0.5, description="nearest measurable depth (m)")
     max_depth: float = Field(5.0, description="farthest measurable depth (m)")
 
@@ -126,7 +132,7 @@ class RigSettings(_Settings):
     block: BlockSettings = BlockSettings()
     tower: TowerSettings = TowerSettings()
     camera: CameraSettings = CameraSettings()
-    timestep: float = Field(0.002, description="physics time step (s)")
+    timestep: float = Field(0.002, gt=0, description="physics time step (s)")
     realtime: bool = Field(
         False,
         description="pace the simulation to the wall clock "
@@ -137,8 +143,8 @@ class RigSettings(_Settings):
 class EpisodeSettings(_Settings):
     """One trial: the paper's 2 Hz control for T = 5 s, then the gripper opens."""
 
-    rate: float = Field(2.0, description="control rate (Hz)")
-    horizon: int = Field(10, description="control steps per trial (T = horizon / rate)")
+    rate: float = Field(2.0, gt=0, description="control rate (Hz)")
+    horizon: int = Field(10, ge=1, description="control steps per trial (T = horizon / rate)")
     command_duration: float = Field(
         0.35,
         description="duration of each command (s; the "

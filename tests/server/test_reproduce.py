@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from server.reproduce import Plan, aggregate, execute, run_name, write_report
+from tests.experiments.results import numbers
 
 pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
 
@@ -71,3 +72,20 @@ def test_resume_runs_only_what_is_missing(report):
     assert execute(PLAN, report, processes=1) == []
     (report / "runs" / "sequential-seed1.json").unlink()
     assert execute(PLAN, report, processes=1) == ["sequential-seed1"]
+
+
+def test_ray_gives_the_local_pools_numbers(report, tmp_path):
+    """Part of the same plan on a local Ray cluster: the runs are deterministic, so each one
+    equals the local pool's run of the same name."""
+    pytest.importorskip("ray")
+    from dataclasses import replace
+
+    from server.experiments.executor import Backend
+
+    part = replace(PLAN, seeds=(0,), experiments=("collision",))
+    done = execute(part, tmp_path, backend=Backend(processes=2, ray="local"))
+    assert sorted(done) == sorted(run_name(s) for s in part.runs())
+    for name in done:
+        ours = json.loads((tmp_path / "runs" / f"{name}.json").read_text())
+        theirs = json.loads((report / "runs" / f"{name}.json").read_text())
+        assert numbers(ours) == numbers(theirs)

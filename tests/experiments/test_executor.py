@@ -1,0 +1,48 @@
+"""The executor on both backends: results stored by the command's process as they come, a
+worker killed mid-job run again, a job that keeps dying or raises reported, never dropped."""
+
+import pytest
+
+from server.experiments.executor import Backend, Job, ResultStore, execute
+
+JOBS = "tests.experiments.jobs:"
+
+
+def _jobs(tmp_path):
+    return [
+        Job("echo-1", JOBS + "echo", {"x": 1}),
+        Job("echo-2", JOBS + "echo", {"x": 2}),
+        Job("dies-once", JOBS + "die_once", {"marker": str(tmp_path / "marker")}),
+        Job("always-dies", JOBS + "die"),
+        Job("raises", JOBS + "fail"),
+    ]
+
+
+def _check(out, store, tmp_path):
+    assert sorted(out.done) == ["dies-once", "echo-1", "echo-2"]
+    assert set(out.failed) == {"always-dies", "raises"}
+    assert "a job that raises" in out.failed["raises"]
+    assert store.load("echo-2")["x"] == 2
+    assert store.load("dies-once")["survived"] is True
+    assert (tmp_path / "marker").exists()  # it did die once
+    assert store.failures() == out.failed  # failed.json says so too
+    assert not store.has("always-dies") and not store.has("raises")
+
+
+def test_local_pool(tmp_path):
+    store = ResultStore(tmp_path / "runs")
+    out = execute(_jobs(tmp_path), store, Backend(processes=2, retries=1))
+    _check(out, store, tmp_path)
+    pids = {store.load(n)["pid"] for n in ("echo-1", "echo-2")}
+    assert len(pids) == 2  # a fresh process per job
+    again = execute(_jobs(tmp_path), store, Backend(processes=2, retries=0))
+    assert sorted(again.skipped) == ["dies-once", "echo-1", "echo-2"] and not again.done
+
+
+@pytest.mark.slow
+def test_ray(tmp_path):
+    pytest.importorskip("ray")
+    store = ResultStore(tmp_path / "runs")
+    out = execute(_jobs(tmp_path), store, Backend(processes=2, ray="local", retries=1))
+    _check(out, store, tmp_path)
+    assert "WorkerCrashedError" in out.failed["always-dies"]
