@@ -60,11 +60,12 @@ class TrialReport:
     def line(self) -> str:
         pred = "   -  " if self.predicted_cost is None else f"{self.predicted_cost:6.2f}"
         dep = {True: "yes", False: "no", None: "-"}[self.deposit]
+        cov = "  -  " if self.coverage is None else f"{100 * self.coverage:3.0f}%"
         return (
             f"trial {self.trial:2d} {self.kind:6s}  distance {self.distance_cm:5.2f} cm  "
             f"collisions {self.collisions:3d}  deposit {dep:3s}  cost predicted {pred}  "
-            f"observed {self.observed_cost:6.2f}  lost {self.lost_steps}  "
-            f"[{self.seconds:5.1f} s]"
+            f"observed {self.observed_cost:6.2f}  in 95% ellipsoids {cov}  "
+            f"lost {self.lost_steps}  [{self.seconds:5.1f} s]"
         )
 
 

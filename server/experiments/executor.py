@@ -20,6 +20,7 @@ reported in ``Outcome.failed`` with its reason, never dropped in silence.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
 import os
@@ -127,7 +128,8 @@ def run_job(fn: str, kwargs: dict[str, Any], env: dict[str, str]) -> dict[str, A
     if os.environ.get("PILCO_JAX_CACHE"):
         from learner import enable_compilation_cache
 
-        enable_compilation_cache(os.environ["PILCO_JAX_CACHE"])
+        with contextlib.suppress(OSError):  # a node that cannot make it compiles every time
+            enable_compilation_cache(os.environ["PILCO_JAX_CACHE"])
     module, _, name = fn.partition(":")
     result = getattr(importlib.import_module(module), name)(**kwargs)
     return {**result, "wall_seconds": time.perf_counter() - t0, "host": socket.gethostname()}
