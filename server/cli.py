@@ -277,12 +277,7 @@ def bench(what: str, cpu: int | None, tries: int = 5) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="pilco-lab", description=__doc__.splitlines()[0])
-    sub = parser.add_subparsers(dest="command", required=True)
-    s = sub.add_parser(
-        "serve", help="the web service (API, dashboard) on the simulated or the real arm"
-    )
+def _serve_args(s: argparse.ArgumentParser) -> None:
     s.add_argument("--host", help="bind address (default 127.0.0.1)")
     s.add_argument("--port", type=int, help="API and dashboard port (default 8000)")
     s.add_argument("--db", type=Path, help="SQLite file (default data/pilco.db)")
@@ -307,10 +302,9 @@ def main(argv: list[str] | None = None) -> int:
         type=Path,
         help="the arm's calibration JSON (default data/calibration/lynx.json)",
     )
-    p = sub.add_parser("demo", help="the headless learner demo on the toy arm")
-    p.add_argument("--trials", type=int, default=10)
-    p.add_argument("--seed", type=int, default=0)
-    r = sub.add_parser("run", help="a headless PILCO session on the simulated arm")
+
+
+def _run_args(r: argparse.ArgumentParser) -> None:
     r.add_argument("--block", type=_block, default=2, help="B2..B6 (default B2)")
     r.add_argument(
         "--setup",
@@ -334,7 +328,9 @@ def main(argv: list[str] | None = None) -> int:
         help="plan with the tower as Gaussian obstacles (default: setup 2 only)",
     )
     r.add_argument("--realtime", action="store_true", help="pace the simulation to real time")
-    rp = sub.add_parser("reproduce", help="the paper's experiments in simulation (Tables I-III)")
+
+
+def _reproduce_args(rp: argparse.ArgumentParser) -> None:
     rp.add_argument("what", choices=["independent", "sequential", "collision", "all", "report"])
     rp.add_argument(
         "--out", type=Path, default=None, help="report folder (default data/reports/rss2011)"
@@ -346,7 +342,9 @@ def main(argv: list[str] | None = None) -> int:
     rp.add_argument("--sequential-trials", type=int, default=2)
     rp.add_argument("--collision-trials", type=int, default=10)
     _add_backend(rp)
-    sw = sub.add_parser("sweep", help="headless sessions over a grid of settings and seeds")
+
+
+def _sweep_args(sw: argparse.ArgumentParser) -> None:
     sw.add_argument("--blocks", type=_block, nargs="+", default=[2], help="default B2")
     sw.add_argument("--setups", type=int, nargs="+", choices=[1, 2], default=[1])
     sw.add_argument("--seeds", nargs="+", default=["0-3"], help="seeds or ranges (0-7)")
@@ -362,22 +360,55 @@ def main(argv: list[str] | None = None) -> int:
     )
     sw.add_argument("--out", type=Path, required=True, help="the sweep's folder (resumable)")
     _add_backend(sw)
-    b = sub.add_parser("bench", help="benchmarks: learner, robot, service, safety, sweep")
+
+
+def _demo_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--trials", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0)
+
+
+def _bench_args(b: argparse.ArgumentParser) -> None:
     b.add_argument("what", choices=["learner", "robot", "service", "safety", "sweep"])
     b.add_argument("--cpu", type=int, default=None, help="pin to this CPU")
     b.add_argument("--tries", type=int, default=5, help="safety: e-stops per state")
+
+
+#: command: (help, its arguments, what runs it with the parsed arguments and its parser)
+COMMANDS = {
+    "serve": (
+        "the web service (API, dashboard) on the simulated or the real arm",
+        _serve_args,
+        lambda a, p: serve(a),
+    ),
+    "demo": (
+        "the headless learner demo on the toy arm",
+        _demo_args,
+        lambda a, p: demo(a.trials, a.seed),
+    ),
+    "run": ("a headless PILCO session on the simulated arm", _run_args, lambda a, p: run(a)),
+    "reproduce": (
+        "the paper's experiments in simulation (Tables I-III)",
+        _reproduce_args,
+        reproduce,
+    ),
+    "sweep": ("headless sessions over a grid of settings and seeds", _sweep_args, sweep),
+    "bench": (
+        "benchmarks: learner, robot, service, safety, sweep",
+        _bench_args,
+        lambda a, p: bench(a.what, a.cpu, a.tries),
+    ),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="pilco-lab", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    parsers = {}
+    for name, (text, add_args, _) in COMMANDS.items():
+        parsers[name] = sub.add_parser(name, help=text)
+        add_args(parsers[name])
     args = parser.parse_args(argv)
-    if args.command == "serve":
-        return serve(args)
-    if args.command == "demo":
-        return demo(args.trials, args.seed)
-    if args.command == "run":
-        return run(args)
-    if args.command == "reproduce":
-        return reproduce(args, rp)
-    if args.command == "sweep":
-        return sweep(args, sw)
-    return bench(args.what, args.cpu, args.tries)
+    return COMMANDS[args.command][2](args, parsers[args.command])
 
 
 if __name__ == "__main__":

@@ -77,7 +77,7 @@ def test_resume_runs_only_what_is_missing(report):
 def test_ray_gives_the_local_pools_numbers(report, tmp_path):
     """Part of the same plan on a local Ray cluster: the runs are deterministic, so each one
     equals the local pool's run of the same name."""
-    pytest.importorskip("ray")
+    import ray  # noqa: F401  (the dev extra has it: a missing Ray fails, never skips)
     from dataclasses import replace
 
     from server.experiments.executor import Backend
