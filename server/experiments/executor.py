@@ -156,34 +156,44 @@ def execute(
     names = [j.name for j in jobs]
     if len(set(names)) != len(names):
         raise ValueError("job names must be unique")
-    out = Outcome(skipped=[j.name for j in jobs if store.has(j.name)])
+    skipped = [j.name for j in jobs if store.has(j.name)]
     todo = [j for j in jobs if not store.has(j.name)]
     env = {**default_env(), **(env or {})}
-    bar = tqdm(total=len(jobs), initial=len(out.skipped), desc=desc, unit="run", smoothing=0)
+    bar = tqdm(total=len(jobs), initial=len(skipped), desc=desc, unit="run", smoothing=0)
+    tally = _Tally(store, Outcome(skipped=skipped), bar)
     try:
         if todo:
-            run = _run_ray if backend.ray is not None else _run_local
-            run(todo, store, backend, env, out, bar)
+            (_run_ray if backend.ray is not None else _run_local)(todo, backend, env, tally)
     finally:
-        bar.close()
-        store.record_failures(out.failed)
-    return out
+        tally.bar.close()
+        store.record_failures(tally.out.failed)
+    return tally.out
 
 
-def _progress(bar: tqdm, running: int, left: int) -> None:
-    bar.set_postfix(running=running, left=left, refresh=True)
+@dataclass
+class _Tally:
+    """Where each job's end goes: the store, the outcome and the progress bar."""
 
+    store: ResultStore
+    out: Outcome
+    bar: tqdm
 
-def _finished(bar: tqdm, out: Outcome, store: ResultStore, job: Job, result: dict) -> None:
-    store.save(job.name, result)
-    out.done.append(job.name)
-    bar.update(1)
+    def running(self, running: int, left: int) -> None:
+        self.bar.set_postfix(running=running, left=left, refresh=True)
 
+    def finished(self, job: Job, result: dict[str, Any]) -> None:
+        self.store.save(job.name, result)
+        self.out.done.append(job.name)
+        self.bar.update(1)
 
-def _failed(bar: tqdm, out: Outcome, job: Job, why: str) -> None:
-    out.failed[job.name] = why
-    bar.write(f"{job.name}: failed: {why.strip().splitlines()[-1] if why.strip() else why}")
-    bar.update(1)
+    def failed(self, job: Job, why: str) -> None:
+        self.out.failed[job.name] = why
+        last = why.strip().splitlines()[-1] if why.strip() else why
+        self.bar.write(f"{job.name}: failed: {last}")
+        self.bar.update(1)
+
+    def note(self, text: str) -> None:
+        self.bar.write(text)
 
 
 def _child(conn: Connection, fn: str, kwargs: dict[str, Any], env: dict[str, str]) -> None:
@@ -195,14 +205,7 @@ def _child(conn: Connection, fn: str, kwargs: dict[str, Any], env: dict[str, str
         conn.close()
 
 
-def _run_local(
-    todo: list[Job],
-    store: ResultStore,
-    backend: Backend,
-    env: dict[str, str],
-    out: Outcome,
-    bar: tqdm,
-) -> None:
+def _run_local(todo: list[Job], backend: Backend, env: dict[str, str], tally: _Tally) -> None:
     """One spawned process per job, at most ``backend.workers()`` at a time: a process that
     dies takes only its own job with it (a pool's death would take every job in flight)."""
     import multiprocessing as mp
@@ -220,7 +223,7 @@ def _run_local(
                 proc.start()
                 theirs.close()
                 running[mine] = (job, proc)
-            _progress(bar, len(running), len(queue))
+            tally.running(len(running), len(queue))
             ready = mp_wait([*running, *(p.sentinel for _, p in running.values())])
             for conn in [c for c in running if c in ready or running[c][1].sentinel in ready]:
                 job, proc = running.pop(conn)
@@ -233,28 +236,21 @@ def _run_local(
                 if message is None:  # it died before it could answer
                     why = f"its worker process died (exit code {proc.exitcode})"
                     if attempts[job.name] > backend.retries:
-                        _failed(bar, out, job, why + ", no retries left")
+                        tally.failed(job, why + ", no retries left")
                     else:
-                        bar.write(f"{job.name}: {why}; running it again")
+                        tally.note(f"{job.name}: {why}; running it again")
                         queue.append(job)
                 elif message[0] == "ok":
-                    _finished(bar, out, store, job, message[1])
+                    tally.finished(job, message[1])
                 else:
-                    _failed(bar, out, job, message[1])
+                    tally.failed(job, message[1])
     finally:
         for _, proc in running.values():  # interrupted: stop what is still running
             proc.kill()
             proc.join()
 
 
-def _run_ray(
-    todo: list[Job],
-    store: ResultStore,
-    backend: Backend,
-    env: dict[str, str],
-    out: Outcome,
-    bar: tqdm,
-) -> None:
+def _run_ray(todo: list[Job], backend: Backend, env: dict[str, str], tally: _Tally) -> None:
     try:
         import ray
     except ImportError as e:
@@ -268,7 +264,10 @@ def _run_ray(
             runtime_env=runtime_env,
         )
     else:
-        ray.init(address=backend.ray, log_to_driver=False, runtime_env=runtime_env)
+        try:
+            ray.init(address=backend.ray, log_to_driver=False, runtime_env=runtime_env)
+        except ConnectionError as e:
+            raise SystemExit(f"--ray {backend.ray}: no Ray cluster to join there ({e})") from e
     try:
         remote = ray.remote(
             num_cpus=1, max_calls=1, max_retries=backend.retries, retry_exceptions=False
@@ -276,15 +275,15 @@ def _run_ray(
         pending = {remote.remote(j.fn, j.kwargs, env): j for j in todo}
         cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
         while pending:
-            _progress(bar, min(cpus, len(pending)), max(0, len(pending) - cpus))
+            tally.running(min(cpus, len(pending)), max(0, len(pending) - cpus))
             ready, _ = ray.wait(list(pending), num_returns=1)
             for ref in ready:
                 job = pending.pop(ref)
                 try:
-                    _finished(bar, out, store, job, ray.get(ref))
+                    tally.finished(job, ray.get(ref))
                 except ray.exceptions.RayTaskError as e:  # the job raised
-                    _failed(bar, out, job, str(e))
+                    tally.failed(job, str(e))
                 except ray.exceptions.RayError as e:  # its worker or node died, retries spent
-                    _failed(bar, out, job, f"{type(e).__name__}: {e}")
+                    tally.failed(job, f"{type(e).__name__}: {e}")
     finally:
         ray.shutdown()
