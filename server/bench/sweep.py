@@ -4,9 +4,10 @@ pool with 1 and 2 processes and on a local Ray cluster, and what one task costs 
 - Runs per minute: one small sweep (B2, setup 1, seeds 0-3, 2 learning iterations, 1 test run;
   four runs), each backend from a jax compile cache warmed by one run beforehand, so that every
   backend pays the same compilation.
-- Overhead per task: ``NOOP_TASKS`` jobs that do nothing, one at a time (a fresh process
-  each, as every run gets), wall time per job; for Ray also the start and stop of the
-  cluster, once per command.
+- Overhead per task: ``NOOP_TASKS`` jobs that do nothing, one at a time, wall time per job:
+  a fresh process (Python and the executor's imports), and the same with jax imported and its
+  compile cache opened, as every run does before it starts; for Ray also the start and stop of
+  the cluster, once per command.
 """
 
 from __future__ import annotations
@@ -36,10 +37,10 @@ def _sweep(out: Path, backend: Backend, env: dict[str, str]) -> float:
     return len(outcome.done) / minutes
 
 
-def _noop(out: Path, backend: Backend) -> float:
+def _noop(out: Path, backend: Backend, env: dict[str, str]) -> float:
     jobs = [Job(f"noop-{i}", "server.experiments.executor:noop") for i in range(NOOP_TASKS)]
     t0 = time.perf_counter()
-    execute(jobs, ResultStore(out), backend, desc="no-op tasks")
+    execute(jobs, ResultStore(out), backend, env=env, desc="no-op tasks")
     return (time.perf_counter() - t0) / NOOP_TASKS
 
 
@@ -71,8 +72,13 @@ def measure(work: Path) -> dict:
         pass
     for i, (label, backend) in enumerate(backends):
         runs_per_minute = _sweep(work / f"sweep-{i}", backend, env)
-        per_task = _noop(work / f"noop-{i}", Backend(processes=1, ray=backend.ray))
-        row = {"backend": label, "runs_per_minute": runs_per_minute, "task_seconds": per_task}
+        one = Backend(processes=1, ray=backend.ray)
+        row = {
+            "backend": label,
+            "runs_per_minute": runs_per_minute,
+            "task_seconds": _noop(work / f"noop-{i}", one, {"PILCO_JAX_CACHE": ""}),
+            "task_with_jax_seconds": _noop(work / f"noop-jax-{i}", one, env),
+        }
         if backend.ray is not None:
             row["cluster_start_stop_seconds"] = _ray_start_stop(2)
         rows.append(row)
@@ -87,14 +93,15 @@ def table(result: dict) -> str:
     lines = [
         f"Sweep throughput ({result['sweep']}; {result['machine']})",
         "",
-        "| backend | runs per minute | overhead per task (s) | cluster start + stop (s) |",
-        "|---|---|---|---|",
+        "| backend | runs per minute | empty task (s) | task importing jax (s) | "
+        "cluster start + stop (s) |",
+        "|---|---|---|---|---|",
     ]
     for r in result["rows"]:
         start = r.get("cluster_start_stop_seconds")
         lines.append(
             f"| {r['backend']} | {r['runs_per_minute']:.2f} | {r['task_seconds']:.2f} | "
-            f"{'-' if start is None else f'{start:.1f}'} |"
+            f"{r['task_with_jax_seconds']:.2f} | {'-' if start is None else f'{start:.1f}'} |"
         )
     return "\n".join(lines)
 
