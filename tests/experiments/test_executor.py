@@ -42,6 +42,7 @@ def test_local_pool(tmp_path):
 @pytest.mark.slow
 def test_ray(tmp_path):
     import ray  # noqa: F401  (the dev extra has it: a missing Ray fails, never skips)
+
     store = ResultStore(tmp_path / "runs")
     out = execute(_jobs(tmp_path), store, Backend(processes=2, ray="local", retries=1))
     _check(out, store, tmp_path)

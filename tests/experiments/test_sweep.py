@@ -91,6 +91,7 @@ def _ray_workers() -> list[int]:
 
 def test_ray_gives_the_same_numbers_with_a_worker_killed_mid_run(local, tmp_path, jax_cache):
     import ray  # noqa: F401  (the dev extra has it: a missing Ray fails, never skips)
+
     out = tmp_path / "ray"
     cmd = [
         sys.executable,

@@ -77,8 +77,9 @@ def test_resume_runs_only_what_is_missing(report):
 def test_ray_gives_the_local_pools_numbers(report, tmp_path):
     """Part of the same plan on a local Ray cluster: the runs are deterministic, so each one
     equals the local pool's run of the same name."""
-    import ray  # noqa: F401  (the dev extra has it: a missing Ray fails, never skips)
     from dataclasses import replace
+
+    import ray  # noqa: F401  (the dev extra has it: a missing Ray fails, never skips)
 
     from server.experiments.executor import Backend
 
