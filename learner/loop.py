@@ -20,7 +20,7 @@ from .arrays import ArrayLike
 from .cost import Cost
 from .gp import GP
 from .policies import Policy, policy_from_dict
-from .search import PolicySearchResult, Progress, optimize_policy
+from .search import PolicySearchResult, Progress, optimize_policy, stalled
 from .sparse import SparseGP, fit_dynamics
 from .trajectory import predict_costs
 
@@ -41,6 +41,9 @@ class LearnerConfig:
     n_inducing: int = 200  # FITC pseudo-inputs
     bucket: int = 64  # pad training sets to multiples of this (one compile per bucket)
     seed: int = 0  # restarts and pseudo-input initialisation
+    # searches from the initial policy (and perturbations of it) when the search from the
+    # current policy stalls (search.stalled); the lowest predicted J wins; 0: no rescue
+    stall_restarts: int = 0
 
     def __post_init__(self) -> None:
         at_least = {
@@ -51,6 +54,7 @@ class LearnerConfig:
             "sparse_threshold": 1,
             "n_inducing": 1,
             "bucket": 0,
+            "stall_restarts": 0,
         }
         for name, low in at_least.items():
             if getattr(self, name) < low:
@@ -80,6 +84,7 @@ class Learner:
         config: LearnerConfig | None = None,
     ):
         self.policy = policy
+        self.initial_policy = policy  # where a stalled search starts again
         self.cost = cost
         self.m0 = np.asarray(m0, float).reshape(-1)
         D = len(self.m0)
@@ -139,25 +144,51 @@ class Learner:
         return self.model
 
     def improve_policy(self, progress: Progress | None = None) -> PolicySearchResult:
-        """Lines 5-10: policy search on the current model, from the current policy."""
+        """Lines 5-10: policy search on the current model, from the current policy. If that
+        search stalls (``search.stalled``) and ``stall_restarts`` > 0, searches from the
+        initial policy and perturbations of it follow; the lowest predicted J wins."""
         if self.model is None:
             raise RuntimeError("fit the model before improving the policy")
         c = self.config
-        self.last_search = optimize_policy(
+        result = self._search(self.policy, c.restarts, c.seed + len(self.trials), progress)
+        result.stall = stalled(result, c.policy_maxiter)
+        if result.stall and c.stall_restarts and not result.stopped:
+            offset = len(result.runs)
+            again = self._search(
+                self.initial_policy,
+                c.stall_restarts - 1,
+                c.seed + len(self.trials) + 7919,  # other perturbations than the first search's
+                None if progress is None else lambda r, i, J: progress(offset + r, i, J),
+            )
+            if again.J < result.J:
+                again.runs = result.runs + again.runs
+                again.best_run += offset
+                again.initial_J, again.stall, again.rescued = result.initial_J, result.stall, True
+                result = again
+            else:
+                result.runs += again.runs
+        self.last_search = result
+        self.policy = result.policy
+        return result
+
+    def _search(
+        self, start: Policy, restarts: int, seed: int, progress: Progress | None
+    ) -> PolicySearchResult:
+        assert self.model is not None
+        c = self.config
+        return optimize_policy(
             self.model,
-            self.policy,
+            start,
             self.cost,
             self.m0,
             self.S0,
             c.horizon,
             maxiter=c.policy_maxiter,
-            restarts=c.restarts,
+            restarts=restarts,
             restart_scale=c.restart_scale,
-            seed=c.seed + len(self.trials),
+            seed=seed,
             progress=progress,
         )
-        self.policy = self.last_search.policy
-        return self.last_search
 
     def predict(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Predicted p(x_1..x_T) under the current policy and model: means, covs, E[c(x_t)]."""

@@ -44,10 +44,27 @@ class PolicySearchResult:
     initial_J: float
     runs: list[SearchRun] = field(default_factory=list)
     best_run: int = 0
+    stall: str | None = None  # why the search from the current policy looked stuck (if it did)
+    rescued: bool = False  # a search from the initial policy found a lower J
 
     @property
     def stopped(self) -> bool:
         return any(r.stopped for r in self.runs)
+
+
+#: A search that ends by itself before this fraction of its iterations is suspected stuck:
+#: L-BFGS-B stopping on a zero projected gradient with the policy saturated and J on the
+#: saturating cost's plateau. Converged searches on the arm use all their iterations.
+STALL_FRACTION = 0.5
+
+
+def stalled(result: PolicySearchResult, maxiter: int) -> str | None:
+    """Why ``result`` looks like a stuck search, or None."""
+    run = result.runs[result.best_run]
+    iterations = len(run.history) - 1
+    if run.stopped or iterations >= STALL_FRACTION * maxiter:
+        return None
+    return f"ended after {iterations} of {maxiter} iterations ({run.message}), J = {result.J:.3g}"
 
 
 class _Stop(Exception):

@@ -56,6 +56,8 @@ class TrialReport:
     # the policy search before the trial: L-BFGS-B iterations of the best run, and how it ended
     search_iterations: int | None = None
     search_message: str | None = None
+    search_stall: str | None = None  # why the search from the current policy looked stuck
+    search_rescued: bool | None = None  # a search from the initial policy did better
 
     def line(self) -> str:
         pred = "   -  " if self.predicted_cost is None else f"{self.predicted_cost:6.2f}"
@@ -122,6 +124,8 @@ def next_trial(run: HeadlessRun) -> TrialReport:
             else coverage(record.true_states[1:], means, covs),
             "search_iterations": len(search.history) - 1,
             "search_message": search.runs[search.best_run].message,
+            "search_stall": search.stall,
+            "search_rescued": search.rescued,
         }
     learner.add_trial(record.states, record.controls)
     run.trials.append(record)
