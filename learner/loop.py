@@ -42,8 +42,9 @@ class LearnerConfig:
     bucket: int = 64  # pad training sets to multiples of this (one compile per bucket)
     seed: int = 0  # restarts and pseudo-input initialisation
     # searches from the initial policy (and perturbations of it) when the search from the
-    # current policy stalls (search.stalled); the lowest predicted J wins; 0: no rescue
-    stall_restarts: int = 0
+    # current policy stalls (search.stalled); the lowest predicted J wins; 0: no rescue.
+    # 4 rescued every stalled run of docs/experiments.md's stall sweep and changed no other.
+    stall_restarts: int = 4
 
     def __post_init__(self) -> None:
         at_least = {
