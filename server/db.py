@@ -83,6 +83,7 @@ class TrialRow(SQLModel, table=True):
     distance_cm: float | None = None  # true distance to the target at T (simulation)
     collisions: int | None = None
     deposit: bool | None = None
+    tower_displaced: bool | None = None  # a tower block moved > 3 mm or 3 deg (simulation)
 
 
 class PredictionRow(SQLModel, table=True):

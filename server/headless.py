@@ -58,14 +58,17 @@ class TrialReport:
     search_message: str | None = None
     search_stall: str | None = None  # why the search from the current policy looked stuck
     search_rescued: bool | None = None  # a search from the initial policy did better
+    tower_displaced: bool | None = None  # a tower block moved > 3 mm or 3 deg
 
     def line(self) -> str:
         pred = "   -  " if self.predicted_cost is None else f"{self.predicted_cost:6.2f}"
         dep = {True: "yes", False: "no", None: "-"}[self.deposit]
+        moved = {True: "moved", False: "still", None: "-"}[self.tower_displaced]
         cov = "  -  " if self.coverage is None else f"{100 * self.coverage:3.0f}%"
         return (
             f"trial {self.trial:2d} {self.kind:6s}  distance {self.distance_cm:5.2f} cm  "
-            f"collisions {self.collisions:3d}  deposit {dep:3s}  cost predicted {pred}  "
+            f"collisions {self.collisions:3d}  tower {moved:5s}  deposit {dep:3s}  "
+            f"cost predicted {pred}  "
             f"observed {self.observed_cost:6.2f}  in 95% ellipsoids {cov}  "
             f"lost {self.lost_steps}  [{self.seconds:5.1f} s]"
         )
@@ -141,6 +144,7 @@ def next_trial(run: HeadlessRun) -> TrialReport:
         out.lost_steps,
         time.perf_counter() - t0,
         **calibration,
+        tower_displaced=out.tower_displaced,
     )
     run.reports.append(report)
     return report

@@ -96,6 +96,7 @@ def capture_start_and_target(
     settings = robot.settings
     robot.arm.close_gripper()
     robot.arm.move_to(task.start_pulses(settings), episode.ramp)
+    robot.rebuild_tower()  # the ramp from the rest pose may pass through a tall tower
     frame = _observe(robot, episode.observe)
     x0 = tracker.seed(frame, *robot.block_pixel()).position
     robot.place_block(task.target_position(settings))
@@ -150,6 +151,7 @@ class Outcome:
     collisions: int | None
     deposit: bool | None
     lost_steps: int
+    tower_displaced: bool | None = None  # a tower block moved > 3 mm or 3 deg (sim)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -157,14 +159,16 @@ class Outcome:
 
 def outcome(record: TrialRecord, learner: Learner | None, true_target=None) -> Outcome:
     """How a trial went: the observed cost (under ``learner``'s cost, if given), and where
-    the rig knows the truth, the distance at T, the collisions and whether the block was
-    deposited."""
+    the rig knows the truth, the distance at T, the collisions, whether the block was
+    deposited and whether the tower was displaced."""
     seen = record.states[1:][np.all(np.isfinite(record.states[1:]), 1)]
     cost = float(np.sum(learner.cost(seen))) if learner is not None and len(seen) else None
     distance = None
     if true_target is not None and record.true_states is not None and len(record.true_states):
         distance = 100 * float(np.linalg.norm(record.true_states[-1] - true_target))
-    return Outcome(cost, distance, record.collisions, record.deposit, len(record.lost))
+    return Outcome(
+        cost, distance, record.collisions, record.deposit, len(record.lost), record.tower_displaced
+    )
 
 
 def coverage(states, means, covs, noise_var=None) -> float | None:

@@ -140,6 +140,7 @@ class SessionStore:
                     distance_cm=out.distance_cm,
                     collisions=record.collisions,
                     deposit=record.deposit,
+                    tower_displaced=record.tower_displaced,
                 )
             )
             if prediction is not None:

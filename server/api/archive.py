@@ -111,6 +111,7 @@ class ArchivedTrial(_Row):
     distance_cm: Finite | None = None
     collisions: int | None = Field(None, ge=0)
     deposit: bool | None = None
+    tower_displaced: bool | None = None
 
     @model_validator(mode="after")
     def _shapes(self):

@@ -204,6 +204,7 @@ class TrialSummary(BaseModel):
     distance_cm: float | None
     collisions: int | None
     deposit: bool | None
+    tower_displaced: bool | None = None
     lost_steps: int
 
 

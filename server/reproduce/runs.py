@@ -23,6 +23,7 @@ def _outcome(record, true_target) -> dict:
         "distance_cm": o.distance_cm,
         "collisions": int(o.collisions),
         "deposit": bool(o.deposit),
+        "tower_displaced": bool(o.tower_displaced),
         "lost_steps": o.lost_steps,
     }
 

@@ -270,6 +270,10 @@ class GroundTruth(Protocol):
 
     def deposit_success(self) -> bool: ...
 
+    def rebuild_tower(self) -> None: ...
+
+    def tower_displaced(self) -> bool: ...
+
 
 class Camera(ABC):
     def __init__(self) -> None:

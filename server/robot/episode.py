@@ -40,6 +40,7 @@ class TrialRecord:
     true_states: np.ndarray | None = None  # (T+1, 3) the truth at those frames (simulation)
     collisions: int | None = None  # arm or held block hitting the tower (simulation)
     deposit: bool | None = None  # the released block rests on the tower (simulation)
+    tower_displaced: bool | None = None  # a tower block moved > 3 mm or 3 deg (simulation)
 
 
 def random_walk(
@@ -71,7 +72,9 @@ def run_trial(
     on_step: Callable[[int, Frame, Observation], object] | None = None,
 ) -> TrialRecord:
     """Run one trial. ``policy=None`` is a random trial. ``truth`` (optional) is a simulation
-    that knows ``true_state(frame)``, ``collisions_since(t)`` and ``deposit_success()``.
+    that knows ``true_state(frame)``, ``collisions_since(t)``, ``deposit_success()`` and
+    ``tower_displaced()``.
+    The simulation's tower is rebuilt at the start pose, before x_0 is observed.
     ``stop`` is anything with ``is_set()`` (a threading or multiprocessing Event);
     ``on_step(k, frame, observation)`` is called after each observation (live views)."""
     kind = kind or ("random" if policy is None else "policy")
@@ -88,6 +91,8 @@ def run_trial(
     try:
         arm.close_gripper()
         arm.move_to(start_pulses, settings.ramp)
+        if truth is not None:
+            truth.rebuild_tower()
         clock.sleep_until(clock.now() + settings.observe)
     except DriverError as e:  # e-stopped (or gone) on the way to the start pose: keep step 0
         lost.append(f"start: driver error: {e}")
@@ -145,4 +150,5 @@ def run_trial(
         true_states=np.array(trues).reshape(-1, 3)[: n + 1] if truth is not None else None,
         collisions=truth.collisions_since(t0) if truth is not None else None,
         deposit=truth.deposit_success() if truth is not None and complete else None,
+        tower_displaced=truth.tower_displaced() if truth is not None else None,
     )

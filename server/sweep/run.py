@@ -51,10 +51,12 @@ def run_sweep_job(
         "trials": reports,
         "distance_cm": [r["distance_cm"] for r in reports],
         "collisions": [r["collisions"] for r in reports],
+        "tower_displaced": [r["tower_displaced"] for r in reports],
         "coverage": [r["coverage"] for r in reports],
         "tests": tests,
         "test_distance_cm": [t["distance_cm"] for t in tests],
         "deposits": [t["deposit"] for t in tests],
         "test_collisions": [t["collisions"] for t in tests],
+        "test_tower_displaced": [t["tower_displaced"] for t in tests],
         "seconds": time.perf_counter() - t0,
     }

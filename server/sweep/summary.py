@@ -90,7 +90,25 @@ def setting_rows(plan: SweepPlan, runs: list[dict[str, Any]]) -> list[dict[str, 
                         "stats": describe(finals),
                         "not_converged": [r["seed"] for r in group if not converged(r)],
                         "deposits": [d for r in group for d in r["deposits"]],
+                        "near_deposits": [
+                            d
+                            for r in group
+                            for d, x in zip(r["deposits"], r["test_distance_cm"])
+                            if x is not None and x <= 1.0
+                        ],
                         "test_collisions": [c for r in group for c in r["test_collisions"]],
+                        "train_collisions": [
+                            t["collisions"]
+                            for r in group
+                            for t in r["trials"]
+                            if t["kind"] != "random"
+                        ],
+                        "tower_displaced": [
+                            d
+                            for r in group
+                            for d in r.get("test_tower_displaced", [])
+                            if d is not None
+                        ],
                         "coverage": [c for r in group for c in r["coverage"] if c is not None],
                     }
                 )
@@ -134,7 +152,10 @@ def markdown(plan: SweepPlan, out: Path, runs: list[dict[str, Any]], failed: dic
         "Final distance: the mean true distance to the target at T over the final policy's test "
         "runs. Did not converge: its median above "
         f"{DIVERGED_CM:.0f} cm (one block edge). Coverage: the fraction of the policy trials' "
-        "tracked states inside the predicted 95% ellipsoid (model noise included).",
+        "tracked states inside the predicted 95% ellipsoid (model noise included). "
+        "A collision: while the block is held, an arm link, a finger or the block touching a "
+        "tower block anywhere but the block's bottom on the top face. The tower is displaced "
+        "when one of its blocks moved more than 3 mm or 3 degrees.",
         "",
     ]
     for setup in plan.setups:
@@ -142,20 +163,23 @@ def markdown(plan: SweepPlan, out: Path, runs: list[dict[str, Any]], failed: dic
             lines += [f"## B{block}, setup {setup}", ""]
             lines += [
                 "| setting | runs | mean (cm) | median | seed-to-seed std | per-seed finals "
-                "(cm) | did not converge (seeds) | deposits | collisions per test run | "
-                "coverage |",
-                "|---|---|---|---|---|---|---|---|---|---|",
+                "(cm) | did not converge (seeds) | deposits | deposits within 1 cm | "
+                "training trials with a collision | test runs with a collision | "
+                "tests with the tower displaced | coverage |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
             ]
             for r in (r for r in rows if (r["block"], r["setup"]) == (block, setup)):
                 st = r["stats"]
                 per_seed = ", ".join(f"{s}: {_fmt(f)}" for s, f in zip(r["seeds"], r["finals_cm"]))
                 cov = _fmt(100 * np.mean(r["coverage"]), 0) + "%" if r["coverage"] else "-"
-                col = _fmt(np.mean(r["test_collisions"]), 2) if r["test_collisions"] else "-"
+                hits = [c > 0 for c in r["test_collisions"]]
+                train = [c > 0 for c in r["train_collisions"]]
                 lines.append(
                     f"| {r['setting']} | {st['n']} | {_fmt(st['mean'])} | {_fmt(st['median'])} "
                     f"| {_fmt(st['std'])} | {per_seed} | "
                     f"{len(r['not_converged'])} ({', '.join(map(str, r['not_converged'])) or '-'})"
-                    f" | {_rate(r['deposits'])} | {col} | {cov} |"
+                    f" | {_rate(r['deposits'])} | {_rate(r['near_deposits'])} | {_rate(train)}"
+                    f" | {_rate(hits)} | {_rate(r['tower_displaced'])} | {cov} |"
                 )
             diffs = [c for c in comparisons(rows) if (c["block"], c["setup"]) == (block, setup)]
             if diffs:

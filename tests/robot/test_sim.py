@@ -106,6 +106,52 @@ def test_pushing_into_the_tower_is_a_collision_and_resting_on_top_is_not():
         )
         robot.arm.move_to(toward, 1.0)
         assert robot.collisions_since(t0) >= 1
+        assert robot.tower_displaced()  # the tower's blocks are free bodies: a hit moves them
+        robot.rebuild_tower()
+        assert not robot.tower_displaced()
+
+
+STIFF = RigSettings(servo=ServoModel(jerk=0, sway=0, backlash=0, stiffness=60, damping=0.19))
+
+
+@pytest.mark.parametrize("block", [2, 6])
+def test_placing_the_block_touches_the_tower_with_its_bottom_face_only(block):
+    """The paper's operator did not count a placement as a collision: lowered onto the top,
+    the block rests on its bottom face, no finger reaches the top face (they
+    end above the block's bottom), the tower stays where it was built, and the released block
+    is deposited."""
+    task = Task(block, 1)
+    with SimRobot(STIFF, n_tower=task.n_tower, seed=0) as robot:
+        settings, world = robot.settings, robot.world
+        robot.arm.move_to(task.start_pulses(settings), 1.5)
+        robot.rebuild_tower()
+        target = task.target_position(settings)
+        u = kinematics.degrees_to_pulses(kinematics.inverse(target, settings.arm), settings.servo)
+        t0 = robot.clock.now()
+        robot.arm.move_to(u, 2.0)
+        robot.clock.sleep_until(robot.clock.now() + 1.0)
+        m, d = world.model, world.data
+        bottom = world.block_centre()[2] - settings.block.edge / 2
+        for name in ("finger_l", "finger_r"):
+            g = m.geom(name)
+            lowest = d.geom_xpos[g.id][2] - (np.abs(d.geom_xmat[g.id].reshape(3, 3)) @ g.size)[2]
+            assert lowest > bottom + 0.004
+        top = m.geom(f"tower{task.n_tower}").id
+        touching = {(d.contact[i].geom1, d.contact[i].geom2) for i in range(d.ncon)}
+        assert any(world._block_geom in pair and top in pair for pair in touching)
+        assert robot.collisions_since(t0) == 0
+        robot.arm.open_gripper()
+        robot.clock.sleep_until(robot.clock.now() + 1.5)
+        assert robot.deposit_success() and not robot.tower_displaced()
+
+
+def test_the_tower_of_five_stands_by_itself():
+    with SimRobot(STIFF, n_tower=5, seed=0) as robot:
+        robot.arm.move_to(Task(6, 1).start_pulses(robot.settings), 1.5)
+        robot.rebuild_tower()
+        robot.clock.sleep_until(robot.clock.now() + 5.0)
+        shift, angle = robot.world.tower_displacement()
+        assert shift < 0.001 and angle < 0.1  # foam sinks 0.4 mm under five blocks
 
 
 def test_depth_noise_grows_with_distance_and_is_quantised():

@@ -31,6 +31,7 @@ def summary(t: TrialRow) -> dict:
         distance_cm=t.distance_cm,
         collisions=t.collisions,
         deposit=t.deposit,
+        tower_displaced=t.tower_displaced,
         lost_steps=len(t.lost),
     )
 

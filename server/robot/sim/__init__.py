@@ -97,6 +97,14 @@ class SimRobot:
     def deposit_success(self) -> bool:
         return self.world.deposit_success()
 
+    def rebuild_tower(self) -> None:
+        """Stack the tower as built (the operator does it before every trial)."""
+        self.world.rebuild_tower()
+
+    def tower_displaced(self) -> bool:
+        """A tower block moved by more than 3 mm or 3 degrees since the tower was rebuilt."""
+        return self.world.tower_displaced()
+
     def place_block(self, position: ArrayLike) -> None:
         """Put the released block at ``position`` (arm frame), upright and at rest: the
         operator's hand (on the tower's top to measure the target)."""

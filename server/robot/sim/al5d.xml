@@ -1,5 +1,8 @@
 <!-- A Lynxmotion AL5D-like arm holding a foam block, a tower of blocks, a table and a
-     Kinect-like camera. A template: server/robot/sim/world.py fills the placeholders from the
+     Kinect-like camera. The fingers hold the block's sides from the hand down to
+     a few millimetres above its bottom face, as a real gripper does, so a placed block rests on
+     its bottom and no finger touches the tower's top. The tower's blocks are free foam bodies
+     that a hit displaces. A template: server/robot/sim/world.py fills the placeholders from the
      settings (SimSettings). Joint zero (all servos at 1.5 ms): upper arm up, forearm level,
      wrist pointing down. -->
 <mujoco model="al5d">
@@ -15,6 +18,12 @@
     <geom contype="1" conaffinity="2" friction="0.8 0.01 0.001"/>
     <default class="world">
       <geom contype="2" conaffinity="1"/>
+    </default>
+    <!-- Foam: high friction and a soft contact that does not bounce (10 ms time constant,
+         critically damped; a tower of five sinks 0.4 mm under its weight); the held block and
+         the tower's blocks. -->
+    <default class="foam">
+      <geom friction="1.0 0.02 0.002" solref="0.01 1" solimp="0.95 0.99 0.001"/>
     </default>
   </default>
   <worldbody>
@@ -44,10 +53,10 @@ $tower
             <joint name="wrist" type="hinge" axis="0 1 0" range="-1.4 1.4"/>
             <geom name="hand" type="box" pos="0 0 $hand_mid" size="0.018 0.012 $hand_half"
                   rgba="0.2 0.2 0.2 1" mass="0.03"/>
-            <geom name="finger_l" type="box" pos="0 $finger_y $grip" size="0.006 0.004 $finger_half"
-                  rgba="0.25 0.25 0.25 1" mass="0.005"/>
-            <geom name="finger_r" type="box" pos="0 -$finger_y $grip" size="0.006 0.004 $finger_half"
-                  rgba="0.25 0.25 0.25 1" mass="0.005"/>
+            <geom name="finger_l" type="box" pos="0 $finger_y $finger_mid"
+                  size="0.006 0.004 $finger_half" rgba="0.25 0.25 0.25 1" mass="0.005"/>
+            <geom name="finger_r" type="box" pos="0 -$finger_y $finger_mid"
+                  size="0.006 0.004 $finger_half" rgba="0.25 0.25 0.25 1" mass="0.005"/>
             <site name="grip" pos="0 0 $grip" size="0.005"/>
           </body>
         </body>
@@ -55,8 +64,8 @@ $tower
     </body>
     <body name="block" pos="$block_pos">
       <freejoint name="block"/>
-      <geom name="block" type="box" size="$half_edge $half_edge $half_edge" mass="$block_mass"
-            rgba="$block_rgba"/>
+      <geom name="block" class="foam" type="box" size="$half_edge $half_edge $half_edge"
+            mass="$block_mass" rgba="$block_rgba"/>
     </body>
   </worldbody>
   <contact>

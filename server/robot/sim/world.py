@@ -29,6 +29,9 @@ from ..config import RigSettings
 SERVO_DT = 0.01  # s between servo-model updates
 SWAY_DT = 0.1  # s between random torque pulses
 COLLISION_GAP = 0.25  # s without contact that separate two collisions
+FINGER_GAP = 0.005  # m between the fingers' ends and the held block's bottom face
+FACE_TOLERANCE = 0.003  # m: a contact this close to a face is on that face
+DISPLACED_M, DISPLACED_DEG = 0.003, 3.0  # a tower block moved more than this was displaced
 JOINTS = ("base_yaw", "shoulder", "elbow", "wrist")
 JERK_GAIN = np.array([0.5, 2.0, 2.0, 1.0])  # per joint, times ServoModel.jerk
 SWAY_GAIN = np.array([0.3, 1.0, 1.0, 0.3])  # per joint, times ServoModel.sway
@@ -58,13 +61,15 @@ def build_xml(settings: RigSettings, n_tower: int) -> str:
     e = b.edge / 2
     tx, ty = settings.tower.position
     tower = "\n".join(
-        f'    <geom name="tower{j + 1}" class="world" type="box"'
-        f' pos="{_fmt((tx, ty, (j + 0.5) * b.edge))}" size="{_fmt((e, e, e))}"'
-        f' rgba="{_fmt(settings.tower.rgba)}"/>'
+        f'    <body name="tower{j + 1}" pos="{_fmt((tx, ty, (j + 0.5) * b.edge))}">'
+        f'<freejoint name="tower{j + 1}"/><geom name="tower{j + 1}" class="foam" type="box"'
+        f' size="{_fmt((e, e, e))}" mass="{b.mass:.6g}" contype="3" conaffinity="3"'
+        f' rgba="{_fmt(settings.tower.rgba)}"/></body>'
         for j in range(n_tower)
     )
     hand = 0.025
     grip = a.wrist_to_block
+    finger_top, finger_bottom = 2 * hand, grip + e - FINGER_GAP  # along the hand, downwards
     block_pos = (a.forearm, 0.0, a.base_height + a.upper_arm - grip)  # held, at joint zero
     fovy = float(np.rad2deg(2 * np.arctan(cam.height / 2 / cam.focal)))
     text = resources.files(__package__).joinpath("al5d.xml").read_text()
@@ -84,7 +89,8 @@ def build_xml(settings: RigSettings, n_tower: int) -> str:
         hand_half=hand,
         finger_y=e + 0.004,
         grip=grip,
-        finger_half=e,
+        finger_mid=(finger_top + finger_bottom) / 2,
+        finger_half=(finger_bottom - finger_top) / 2,
         block_pos=_fmt(block_pos),
         half_edge=e,
         block_mass=b.mass,
@@ -139,10 +145,17 @@ class SimWorld:
         self._block_body = m.body("block").id
         self._block_geom = m.geom("block").id
         self._wrist_body = m.body("wrist").id
+        self._fingers = [m.geom(n).id for n in ("finger_l", "finger_r")]
+        self._finger_contact = (
+            m.geom_contype[self._fingers].copy(),
+            m.geom_conaffinity[self._fingers].copy(),
+        )
         self._cam = m.camera("kinect").id
-        tower_ids = {m.geom(f"tower{j + 1}").id for j in range(n_tower)}
-        arm_bodies = {m.body(n).id for n in ("turret", "upper", "fore", "wrist", "block")}
-        self._tower_geoms = tower_ids
+        self._tower_geoms = [m.geom(f"tower{j + 1}").id for j in range(n_tower)]  # B1 first
+        self._tower_q = [m.jnt_qposadr[m.joint(f"tower{j + 1}").id] for j in range(n_tower)]
+        self._tower_v = [m.jnt_dofadr[m.joint(f"tower{j + 1}").id] for j in range(n_tower)]
+        self._tower_home = self.data.qpos.copy()  # qpos0: the tower as built
+        arm_bodies = {m.body(n).id for n in ("turret", "upper", "fore", "wrist")}
         self._arm_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] in arm_bodies}
         mujoco.mj_forward(m, self.data)
         self._rel = self._relative_block_pose()
@@ -164,7 +177,7 @@ class SimWorld:
         self.captures: list[Capture] = []
         self._next_capture = 0
         self.grip()
-        mujoco.mj_forward(self.model, self.data)
+        self.rebuild_tower()
         self._schedule_capture()
 
     @property
@@ -239,9 +252,44 @@ class SimWorld:
         d.qpos[self._block_q + 3 : self._block_q + 7] = quat
         d.qvel[self._block_v : self._block_v + 6] = 0.0
         d.eq_active[self._hold] = 1
+        self.model.geom_contype[self._fingers], self.model.geom_conaffinity[self._fingers] = (
+            self._finger_contact
+        )
 
     def release(self) -> None:
+        """Open the gripper: the block is let go, and the fingers spread wider than a block,
+        so from now on they pass beside the tower's top block (they touch nothing)."""
         self.data.eq_active[self._hold] = 0
+        self.model.geom_contype[self._fingers] = self.model.geom_conaffinity[self._fingers] = 0
+
+    # -- the tower -----------------------------------------------------------------------------
+    def rebuild_tower(self) -> None:
+        """Stack the tower as built, at rest (the operator, before every trial)."""
+        d = self.data
+        for q, v in zip(self._tower_q, self._tower_v):
+            d.qpos[q : q + 7] = self._tower_home[q : q + 7]
+            d.qvel[v : v + 6] = 0.0
+        mujoco.mj_forward(self.model, d)
+
+    def tower_displacement(self) -> tuple[float, float]:
+        """(metres, degrees): how far the most moved tower block is from where it was built."""
+        shift, angle = 0.0, 0.0
+        for q in self._tower_q:
+            home, now = self._tower_home[q : q + 7], self.data.qpos[q : q + 7]
+            shift = max(shift, float(np.linalg.norm(now[:3] - home[:3])))
+            dot = abs(float(np.dot(now[3:], home[3:]))) / float(np.linalg.norm(now[3:]))
+            angle = max(angle, float(np.rad2deg(2 * np.arccos(min(1.0, dot)))))
+        return shift, angle
+
+    def tower_displaced(self) -> bool:
+        """A tower block moved more than 3 mm or turned more than 3 degrees."""
+        shift, angle = self.tower_displacement()
+        return shift > DISPLACED_M or angle > DISPLACED_DEG
+
+    def _top_block(self) -> tuple[np.ndarray, np.ndarray]:
+        """Centre and rotation of the tower's top block now."""
+        g = self._tower_geoms[-1]
+        return self.data.geom_xpos[g].copy(), self.data.geom_xmat[g].reshape(3, 3).copy()
 
     def place_block(self, position: ArrayLike) -> None:
         """Put the (released) block at ``position`` (world frame), upright and at rest."""
@@ -274,26 +322,41 @@ class SimWorld:
                 time.sleep(max(0.0, (self.time - sim0) - (time.monotonic() - wall0)))
 
     def _check_contacts(self) -> None:
-        """A collision is the arm touching the tower, or the held block touching it anywhere
-        but from above (resting the block on the top at the target is not one). Counted as
-        onsets: contact that stops for less than ``COLLISION_GAP`` is the same collision."""
-        d, top = self.data, tower_top(self.settings, self.n_tower)
+        """A collision, as the paper counts it: while the block is held (the movement), an arm
+        link, a finger or the held block touching a tower block anywhere but the held block's
+        bottom face on the top face of the top block (placing the block is not one). Counted as
+        onsets: contact that stops for less than ``COLLISION_GAP`` is the same collision. What
+        happens after the release shows in ``tower_displaced``."""
+        d = self.data
         touching = False
-        if self.held:
-            for i in range(d.ncon):
-                c = d.contact[i]
-                g1, g2 = c.geom1, c.geom2
-                if g1 in self._tower_geoms:
-                    g1, g2 = g2, g1
-                if g2 not in self._tower_geoms or g1 not in self._arm_geoms:
-                    continue
-                if g1 != self._block_geom or c.pos[2] < top - 0.003:
-                    touching = True
-                    break
+        for i in range(d.ncon if self.held else 0):
+            c = d.contact[i]
+            g1, g2 = c.geom1, c.geom2
+            if g1 in self._tower_geoms:
+                g1, g2 = g2, g1
+            if g2 not in self._tower_geoms:
+                continue
+            if g1 in self._arm_geoms or (
+                g1 == self._block_geom and not self._is_placement(c.pos, g2)
+            ):
+                touching = True
+                break
         if touching:
             if self.time - self._last_touch > COLLISION_GAP:
                 self.collisions.append(self.time)
             self._last_touch = self.time
+
+    def _is_placement(self, point: np.ndarray, tower_geom: int) -> bool:
+        """The contact at ``point`` is on the held block's bottom face and on the top face of
+        the top tower block."""
+        if tower_geom != self._tower_geoms[-1]:
+            return False
+        e, d = self.settings.block.edge / 2, self.data
+        b = self._block_geom
+        in_block = (point - d.geom_xpos[b]) @ d.geom_xmat[b].reshape(3, 3)
+        top, rot = self._top_block()
+        in_top = (point - top) @ rot
+        return bool(in_block[2] < -e + FACE_TOLERANCE and in_top[2] > e - FACE_TOLERANCE)
 
     # -- camera schedule -----------------------------------------------------------------------
     def _schedule_capture(self) -> None:
@@ -342,13 +405,12 @@ class SimWorld:
 
     # -- outcomes ------------------------------------------------------------------------------
     def deposit_success(self) -> bool:
-        """The released block rests on the tower's top: centred within half an edge, at the
-        right height within 1 cm, and (nearly) still."""
+        """The released block rests on the tower's top block (where that block is now):
+        centred within half an edge, at the right height within 1 cm, and (nearly) still."""
         edge = self.settings.block.edge
         p = self.block_centre()
-        tx, ty = self.settings.tower.position
-        top = tower_top(self.settings, self.n_tower)
-        centred = np.hypot(p[0] - tx, p[1] - ty) <= edge / 2
-        on_top = abs(p[2] - (top + edge / 2)) <= 0.01
+        top, _ = self._top_block()
+        centred = np.hypot(p[0] - top[0], p[1] - top[1]) <= edge / 2
+        on_top = abs(p[2] - (top[2] + edge)) <= 0.01
         still = np.linalg.norm(self.block_velocity()[:3]) < 0.02
         return bool(not self.held and centred and on_top and still)
