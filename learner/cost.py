@@ -5,6 +5,13 @@ Sigma_j^-1 (x-mu_j))``
 
 with widths ``sigma_k`` (the paper: b/4, b/2, b, 2b for block edge length b), and its expected
 value under a Gaussian state in closed form.
+
+Optionally the target term also sees coordinates of the control that led to the state,
+``y = P u + q`` with target 0: ``|x - z|^2`` becomes ``|x - z|^2 + |P u + q|^2``. On the arm,
+y is the held block's tilt, a linear function of the servo pulses (the pitch of the hand is the
+sum of the shoulder, elbow and wrist angles), so the cost can ask for a level block without a
+new state. Under the joint Gaussian of (x_t, u_{t-1}) that the rollout predicts, ``(x, y)`` is
+Gaussian too and the expectation stays closed-form (``expected_cost``).
 """
 
 from __future__ import annotations
@@ -30,6 +37,8 @@ class CostArrays(NamedTuple):
     obs_centres: Array  # (J, D)
     obs_covs: Array  # (J, D, D)
     obs_weights: Array  # (J,)
+    ctrl_map: Array  # (K, U): costed coordinates y = P u + q of the control (K = 0: none)
+    ctrl_offset: Array  # (K,)
 
 
 def block_widths(edge: float) -> np.ndarray:
@@ -44,23 +53,52 @@ def start_covariance(edge: float, dim: int = 3) -> np.ndarray:
     return (edge / 4) ** 2 * np.eye(dim)
 
 
-def expected_cost(c: CostArrays, m: Array, s: Array) -> Array:
-    """E[c(x)] for x ~ N(m, s) (pure jax)."""
-    D = m.shape[0]
-    eye = jnp.eye(D)
+def _joint(
+    c: CostArrays, m: Array, s: Array, mu: Array, su: Array, cxu: Array
+) -> tuple[Array, Array, Array]:
+    """Mean and covariance of (x, y = P u + q) and the target (z, 0), from x ~ N(m, s),
+    u ~ N(mu, su), cov[x, u] = cxu."""
+    P = c.ctrl_map
+    my = P @ mu + c.ctrl_offset
+    cxy = cxu @ P.T
+    S = jnp.block([[s, cxy], [cxy.T, P @ su @ P.T]])
+    return (
+        jnp.concatenate([m, my]),
+        (S + S.T) / 2,
+        jnp.concatenate([c.target, jnp.zeros(P.shape[0])]),
+    )
+
+
+def expected_cost(
+    c: CostArrays,
+    m: Array,
+    s: Array,
+    mu: Array | None = None,
+    su: Array | None = None,
+    cxu: Array | None = None,
+) -> Array:
+    """E[c(x, u)] for (x, u) jointly Gaussian: x ~ N(m, s), u ~ N(mu, su), cov[x, u] = cxu
+    (pure jax). Without costed control coordinates the control moments are not used."""
     per_width = jax.vmap(gaussian_bump_expectation, in_axes=(None, None, None, 0))
     per_obstacle = jax.vmap(gaussian_bump_expectation, in_axes=(None, None, 0, 0))
-    target = jnp.mean(per_width(m, s, c.target, c.widths[:, None, None] ** 2 * eye))
+    if c.ctrl_map.shape[0] == 0:
+        mt, st, zt = m, s, c.target
+    else:
+        assert mu is not None and su is not None and cxu is not None
+        mt, st, zt = _joint(c, m, s, mu, su, cxu)
+    eye = jnp.eye(mt.shape[0])
+    target = jnp.mean(per_width(mt, st, zt, c.widths[:, None, None] ** 2 * eye))
     if c.obs_centres.shape[0] == 0:
         return 1.0 - target
     obstacles = per_obstacle(m, s, c.obs_centres, c.obs_covs)
     return 1.0 - target + jnp.sum(c.obs_weights * obstacles)
 
 
-def point_cost(c: CostArrays, x: Array) -> Array:
-    """c(x) at one state (pure jax)."""
+def point_cost(c: CostArrays, x: Array, u: Array) -> Array:
+    """c(x, u) at one state and the control that led to it (pure jax)."""
     d = x - c.target
-    target = jnp.mean(jnp.exp(-0.5 * (d @ d) / c.widths**2))
+    y = c.ctrl_map @ u + c.ctrl_offset
+    target = jnp.mean(jnp.exp(-0.5 * (d @ d + y @ y) / c.widths**2))
     if c.obs_centres.shape[0] == 0:
         return 1.0 - target
     do = x - c.obs_centres
@@ -69,13 +107,20 @@ def point_cost(c: CostArrays, x: Array) -> Array:
 
 
 _expected_jit = _jax.jit(expected_cost)
-_point_jit = _jax.jit(jax.vmap(point_cost, in_axes=(None, 0)))
+_point_jit = _jax.jit(jax.vmap(point_cost, in_axes=(None, 0, 0)))
 
 
 class Cost:
-    """``Cost(target, widths, obstacles=[(centre, cov, weight), ...])``."""
+    """``Cost(target, widths, obstacles=[(centre, cov, weight), ...], controls=(P, q))``;
+    ``controls``: the costed coordinates ``y = P u + q`` of the control (target 0)."""
 
-    def __init__(self, target: ArrayLike, widths: ArrayLike, obstacles: Iterable[Obstacle] = ()):
+    def __init__(
+        self,
+        target: ArrayLike,
+        widths: ArrayLike,
+        obstacles: Iterable[Obstacle] = (),
+        controls: tuple[ArrayLike, ArrayLike] | None = None,
+    ):
         self.target = np.asarray(target, float).reshape(-1)
         self.widths = np.atleast_1d(np.asarray(widths, float))
         if np.any(self.widths <= 0):
@@ -85,41 +130,76 @@ class Cost:
             (np.asarray(c, float).reshape(D), np.asarray(S, float).reshape(D, D), float(w))
             for c, S, w in obstacles
         ]
+        P, q = controls if controls is not None else (np.zeros((0, 0)), np.zeros(0))
+        self.ctrl_map = np.atleast_2d(np.asarray(P, float))
+        self.ctrl_offset = np.asarray(q, float).reshape(len(self.ctrl_map))
         self.arrays = CostArrays(
             jnp.asarray(self.target),
             jnp.asarray(self.widths),
             jnp.asarray(np.array([o[0] for o in self.obstacles]).reshape(-1, D)),
             jnp.asarray(np.array([o[1] for o in self.obstacles]).reshape(-1, D, D)),
             jnp.asarray(np.array([o[2] for o in self.obstacles], dtype=float)),
+            jnp.asarray(self.ctrl_map),
+            jnp.asarray(self.ctrl_offset),
         )
 
-    def expected(self, m: ArrayLike, s: ArrayLike) -> float:
-        """E[c(x)] for x ~ N(m, s), in closed form."""
-        m = np.asarray(m, float).reshape(-1)
-        return float(_expected_jit(self.arrays, m, np.asarray(s, float).reshape(len(m), len(m))))
+    @property
+    def controls(self) -> tuple[np.ndarray, np.ndarray] | None:
+        return None if not len(self.ctrl_map) else (self.ctrl_map, self.ctrl_offset)
 
-    def __call__(self, x: ArrayLike) -> np.ndarray | float:
-        """c(x) at a state (D,) or at a batch (N, D) (for observed trajectories, cost fields)."""
+    def expected(
+        self,
+        m: ArrayLike,
+        s: ArrayLike,
+        mu: ArrayLike | None = None,
+        su: ArrayLike | None = None,
+        cxu: ArrayLike | None = None,
+    ) -> float:
+        """E[c(x, u)] for jointly Gaussian (x, u) (``expected_cost``), in closed form."""
+        m = np.asarray(m, float).reshape(-1)
+        s = np.asarray(s, float).reshape(len(m), len(m))
+        if not len(self.ctrl_map):
+            return float(_expected_jit(self.arrays, m, s))
+        U = self.ctrl_map.shape[1]
+        mu_, su_ = np.asarray(mu, float).reshape(U), np.asarray(su, float).reshape(U, U)
+        cxu_ = np.asarray(cxu, float).reshape(len(m), U)
+        return float(_expected_jit(self.arrays, m, s, mu_, su_, cxu_))
+
+    def __call__(self, x: ArrayLike, u: ArrayLike | None = None) -> np.ndarray | float:
+        """c(x, u) at a state (D,) or a batch (N, D) and the controls that led there (for
+        observed trajectories); without ``u`` the control coordinates are at their target
+        (for cost fields over the state: the cost of a level block on the arm)."""
         x = np.asarray(x, float)
-        out = np.asarray(_point_jit(self.arrays, np.atleast_2d(x)))
+        xs = np.atleast_2d(x)
+        U = self.ctrl_map.shape[1]
+        us = np.zeros((len(xs), U)) if u is None else np.asarray(u, float).reshape(len(xs), U)
+        if u is None and len(self.ctrl_map):  # u with P u + q = 0 (least squares)
+            us = np.tile(
+                np.linalg.lstsq(self.ctrl_map, -self.ctrl_offset, rcond=None)[0], (len(xs), 1)
+            )
+        out = np.asarray(_point_jit(self.arrays, xs, us))
         return float(out[0]) if x.ndim == 1 else out
 
     def with_target(self, target: ArrayLike) -> Cost:
-        return Cost(target, self.widths, self.obstacles)
+        return Cost(target, self.widths, self.obstacles, self.controls)
 
     def to_dict(self) -> dict[str, Any]:
-        return {
+        out: dict[str, Any] = {
             "target": self.target,
             "widths": self.widths,
             "obstacles": [(c.tolist(), S.tolist(), w) for c, S, w in self.obstacles],
         }
+        if self.controls is not None:
+            out["controls"] = [self.ctrl_map.tolist(), self.ctrl_offset.tolist()]
+        return out
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Cost:
-        return cls(d["target"], d["widths"], d.get("obstacles", ()))
+        return cls(d["target"], d["widths"], d.get("obstacles", ()), d.get("controls"))
 
     def __repr__(self) -> str:
         return (
             f"Cost(target={np.round(self.target, 4).tolist()}, "
-            f"widths={self.widths.tolist()}, obstacles={len(self.obstacles)})"
+            f"widths={self.widths.tolist()}, obstacles={len(self.obstacles)}, "
+            f"control coordinates={len(self.ctrl_map)})"
         )

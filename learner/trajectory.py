@@ -3,7 +3,9 @@
 From ``p(x_{t-1}) = N(m, s)``: the policy's moments give the joint Gaussian of (x, u); moment
 matching through the GP gives f = x_t - x_{t-1}; then ``m_t = m + M_f`` and
 ``S_t = s + S_f + cov[x, f] + cov[x, f]^T``, where ``cov[x, f]`` is the first D rows of
-``cov[(x, u), f]`` and so includes the path through u. ``J = sum_{t=1..T} E[c(x_t)]``.
+``cov[(x, u), f]`` and so includes the path through u. ``J = sum_{t=1..T} E[c(x_t, u_{t-1})]``:
+the control that led to x_t enters only a cost with costed control coordinates (``cost.py``),
+through ``cov[x_t, u_{t-1}] = cov[x, u] + cov[u, f]^T``.
 
 The compiled functions are module-level and take the model, policy parameters and cost as
 arguments, so jax compiles once per (policy kind, data-size bucket, horizon) and reuses it.
@@ -30,6 +32,9 @@ from .policies import Bounds, Moments, Policy, RawMoments, policy_moments
 Spec: TypeAlias = tuple[tuple[str, tuple[int, ...]], ...]  # ((name, shape), ...) of a policy
 
 
+Step: TypeAlias = tuple[Array, Array, Array, Array, Array]  # m_t, S_t, mu, Su, cov[x_t, u]
+
+
 def propagate(
     raw_moments: RawMoments,
     squash: bool,
@@ -38,8 +43,9 @@ def propagate(
     model: MMArrays,
     m: Array,
     s: Array,
-) -> tuple[Array, Array]:
-    """One step ``p(x_{t-1}) -> p(x_t)`` (pure jax)."""
+) -> Step:
+    """One step ``p(x_{t-1}) -> p(x_t)`` (pure jax), with the moments of the control u_{t-1}
+    and ``cov[x_t, u_{t-1}]``."""
     D = m.shape[0]
     Mu, Su, Cxu = policy_moments(raw_moments, squash, params, bounds, m, s)
     mj = jnp.concatenate([m, Mu])
@@ -47,7 +53,7 @@ def propagate(
     Mf, Sf, Cjf = gp_moments(model, mj, Sj)
     Cxf = Cjf[:D]
     S1 = s + Sf + Cxf + Cxf.T
-    return m + Mf, (S1 + S1.T) / 2
+    return m + Mf, (S1 + S1.T) / 2, Mu, Su, Cxu + Cjf[D:].T
 
 
 def rollout(
@@ -59,17 +65,19 @@ def rollout(
     m0: Array,
     S0: Array,
     horizon: int,
-) -> tuple[Array, Array]:
-    """Means (T, D) and covariances (T, D, D) of x_1..x_T (pure jax)."""
+) -> Step:
+    """Means (T, D) and covariances (T, D, D) of x_1..x_T, and per step the moments of the
+    control u_{t-1} and ``cov[x_t, u_{t-1}]`` (pure jax)."""
 
-    def step(
-        carry: tuple[Array, Array], _: None
-    ) -> tuple[tuple[Array, Array], tuple[Array, Array]]:
+    def step(carry: tuple[Array, Array], _: None) -> tuple[tuple[Array, Array], Step]:
         nxt = propagate(raw_moments, squash, params, bounds, model, *carry)
-        return nxt, nxt
+        return nxt[:2], nxt
 
-    _, (ms, Ss) = jax.lax.scan(step, (m0, S0), None, length=horizon)
-    return ms, Ss
+    _, out = jax.lax.scan(step, (m0, S0), None, length=horizon)
+    return out
+
+
+_costs = jax.vmap(expected_cost, in_axes=(None, 0, 0, 0, 0, 0))
 
 
 def unflatten(flat: Array, spec: Spec) -> Params:
@@ -103,11 +111,25 @@ def _objective(
     m0: Array,
     S0: Array,
 ) -> Array:
-    ms, Ss = rollout(raw_moments, squash, unflatten(flat, spec), bounds, model, m0, S0, horizon)
-    return jnp.sum(jax.vmap(expected_cost, in_axes=(None, 0, 0))(cost, ms, Ss))
+    steps = rollout(raw_moments, squash, unflatten(flat, spec), bounds, model, m0, S0, horizon)
+    return jnp.sum(_costs(cost, *steps))
 
 
-_rollout_jit = _jax.jit(rollout, static_argnums=(0, 1, 7))
+def _states(
+    raw_moments: RawMoments,
+    squash: bool,
+    params: Params,
+    bounds: Bounds,
+    model: MMArrays,
+    m0: Array,
+    S0: Array,
+    horizon: int,
+) -> tuple[Array, Array]:
+    ms, Ss, *_ = rollout(raw_moments, squash, params, bounds, model, m0, S0, horizon)
+    return ms, Ss
+
+
+_rollout_jit = _jax.jit(_states, static_argnums=(0, 1, 7))
 objective_and_grad = _jax.jit(
     jax.value_and_grad(_objective, argnums=4), static_argnums=(0, 1, 2, 3)
 )
@@ -125,8 +147,8 @@ def _rollout_costs(
     horizon: int,
     cost: CostArrays,
 ) -> Moments:
-    ms, Ss = rollout(raw_moments, squash, params, bounds, model, m0, S0, horizon)
-    return ms, Ss, jax.vmap(expected_cost, in_axes=(None, 0, 0))(cost, ms, Ss)
+    steps = rollout(raw_moments, squash, params, bounds, model, m0, S0, horizon)
+    return steps[0], steps[1], _costs(cost, *steps)
 
 
 def _check(gp: GP, policy: Policy, m0: ArrayLike) -> tuple[np.ndarray, int]:
@@ -161,7 +183,8 @@ def predict_trajectory(
 def predict_costs(
     gp: GP, policy: Policy, cost: Cost, m0: ArrayLike, S0: ArrayLike, horizon: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Means, covariances and expected costs E[c(x_t)] (T,) of the predicted trajectory."""
+    """Means, covariances and expected costs E[c(x_t, u_{t-1})] (T,) of the predicted
+    trajectory."""
     m, D = _check(gp, policy, m0)
     ms, Ss, cs = _rollout_costs(
         type(policy).raw_moments,
@@ -180,5 +203,5 @@ def predict_costs(
 def expected_return(
     gp: GP, policy: Policy, cost: Cost, m0: ArrayLike, S0: ArrayLike, horizon: int
 ) -> float:
-    """J(psi) = sum_{t=1..T} E[c(x_t)] (the initial state is not costed)."""
+    """J(psi) = sum_{t=1..T} E[c(x_t, u_{t-1})] (the initial state is not costed)."""
     return float(np.sum(predict_costs(gp, policy, cost, m0, S0, horizon)[2]))

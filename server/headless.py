@@ -59,6 +59,7 @@ class TrialReport:
     search_stall: str | None = None  # why the search from the current policy looked stuck
     search_rescued: bool | None = None  # a search from the initial policy did better
     tower_displaced: bool | None = None  # a tower block moved > 3 mm or 3 deg
+    tilt_deg: float | None = None  # the held block's tilt from level at T
 
     def line(self) -> str:
         pred = "   -  " if self.predicted_cost is None else f"{self.predicted_cost:6.2f}"
@@ -145,6 +146,7 @@ def next_trial(run: HeadlessRun) -> TrialReport:
         time.perf_counter() - t0,
         **calibration,
         tower_displaced=out.tower_displaced,
+        tilt_deg=out.tilt_deg,
     )
     run.reports.append(report)
     return report

@@ -21,6 +21,7 @@ from scipy.stats import chi2
 from learner import Cost, Learner, LearnerConfig, LinearPolicy, block_widths, start_covariance
 
 from .cost_field import penalties
+from .robot import kinematics
 from .robot.config import EpisodeSettings, RigSettings
 from .robot.episode import TrialRecord, run_trial
 from .robot.tasks import Task
@@ -76,16 +77,24 @@ def make_learner(
     config: LearnerConfig | None = None,
 ) -> Learner:
     """The learner of a task: the holding policy, the saturating cost around ``target`` with
-    the tower's penalty per obstacle centre (``cost_field.penalties``), p(x_0) =
-    N(x0, (edge/4)^2 I)."""
+    the tower's penalty per obstacle centre (``cost_field.penalties``) and, with
+    ``episode.tilt_scale`` > 0, the held block's tilt as a costed coordinate of the controls,
+    p(x_0) = N(x0, (edge/4)^2 I)."""
     edge = settings.block.edge
     obstacles = penalties(obstacle_centres, edge)
     lim = settings.limits
     policy = holding_policy(task.start_pulses(settings), 3, [lim.u_min] * 4, [lim.u_max] * 4)
     config = config or default_learner_config(episode, seed)
-    return Learner(
-        policy, Cost(target, block_widths(edge), obstacles), x0, start_covariance(edge), config
-    )
+    cost = Cost(target, block_widths(edge), obstacles, tilt_coordinate(settings, episode))
+    return Learner(policy, cost, x0, start_covariance(edge), config)
+
+
+def tilt_coordinate(settings: RigSettings, episode: EpisodeSettings):
+    """The cost's control coordinate y = tilt_scale * tilt(u) (m), or None (the paper)."""
+    if not episode.tilt_scale:
+        return None
+    p, q = kinematics.tilt_map(settings.servo)
+    return episode.tilt_scale * p[None, :], [episode.tilt_scale * q]
 
 
 def capture_start_and_target(
@@ -152,6 +161,7 @@ class Outcome:
     deposit: bool | None
     lost_steps: int
     tower_displaced: bool | None = None  # a tower block moved > 3 mm or 3 deg (sim)
+    tilt_deg: float | None = None  # the held block's tilt from level at T (sim)
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -161,13 +171,20 @@ def outcome(record: TrialRecord, learner: Learner | None, true_target=None) -> O
     """How a trial went: the observed cost (under ``learner``'s cost, if given), and where
     the rig knows the truth, the distance at T, the collisions, whether the block was
     deposited and whether the tower was displaced."""
-    seen = record.states[1:][np.all(np.isfinite(record.states[1:]), 1)]
-    cost = float(np.sum(learner.cost(seen))) if learner is not None and len(seen) else None
+    ok = np.all(np.isfinite(record.states[1:]), 1)
+    seen, led = record.states[1:][ok], record.controls[: len(ok)][ok]  # x_t and u_{t-1}
+    cost = float(np.sum(learner.cost(seen, led))) if learner is not None and len(seen) else None
     distance = None
     if true_target is not None and record.true_states is not None and len(record.true_states):
         distance = 100 * float(np.linalg.norm(record.true_states[-1] - true_target))
     return Outcome(
-        cost, distance, record.collisions, record.deposit, len(record.lost), record.tower_displaced
+        cost,
+        distance,
+        record.collisions,
+        record.deposit,
+        len(record.lost),
+        record.tower_displaced,
+        record.tilt_deg,
     )
 
 

@@ -24,6 +24,7 @@ def _outcome(record, true_target) -> dict:
         "collisions": int(o.collisions),
         "deposit": bool(o.deposit),
         "tower_displaced": bool(o.tower_displaced),
+        "tilt_deg": o.tilt_deg,
         "lost_steps": o.lost_steps,
     }
 

@@ -158,6 +158,13 @@ class EpisodeSettings(_Settings):
     random_step: float = Field(
         0.12, description="random trial: std of the pulse-width random walk per step (ms)"
     )
+    tilt_scale: float = Field(
+        0.0,
+        ge=0,
+        description="the cost's tilt coordinate: metres of distance per radian of the held "
+        "block's tilt (the pitch the commanded pulses give the hand); 0: the paper's cost on "
+        "the block's 3-D position alone",
+    )
 
 
 class TrackerSettings(_Settings):

@@ -41,6 +41,7 @@ class TrialRecord:
     collisions: int | None = None  # arm or held block hitting the tower (simulation)
     deposit: bool | None = None  # the released block rests on the tower (simulation)
     tower_displaced: bool | None = None  # a tower block moved > 3 mm or 3 deg (simulation)
+    tilt_deg: float | None = None  # the held block's tilt from level at T (simulation)
 
 
 def random_walk(
@@ -72,8 +73,8 @@ def run_trial(
     on_step: Callable[[int, Frame, Observation], object] | None = None,
 ) -> TrialRecord:
     """Run one trial. ``policy=None`` is a random trial. ``truth`` (optional) is a simulation
-    that knows ``true_state(frame)``, ``collisions_since(t)``, ``deposit_success()`` and
-    ``tower_displaced()``.
+    that knows ``true_state(frame)``, ``collisions_since(t)``, ``deposit_success()``,
+    ``tower_displaced()`` and ``block_tilt()``.
     The simulation's tower is rebuilt at the start pose, before x_0 is observed.
     ``stop`` is anything with ``is_set()`` (a threading or multiprocessing Event);
     ``on_step(k, frame, observation)`` is called after each observation (live views)."""
@@ -133,6 +134,7 @@ def run_trial(
             break
         controls.append(u)
         c_times.append(clock.now())
+    tilt = truth.block_tilt() if truth is not None else None
     if complete:
         arm.open_gripper()
         clock.sleep_until(clock.now() + settings.settle)
@@ -151,4 +153,5 @@ def run_trial(
         collisions=truth.collisions_since(t0) if truth is not None else None,
         deposit=truth.deposit_success() if truth is not None and complete else None,
         tower_displaced=truth.tower_displaced() if truth is not None else None,
+        tilt_deg=tilt,
     )

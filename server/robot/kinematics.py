@@ -24,6 +24,15 @@ def degrees_to_pulses(q: ArrayLike, servo: ServoModel) -> np.ndarray:
     return servo.centre + np.asarray(q, float) * servo.us_per_degree / 1000.0
 
 
+def tilt_map(servo: ServoModel) -> tuple[np.ndarray, float]:
+    """(p, q): the held block's tilt in radians is ``p @ u + q`` for pulses u (ms). The hand's
+    pitch is the sum of the shoulder, elbow and wrist angles (their axes are parallel), zero
+    when the wrist points straight down."""
+    per_ms = np.deg2rad(1000.0 / servo.us_per_degree)
+    p = per_ms * np.array([0.0, 1.0, 1.0, 1.0])
+    return p, -3.0 * per_ms * servo.centre
+
+
 def forward(q_deg: ArrayLike, arm: ArmGeometry) -> np.ndarray:
     """Block centre (..., 3) for joint angles (..., 4) in degrees."""
     q = np.deg2rad(np.asarray(q_deg, float))

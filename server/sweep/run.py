@@ -58,5 +58,6 @@ def run_sweep_job(
         "deposits": [t["deposit"] for t in tests],
         "test_collisions": [t["collisions"] for t in tests],
         "test_tower_displaced": [t["tower_displaced"] for t in tests],
+        "test_tilt_deg": [t["tilt_deg"] for t in tests],
         "seconds": time.perf_counter() - t0,
     }

@@ -30,13 +30,13 @@ def _arm_like_model(rng, n=40):
     return GP.fit(X, Y, maxiter=100)
 
 
-@pytest.mark.parametrize("kind", ["linear", "rbf"])
+@pytest.mark.parametrize("kind", ["linear", "rbf", "linear-tilt"])
 def test_policy_gradient_matches_finite_differences(kind):
     rng = np.random.default_rng(0)
     gp = _arm_like_model(rng)
     m0, S0 = np.zeros(3), (0.01**2) * np.eye(3)
     lo, hi = 0.75 * np.ones(4), 2.25 * np.ones(4)
-    if kind == "linear":
+    if kind.startswith("linear"):
         policy = LinearPolicy(rng.standard_normal((4, 3)), 0.3 * rng.standard_normal(4), lo, hi)
     else:
         policy = RBFPolicy.random(m0, 25 * S0, 5, 4, rng, lo, hi)
@@ -45,6 +45,7 @@ def test_policy_gradient_matches_finite_differences(kind):
         [0.03, -0.02, 0.02],
         block_widths(b),
         [([0.03, -0.02, -0.02], (0.75 * b) ** 2 * np.eye(3), 1.0)],
+        controls=([[0.0, 0.1, 0.1, 0.1]], [-0.45]) if kind == "linear-tilt" else None,
     )
     spec = param_spec(policy)
     args = (type(policy).raw_moments, True, spec, 10)

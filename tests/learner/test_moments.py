@@ -130,3 +130,40 @@ def test_trajectory_and_J_equal_the_propagate_transcription():
         u_center=1.5,
     )
     assert expected_return(gp, policy, cost, m0, S0, 10) == pytest.approx(J_ref, rel=1e-10)
+
+
+def test_rollout_gives_the_covariance_of_the_next_state_with_the_control():
+    """cov[x_1, u_0] of the rollout against Monte Carlo: x_0 ~ N(m, s), u_0 = pi(x_0),
+    x_1 = x_0 + E[f | x_0, u_0] (the GP's posterior variance adds noise independent of u)."""
+    import jax.numpy as jnp
+
+    from learner import LinearPolicy
+    from learner.trajectory import rollout
+
+    rng = np.random.default_rng(5)
+    n = 40
+    X = np.hstack([0.05 * rng.standard_normal((n, 3)), 1.5 + 0.3 * rng.standard_normal((n, 4))])
+    Y = 0.1 * np.tanh(X[:, 3:6] - 1.5) - 0.3 * X[:, :3] + 0.005 * rng.standard_normal((n, 3))
+    gp = GP.fit(X, Y, maxiter=100)
+    policy = LinearPolicy(
+        3 * rng.standard_normal((4, 3)), 0.3 * rng.standard_normal(4), [0.75] * 4, [2.25] * 4
+    )
+    m0, S0 = np.zeros(3), 0.03**2 * np.eye(3)
+    out = rollout(
+        type(policy).raw_moments,
+        True,
+        policy.jax_params(),
+        policy.bounds,
+        gp.mm_arrays(),
+        jnp.asarray(m0),
+        jnp.asarray(S0),
+        1,
+    )
+    mu, su, cxu = (np.asarray(a)[0] for a in out[2:])
+    xs = rng.multivariate_normal(m0, S0, 200_000)
+    us = policy(xs)
+    x1 = xs + gp.predict(np.hstack([xs, us]))[0]
+    np.testing.assert_allclose(mu, us.mean(0), atol=2e-3)
+    np.testing.assert_allclose(su, np.cov(us.T), atol=2e-3)
+    mc = (x1 - x1.mean(0)).T @ (us - us.mean(0)) / len(us)
+    np.testing.assert_allclose(cxu, mc, atol=2e-4 + 0.02 * np.abs(mc).max())

@@ -129,3 +129,34 @@ def test_cost_is_zero_at_the_target_without_obstacles_and_near_one_far_away():
     assert cost(np.zeros(3)) == pytest.approx(0.0, abs=1e-15)
     assert cost(np.array([1.0, 0, 0])) == pytest.approx(1.0, abs=1e-12)
     assert cost.expected(np.zeros(3), np.zeros((3, 3))) == pytest.approx(0.0, abs=1e-15)
+
+
+@pytest.mark.parametrize("obstacles", [False, True])
+def test_cost_with_control_coordinates_matches_monte_carlo(obstacles):
+    """The target term sees y = P u + q beside x (the arm's tilt): E[c(x, u)] over a joint
+    Gaussian (x, u) against sampling it."""
+    rng = np.random.default_rng(31 + obstacles)
+    b = 0.04
+    target = np.array([0.3, 0.1, 0.2])
+    obs = [(target + [0.0, 0.0, -b], (0.75 * b) ** 2 * np.eye(3), 1.0)] if obstacles else []
+    P = 0.08 * np.array([[0.0, 1.7, 1.7, 1.7]])  # m per ms: 2 edges per radian of tilt
+    cost = Cost(target, block_widths(b), obs, controls=(P, -P @ np.full(4, 1.5)))
+    m = np.r_[target + 0.02 * rng.standard_normal(3), 1.5 + 0.05 * rng.standard_normal(4)]
+    S, F = random_cov(rng, 7, scale=0.03)
+    joint = sample(rng, m, F, N_MC)
+    mc = cost(joint[:, :3], joint[:, 3:])
+    got = cost.expected(m[:3], S[:3, :3], m[3:], S[3:, 3:], S[:3, 3:])
+    assert got == pytest.approx(mc.mean(), abs=4 * mc.std() / np.sqrt(N_MC))
+    assert got > cost.expected(
+        m[:3], S[:3, :3], np.full(4, 1.5), np.zeros((4, 4)), np.zeros((3, 4))
+    )
+
+
+def test_cost_with_control_coordinates_round_trips_and_is_level_without_controls():
+    P = np.array([[0.0, 1.0, 1.0, 1.0]])
+    cost = Cost(np.zeros(3), block_widths(0.04), controls=(P, [-4.5]))
+    again = Cost.from_dict(cost.to_dict())
+    np.testing.assert_array_equal(again.ctrl_map, P)
+    assert cost(np.zeros(3)) == pytest.approx(0.0, abs=1e-15)  # y at its target
+    assert cost(np.zeros(3), np.full(4, 1.5)) == pytest.approx(0.0, abs=1e-15)
+    assert cost(np.zeros(3), [1.5, 1.6, 1.5, 1.5]) > 0.0

@@ -125,8 +125,8 @@ def test_placing_the_block_touches_the_tower_with_its_bottom_face_only(block):
         settings, world = robot.settings, robot.world
         robot.arm.move_to(task.start_pulses(settings), 1.5)
         robot.rebuild_tower()
-        target = task.target_position(settings)
-        u = kinematics.degrees_to_pulses(kinematics.inverse(target, settings.arm), settings.servo)
+        pressed = task.target_position(settings) - [0.0, 0.0, 0.002]  # on it, and 2 mm into it
+        u = kinematics.degrees_to_pulses(kinematics.inverse(pressed, settings.arm), settings.servo)
         t0 = robot.clock.now()
         robot.arm.move_to(u, 2.0)
         robot.clock.sleep_until(robot.clock.now() + 1.0)
@@ -217,3 +217,19 @@ def test_start_poses_of_both_setups(block):
         p = kinematics.forward(q, settings.arm)
         top = task.n_tower * settings.block.edge
         assert (p[2] - settings.block.edge / 2 > top) == above
+
+
+def test_the_tilt_map_of_the_pulses_is_the_held_blocks_tilt():
+    """kinematics.tilt_map against the simulation: the pitch the pulses give the hand is the
+    held block's tilt from level."""
+    p, q = kinematics.tilt_map(STIFF.servo)
+    with SimRobot(STIFF, seed=0) as robot:
+        for u in ([1.36, 1.24, 1.72, 1.53], [1.36, 1.30, 1.72, 1.70], [1.5, 1.4, 1.6, 1.3]):
+            robot.arm.move_to(u, 1.0)
+            robot.clock.sleep_until(robot.clock.now() + 1.0)
+            want = abs(np.sum(robot.world.joint_degrees()[1:]))  # the true joint angles
+            commanded = abs(np.rad2deg(p @ np.asarray(u) + q))
+            assert robot.world.block_tilt() == pytest.approx(
+                want, abs=0.3
+            )  # the weld gives a little
+            assert robot.world.block_tilt() == pytest.approx(commanded, abs=1.0)  # sag and play

@@ -97,6 +97,10 @@ class SimRobot:
     def deposit_success(self) -> bool:
         return self.world.deposit_success()
 
+    def block_tilt(self) -> float:
+        """The block's tilt from level now (degrees)."""
+        return self.world.block_tilt()
+
     def rebuild_tower(self) -> None:
         """Stack the tower as built (the operator does it before every trial)."""
         self.world.rebuild_tower()

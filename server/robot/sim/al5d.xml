@@ -72,7 +72,7 @@ $tower
     <exclude body1="wrist" body2="block"/>
   </contact>
   <equality>
-    <weld name="hold" body1="block" body2="wrist"/>
+    <weld name="hold" body1="block" body2="wrist" solref="0.004 1"/>
   </equality>
   <actuator>
     <position name="base_yaw" joint="base_yaw" kp="$kp" kv="$kv" ctrlrange="-1.4 1.4"/>

@@ -195,6 +195,11 @@ class SimWorld:
         """The block's true centre in the arm's (world) frame."""
         return self.data.xpos[self._block_body].copy()
 
+    def block_tilt(self) -> float:
+        """Degrees between the block's nearest face normal and the vertical (0: level)."""
+        up = self.data.xmat[self._block_body].reshape(3, 3)[2]  # world z in the block's axes
+        return float(np.rad2deg(np.arccos(min(1.0, float(np.max(np.abs(up)))))))
+
     def block_velocity(self) -> np.ndarray:
         return self.data.qvel[self._block_v : self._block_v + 6].copy()
 
