@@ -172,11 +172,13 @@ class Cost:
         x = np.asarray(x, float)
         xs = np.atleast_2d(x)
         U = self.ctrl_map.shape[1]
-        us = np.zeros((len(xs), U)) if u is None else np.asarray(u, float).reshape(len(xs), U)
-        if u is None and len(self.ctrl_map):  # u with P u + q = 0 (least squares)
-            us = np.tile(
-                np.linalg.lstsq(self.ctrl_map, -self.ctrl_offset, rcond=None)[0], (len(xs), 1)
-            )
+        if not len(self.ctrl_map):  # the state's cost alone: u is not needed
+            us = np.zeros((len(xs), U))
+        elif u is None:  # a u with P u + q = 0 (least squares)
+            level = np.linalg.lstsq(self.ctrl_map, -self.ctrl_offset, rcond=None)[0]
+            us = np.tile(level, (len(xs), 1))
+        else:
+            us = np.asarray(u, float).reshape(len(xs), U)
         out = np.asarray(_point_jit(self.arrays, xs, us))
         return float(out[0]) if x.ndim == 1 else out
 

@@ -160,3 +160,9 @@ def test_cost_with_control_coordinates_round_trips_and_is_level_without_controls
     assert cost(np.zeros(3)) == pytest.approx(0.0, abs=1e-15)  # y at its target
     assert cost(np.zeros(3), np.full(4, 1.5)) == pytest.approx(0.0, abs=1e-15)
     assert cost(np.zeros(3), [1.5, 1.6, 1.5, 1.5]) > 0.0
+
+
+def test_a_cost_without_control_coordinates_ignores_the_controls():
+    cost = Cost(np.zeros(3), block_widths(0.04))
+    xs = np.full((10, 3), 0.01)
+    np.testing.assert_array_equal(cost(xs, np.full((10, 4), 1.5)), cost(xs))
