@@ -248,6 +248,28 @@ def sweep(args, parser: argparse.ArgumentParser) -> int:
     return _failed(outcome)
 
 
+def calibrate(args, parser: argparse.ArgumentParser) -> int:
+    from server.calibrate import main as run_calibrate
+    from server.sweep import SettingError
+
+    _setup_numerics()
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        table = run_calibrate(
+            args.out,
+            args.set,
+            _seeds(parser, args.seeds),
+            args.iterations,
+            args.test_runs,
+            _backend(args),
+        )
+    except (SettingError, ValueError) as e:
+        parser.error(str(e))
+    print(table.read_text())
+    print(f"written to {table}")
+    return 0
+
+
 def bench(what: str, cpu: int | None, tries: int = 5) -> int:
     _setup_numerics()
     if what == "safety":
@@ -362,6 +384,22 @@ def _sweep_args(sw: argparse.ArgumentParser) -> None:
     _add_backend(sw)
 
 
+def _calibrate_args(c: argparse.ArgumentParser) -> None:
+    c.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="PATH=VALUE",
+        help="a simulator (or episode, learner) setting to measure, e.g. "
+        "sim.servo.jerk=0.6 (repeat for more)",
+    )
+    c.add_argument("--seeds", nargs="+", default=["0-3"], help="learning runs' seeds")
+    c.add_argument("--iterations", type=int, default=10, help="after the random trial")
+    c.add_argument("--test-runs", type=int, default=5, help="runs of the final policy")
+    c.add_argument("--out", type=Path, default=DATA / "reports" / "calibration")
+    _add_backend(c)
+
+
 def _demo_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trials", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
@@ -392,6 +430,11 @@ COMMANDS = {
         reproduce,
     ),
     "sweep": ("headless sessions over a grid of settings and seeds", _sweep_args, sweep),
+    "calibrate": (
+        "the simulated arm's noise against the paper's figures",
+        _calibrate_args,
+        calibrate,
+    ),
     "bench": (
         "benchmarks: learner, robot, service, safety, sweep",
         _bench_args,

@@ -56,8 +56,21 @@ class ServoModel(_Settings):
     jerk: float = Field(
         1.8,
         ge=0,
-        description="std of the random error of each move (deg); "
-        "shoulder and elbow get twice this (vertical noise)",
+        description="std of the random error of each move (deg), drawn anew at every "
+        "command; shoulder and elbow get twice this (vertical noise)",
+    )
+    repeatable: float = Field(
+        0.0,
+        ge=0,
+        description="std of the repeatable landing error (deg): a fixed smooth function of "
+        "the commanded angle (potentiometer nonlinearity, gear wear), the same every time the "
+        "servo is sent there; shoulder and elbow get twice this",
+    )
+    repeatable_period: float = Field(
+        20.0, gt=0, description="angle over which the repeatable error varies (deg)"
+    )
+    unit: int = Field(
+        0, ge=0, description="which servo set (the repeatable errors' pattern; not the seed)"
     )
     stiffness: float = Field(6.0, gt=0, description="servo loop stiffness (N m / rad)")
     damping: float = Field(0.06, ge=0, description="servo loop damping (N m s / rad)")

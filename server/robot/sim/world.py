@@ -3,9 +3,11 @@ the table and the camera's capture schedule, advanced on a simulated clock.
 
 The servo model (per joint, updated every ``SERVO_DT``): the controller board interpolates the
 pulse width linearly over a command's duration (as the SSC-32 does with ``T``); the servo's
-motor follows with a speed limit and a deadband; each move lands with a random error (jerk),
-twice as large on shoulder and elbow; the output shaft lags the motor by half the gear play in
-the direction of the last motion (backlash); a soft position loop (``stiffness``, ``damping``)
+motor follows with a speed limit and a deadband; each move lands with an error, twice as large
+on shoulder and elbow: a repeatable part, a smooth function of the commanded angle fixed for
+the servo set (``RepeatableError``), plus a random part drawn at every command (jerk); the
+output shaft lags the motor by half the gear play in the direction of the last motion
+(backlash); a soft position loop (``stiffness``, ``damping``)
 lets gravity and random torque pulses swing the plastic arm, mostly vertically.
 
 Ground truth the learner never sees: the block's true centre, contacts of the arm or the held
@@ -100,6 +102,26 @@ def build_xml(settings: RigSettings, n_tower: int) -> str:
     )
 
 
+class RepeatableError:
+    """Per servo, a fixed smooth function of the commanded angle with std ``std`` over angles:
+    a sum of ``K`` sinusoids of periods around ``period`` with random phases, drawn once from
+    the servo set's ``unit`` (the same arm in every session), not from the world's seed."""
+
+    K = 4
+
+    def __init__(self, std: float, period: float, unit: int):
+        rng = np.random.default_rng([unit, 20111])
+        self.std = std
+        self.freq = 2 * np.pi / (period * rng.uniform(0.7, 1.4, (4, self.K)))
+        self.phase = rng.uniform(0, 2 * np.pi, (4, self.K))
+
+    def __call__(self, degrees: np.ndarray) -> np.ndarray:
+        if not self.std:
+            return np.zeros(4)
+        waves = np.sin(self.freq * np.asarray(degrees)[:, None] + self.phase)
+        return np.asarray(self.std * np.sqrt(2.0 / self.K) * waves.sum(1) * JERK_GAIN)
+
+
 @dataclass
 class ServoState:
     """The four servos: board interpolation, motor, output (degrees)."""
@@ -159,6 +181,8 @@ class SimWorld:
         self._arm_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] in arm_bodies}
         mujoco.mj_forward(m, self.data)
         self._rel = self._relative_block_pose()
+        sv = self.settings.servo
+        self.repeatable = RepeatableError(sv.repeatable, sv.repeatable_period, sv.unit)
         self.reset(seed)
 
     # -- state ---------------------------------------------------------------------------------
@@ -212,7 +236,7 @@ class SimWorld:
         self.servo.board_from = self.servo.board(now)
         self.servo.board_to = target
         self.servo.t_start, self.servo.duration = now, max(duration, 1e-6)
-        self.servo.error = self.rng.normal(0.0, sv.jerk, 4) * JERK_GAIN
+        self.servo.error = self.repeatable(target) + self.rng.normal(0.0, sv.jerk, 4) * JERK_GAIN
 
     def hold(self) -> np.ndarray:
         """Stop every servo where its motor is now; returns that pose in pulse widths."""
