@@ -212,7 +212,6 @@ def reproduce(args, parser: argparse.ArgumentParser) -> int:
         seeds=tuple(_seeds(parser, args.seeds)),
         iterations=args.iterations,
         test_runs=args.test_runs,
-        sequential_trials=args.sequential_trials,
         collision_trials=args.collision_trials,
     )
     out = args.out or DATA / "reports" / "rss2011"
@@ -361,7 +360,6 @@ def _reproduce_args(rp: argparse.ArgumentParser) -> None:
     rp.add_argument("--seeds", nargs="+", default=["0-3"], help="seeds or ranges (0-3)")
     rp.add_argument("--iterations", type=int, default=9)
     rp.add_argument("--test-runs", type=int, default=10)
-    rp.add_argument("--sequential-trials", type=int, default=2)
     rp.add_argument("--collision-trials", type=int, default=10)
     _add_backend(rp)
 

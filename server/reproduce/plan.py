@@ -2,20 +2,47 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
 
 EXPERIMENTS = ("independent", "sequential", "collision")
 
 
 @dataclass(frozen=True)
 class Plan:
+    """``iterations``: learning iterations of an independent controller, and the most a block
+    gets in the sequential experiment, which moves on to the next block as soon as the tests
+    after an iteration meet the criterion (Table I): the median distance at T of the
+    ``test_runs`` at most ``criterion_cm`` and at least ``criterion_deposit`` deposited."""
+
     blocks: tuple[int, ...] = (2, 3, 4, 5, 6)
     seeds: tuple[int, ...] = (0, 1, 2, 3)
     iterations: int = 9
     test_runs: int = 10
-    sequential_trials: int = 2
     collision_trials: int = 10
     experiments: tuple[str, ...] = EXPERIMENTS
+    criterion_cm: float = 1.5
+    criterion_deposit: float = 0.8
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> Plan:
+        """From a stored plan.json (keys of older plans that are gone are ignored)."""
+        names = {f.name for f in fields(cls)}
+        return cls(
+            **{k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in names}
+        )
+
+    def meets(self, tests: list[dict[str, Any]]) -> bool:
+        """Whether test runs meet the criterion (Table I)."""
+        if not tests:
+            return False
+        distance = np.median([t["distance_cm"] for t in tests])
+        return bool(
+            distance <= self.criterion_cm
+            and np.mean([t["deposit"] for t in tests]) >= self.criterion_deposit
+        )
 
     def runs(self) -> list[tuple]:
         out = []

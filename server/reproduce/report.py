@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..experiments.executor import Backend, Outcome
+from ..sweep.summary import DIVERGED_CM
 from .figures import plots
 from .plan import EXPERIMENTS, Plan, run_name
 from .runs import execute_plan
@@ -41,9 +42,94 @@ PAPER = {  # the paper's Tables I-III (RSS 2011)
 def _mean_se(x) -> dict:
     x = np.asarray(x, float)
     if not len(x):
-        return {"mean": None, "se95": None, "n": 0}
+        return {"mean": None, "se95": None, "median": None, "n": 0}
     se = float(1.96 * x.std(ddof=1) / np.sqrt(len(x))) if len(x) > 1 else 0.0
-    return {"mean": float(x.mean()), "se95": se, "n": int(len(x))}
+    return {"mean": float(x.mean()), "se95": se, "median": float(np.median(x)), "n": int(len(x))}
+
+
+def _rate(flags: list) -> float | None:
+    return float(np.mean(flags)) if flags else None
+
+
+def _median(tests: list[dict], key: str) -> float:
+    v = [t[key] for t in tests if t.get(key) is not None]
+    return float(np.median(v)) if v else float("nan")
+
+
+def _final_tests(run: dict) -> list[dict]:
+    return run["iterations"][-1]["tests"] if "iterations" in run else run["tests"]
+
+
+def _deposits(res: dict, kind: str, block: str, per_seed: dict[int, list[dict]]) -> None:
+    tests = [t for ts in per_seed.values() for t in ts]
+    res["table2"][kind][block] = _rate([t["deposit"] for t in tests])
+    res["table2_per_seed"][kind][block] = {
+        s: _rate([t["deposit"] for t in ts]) for s, ts in sorted(per_seed.items())
+    }
+
+
+def _first_met(plan: Plan, iterations: list[dict]) -> int | None:
+    """Learning iterations until the tests after one first met the criterion (None: never)."""
+    return next((i + 1 for i, it in enumerate(iterations) if plan.meets(it["tests"])), None)
+
+
+def _totals(counts: dict[str, dict[int, int | None]], seeds: list[int], cap: int) -> dict:
+    """Per seed: 1 (the shared random trial) + the trials of every block (a block that never
+    met the criterion counts its cap, and the total is then a lower bound)."""
+    per_seed = {
+        s: 1 + sum(c[s] if c[s] is not None else cap for c in counts.values()) for s in seeds
+    }
+    not_met = [f"{b} seed {s}" for b, c in counts.items() for s in seeds if c[s] is None]
+    v = list(per_seed.values())
+    return {
+        "trials": float(np.mean(v)) if v else None,
+        "seconds": 5 * float(np.mean(v)) if v else None,
+        "median": float(np.median(v)) if v else None,
+        "per_seed": per_seed,
+        "blocks": counts,
+        "not_met": not_met,
+    }
+
+
+def table1(plan: Plan, ind: list[dict], seq: list[dict], group: str) -> dict:
+    """Table I measured: the trials each block needed until the tests after an iteration met
+    the criterion, for independent controllers (each block from scratch, the random trial
+    shared) and sequential ones (each block from the previous block's data and policy)."""
+    blocks = [f"B{b}" for b in plan.blocks]
+    by = {(r["block"], r["seed"]): r for r in ind}
+    seeds_ind = [s for s in plan.seeds if all((b, s) in by for b in plan.blocks)]
+    ind_counts = {
+        f"B{b}": {s: _first_met(plan, by[(b, s)]["iterations"]) for s in seeds_ind}
+        for b in plan.blocks
+    }
+    seq_by = {r["seed"]: r for r in seq}
+    seeds_seq = sorted(seq_by)
+    seq_counts: dict[str, dict[int, int | None]] = {b: {} for b in blocks}
+    for s in seeds_seq:
+        for blk in seq_by[s]["blocks"]:
+            met = blk.get("met", True)
+            seq_counts[f"B{blk['block']}"][s] = (
+                blk.get("trials", len(blk["iterations"])) if met else None
+            )
+    out = {
+        "criterion": {
+            "median_distance_cm": plan.criterion_cm,
+            "deposit": plan.criterion_deposit,
+            "test_runs": plan.test_runs,
+            "cap": plan.iterations,
+        },
+        "independent": {group: _totals(ind_counts, seeds_ind, plan.iterations)},
+        "sequential": {group: _totals(seq_counts, seeds_seq, plan.iterations)},
+        "runs": {"independent": len(ind), "sequential": len(seq)},
+    }
+    a, b = out["independent"][group]["trials"], out["sequential"][group]["trials"]
+    out["speedup"] = a / b if a and b else None
+    both = [s for s in seeds_ind if s in seq_by]
+    out["speedup_per_seed"] = {
+        s: out["independent"][group]["per_seed"][s] / out["sequential"][group]["per_seed"][s]
+        for s in both
+    }
+    return out
 
 
 def aggregate(out: Path) -> dict:
@@ -54,36 +140,35 @@ def aggregate(out: Path) -> dict:
     col = [r for r in runs if r["kind"] == "collision"]
     blocks = [f"B{b}" for b in plan["blocks"]]
     group = f"{blocks[0]}-{blocks[-1]}" if len(blocks) > 1 else blocks[0]
-    planned = [
-        run_name(x)
-        for x in Plan(**{k: tuple(v) if isinstance(v, list) else v for k, v in plan.items()}).runs()
-    ]
+    planned = [run_name(x) for x in Plan.from_dict(plan).runs()]
     res: dict = {
         "plan": plan,
         "runs": [r["name"] for r in runs],
         "group": group,
         "missing": [n for n in planned if n not in {r["name"] for r in runs}],
     }
-    # Table I: interaction (trials, seconds at 5 s a trial) to learn the whole group
-    ind_trials = 1 + plan["iterations"] * len(blocks)
-    seq_trials = 1 + plan["iterations"] + plan["sequential_trials"] * (len(blocks) - 1)
-    res["table1"] = {
-        "independent": {group: {"trials": ind_trials, "seconds": 5 * ind_trials}},
-        "sequential": {group: {"trials": seq_trials, "seconds": 5 * seq_trials}},
-        "speedup": ind_trials / seq_trials,
-        "runs": {"independent": len(ind), "sequential": len(seq)},
-    }
+    P = Plan.from_dict(plan)
+    res["table1"] = table1(P, ind, seq, group)
+    res["not_converged"] = [
+        r["name"] for r in ind + col if _median(_final_tests(r), "distance_cm") > DIVERGED_CM
+    ]
     # Table II: deposit success of the final controllers in the test runs
     res["table2"] = {"independent": {}, "sequential": {}}
+    res["table2_per_seed"] = {"independent": {}, "sequential": {}}
     for b in plan["blocks"]:
-        tests = [t for r in ind if r["block"] == b for t in r["iterations"][-1]["tests"]]
-        res["table2"]["independent"][f"B{b}"] = (
-            float(np.mean([t["deposit"] for t in tests])) if tests else None
-        )
-        tests = [t for r in seq for blk in r["blocks"] if blk["block"] == b for t in blk["tests"]]
-        res["table2"]["sequential"][f"B{b}"] = (
-            float(np.mean([t["deposit"] for t in tests])) if tests else None
-        )
+        per_seed = {r["seed"]: r["iterations"][-1]["tests"] for r in ind if r["block"] == b}
+        _deposits(res, "independent", f"B{b}", per_seed)
+        per_seed = {
+            r["seed"]: blk["tests"] for r in seq for blk in r["blocks"] if blk["block"] == b
+        }
+        _deposits(res, "sequential", f"B{b}", per_seed)
+    finals = {r["name"]: r["iterations"][-1]["tests"] for r in ind}
+    d = [t["distance_cm"] for tests in finals.values() for t in tests]
+    res["distance_at_T"] = {
+        "mean": float(np.mean(d)) if d else None,
+        "median": float(np.median(d)) if d else None,
+        "per_run_median": {n: _median(tests, "distance_cm") for n, tests in finals.items()},
+    }
     # Table III: collision avoidance
     res["table3"] = {}
     for key, flag in (("without", False), ("with", True)):
@@ -94,13 +179,21 @@ def aggregate(out: Path) -> dict:
             tests = [t for r in rs for t in r["tests"]]
             d = [t["distance_cm"] for t in tests]
             res["table3"][key][f"B{b}"] = {
-                "collisions": float(np.mean([t["collisions"] > 0 for t in train]))
-                if train
-                else None,
-                "deposit": float(np.mean([t["deposit"] for t in tests])) if tests else None,
+                "collisions": _rate([t["collisions"] > 0 for t in train]),
+                "collisions_per_seed": {
+                    r["seed"]: _rate([t["collisions"] > 0 for t in r["training"]]) for r in rs
+                },
+                "tower_displaced": _rate(
+                    [t["tower_displaced"] for t in train if "tower_displaced" in t]
+                ),
+                "deposit": _rate([t["deposit"] for t in tests]),
+                "deposit_per_seed": {
+                    r["seed"]: _rate([t["deposit"] for t in r["tests"]]) for r in rs
+                },
                 "distance_cm": {
                     "mean": float(np.mean(d)) if d else None,
                     "std": float(np.std(d)) if d else None,
+                    "median": float(np.median(d)) if d else None,
                 },
                 "runs": len(rs),
             }
@@ -127,18 +220,17 @@ def aggregate(out: Path) -> dict:
     return res
 
 
-def _fmt(v, pct=False) -> str:
+def _fmt(v, pct=False, digits: int = 2) -> str:
     if v is None:
         return "-"
-    return f"{100 * v:.0f}%" if pct else f"{v:.2f}"
+    return f"{100 * v:.0f}%" if pct else f"{v:.{digits}f}"
 
 
 def write_report(out: Path) -> Path:
     res = aggregate(out)
     (out / "results.json").write_text(json.dumps(res, indent=1))
     plots(out, res)
-    g, P = res["group"], PAPER
-    t1 = res["table1"]
+    P = PAPER
     lines = [
         "# pilco-lab reproduction of Deisenroth, Rasmussen & Fox (RSS 2011), in simulation",
         "",
@@ -148,26 +240,27 @@ def write_report(out: Path) -> Path:
         + (f", {len(res['missing'])} planned runs missing" if res["missing"] else "")
         + ". Rebuilt from the stored runs by `pilco-lab reproduce report`.",
         "",
-        "## Table I: interaction to learn the tower",
+        "## Distance at T after the last learning iteration (setup 1, independent)",
         "",
-        "| controllers | trials (ours) | seconds (ours) | trials (paper) | seconds (paper) |",
-        "|---|---|---|---|---|",
-        f"| independent, {g} | {t1['independent'][g]['trials']} | "
-        f"{t1['independent'][g]['seconds']} | 46 | 230 |",
-        f"| sequential, {g} | {t1['sequential'][g]['trials']} | "
-        f"{t1['sequential'][g]['seconds']} | 18 | 90 |",
-        f"| speed-up | {t1['speedup']:.2f} | | 2.56 | |",
+        *_distance_lines(res),
+        "",
+        "## Table I: interaction to learn the tower (measured)",
+        "",
+        *_table1_lines(res),
         "",
         "## Table II: deposit success of the final controllers (test runs)",
         "",
-        "| block | independent (ours) | sequential (ours) | independent (paper) | "
-        "sequential (paper) |",
+        "| block | independent (ours): all tests (per seed) | sequential (ours): all tests "
+        "(per seed) | independent (paper) | sequential (paper) |",
         "|---|---|---|---|---|",
     ]
+    per_seed = res["table2_per_seed"]
     for b in res["table2"]["independent"]:
         lines.append(
-            f"| {b} | {_fmt(res['table2']['independent'][b], True)} | "
-            f"{_fmt(res['table2']['sequential'][b], True)} | "
+            f"| {b} | {_fmt(res['table2']['independent'][b], True)} "
+            f"({_seeds(per_seed['independent'][b], True)}) | "
+            f"{_fmt(res['table2']['sequential'][b], True)} "
+            f"({_seeds(per_seed['sequential'][b], True)}) | "
             f"{_fmt(P['table2']['independent'].get(b), True)} | "
             f"{_fmt(P['table2']['sequential'].get(b), True)} |"
         )
@@ -175,9 +268,15 @@ def write_report(out: Path) -> Path:
         "",
         "## Table III: collision avoidance (setup 2)",
         "",
-        "| block | planning | collisions (ours) | deposit (ours) | distance at T, cm (ours) |"
-        " collisions (paper) | deposit (paper) | distance (paper) |",
-        "|---|---|---|---|---|---|---|---|",
+        "Collisions: the training trials in which, while the block was held, an arm link, a "
+        "finger or the block touched a tower block anywhere but the block's bottom on the top "
+        "face. Tower displaced: training trials after which a tower block had moved more than "
+        "3 mm or 3 degrees.",
+        "",
+        "| block | planning | collisions (ours; per seed) | tower displaced | deposit (ours; per"
+        " seed) | distance at T, cm (ours): mean +- std, median | collisions (paper) | "
+        "deposit (paper) | distance (paper) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for key in ("without", "with"):
         for b, v in res["table3"][key].items():
@@ -185,9 +284,12 @@ def write_report(out: Path) -> Path:
             pd = P["table3"][key]
             j = int(b[1:]) - 2
             lines.append(
-                f"| {b} | {key} obstacles | {_fmt(v['collisions'], True)} | "
-                f"{_fmt(v['deposit'], True)} | "
-                f"{_fmt(d['mean'])} +- {_fmt(d['std'])} | {_fmt(pd['collisions'][j], True)} | "
+                f"| {b} | {key} obstacles | {_fmt(v['collisions'], True)} "
+                f"({_seeds(v.get('collisions_per_seed', {}), True)}) | "
+                f"{_fmt(v.get('tower_displaced'), True)} | {_fmt(v['deposit'], True)} "
+                f"({_seeds(v.get('deposit_per_seed', {}), True)}) | "
+                f"{_fmt(d['mean'])} +- {_fmt(d['std'])}, {_fmt(d.get('median'))} | "
+                f"{_fmt(pd['collisions'][j], True)} | "
                 f"{_fmt(pd['deposit'][j], True)} | {pd['distance_cm'][j]:.2f} |"
             )
     lines += [
@@ -196,11 +298,13 @@ def write_report(out: Path) -> Path:
         "",
         "![learning curve](fig5a.png)",
         "",
-        "| iteration | distance at T, cm (mean) | 95% s.e. | n |",
-        "|---|---|---|---|",
+        "| iteration | distance at T, cm (mean) | 95% s.e. | median | n |",
+        "|---|---|---|---|---|",
     ]
     for i, f in enumerate(res["fig5a"]):
-        lines.append(f"| {i} | {_fmt(f['mean'])} | {_fmt(f['se95'])} | {f['n']} |")
+        lines.append(
+            f"| {i} | {_fmt(f['mean'])} | {_fmt(f['se95'])} | {_fmt(f.get('median'))} | {f['n']} |"
+        )
     lines += ["", "## Findings against the paper's claims", "", *_findings(res)]
     ls = res["learn_seconds_per_iteration"]
     lines += [
@@ -220,24 +324,78 @@ def write_report(out: Path) -> Path:
     return path
 
 
+def _seeds(per_seed: dict, pct: bool = False, digits: int = 2) -> str:
+    return ", ".join(f"{s}: {_fmt(v, pct, digits)}" for s, v in per_seed.items()) or "-"
+
+
+def _distance_lines(res: dict) -> list[str]:
+    d = res["distance_at_T"]
+    runs = d["per_run_median"]
+    lines = [
+        f"Over every final test run of every block and seed: mean {_fmt(d['mean'])} cm, median "
+        f"{_fmt(d['median'])} cm (paper: about 1 cm, at the noise level).",
+        "",
+        "| run | median distance at T of its final tests (cm) |",
+        "|---|---|",
+        *(f"| {n} | {_fmt(v)} |" for n, v in runs.items()),
+        "",
+        f"Runs that did not converge (final tests' median above {DIVERGED_CM:.0f} cm): "
+        + (", ".join(res["not_converged"]) or "none")
+        + ".",
+    ]
+    return lines
+
+
+def _table1_lines(res: dict) -> list[str]:
+    t1, g = res["table1"], res["group"]
+    c = t1["criterion"]
+    lines = [
+        f"A block is learned when the {c['test_runs']} test runs after a learning iteration "
+        f"have a median distance at T of at most {c['median_distance_cm']:g} cm and at least "
+        f"{100 * c['deposit']:.0f}% deposits; at most {c['cap']} iterations per block (a block "
+        "that never met it counts the cap, and its total is a lower bound). Trials include the "
+        "shared random trial once.",
+        "",
+        "| controllers | trials: mean (median; per seed) | seconds (mean) | per block (per seed) "
+        "| not met | trials (paper) | seconds (paper) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for kind, paper in (("independent", (46, 230)), ("sequential", (18, 90))):
+        v = t1[kind][g]
+        blocks = "; ".join(f"{b}: {_seeds(c_, digits=0)}" for b, c_ in v["blocks"].items())
+        lines.append(
+            f"| {kind}, {g} | {_fmt(v['trials'], digits=1)} ({_fmt(v['median'], digits=1)}; "
+            f"{_seeds(v['per_seed'], digits=0)}) | {_fmt(v['seconds'], digits=0)} | {blocks} | "
+            f"{', '.join(v['not_met']) or '-'} | "
+            f"{paper[0]} | {paper[1]} |"
+        )
+    lines.append(
+        f"| speed-up | {_fmt(t1['speedup'])} (per seed: {_seeds(t1['speedup_per_seed'])}) | | |"
+        " | 2.56 | |"
+    )
+    return lines
+
+
 def _findings(res: dict) -> list[str]:
     """Each claim of the paper with our number and whether the simulation agrees."""
     out = []
     last = res["fig5a"][-1]["mean"] if res["fig5a"] else None
     if last is not None:
         ok = last <= 1.5
+        med = res["fig5a"][-1]["median"]
         out.append(
-            f"- Distance at T after {len(res['fig5a'])} trials: {last:.2f} cm (paper: about "
-            f"1 cm, at noise level): {'agrees' if ok else 'does not agree'}."
+            f"- Distance at T after {len(res['fig5a'])} trials: mean {last:.2f} cm, median "
+            f"{_fmt(med)} cm (paper: about 1 cm, at noise level): "
+            f"{'agrees' if ok else 'does not agree'}."
         )
     t2 = res["table2"]
     ind = [v for v in t2["independent"].values() if v is not None]
     seq = [v for v in t2["sequential"].values() if v is not None]
     if ind and seq:
         out.append(
-            f"- Sequential transfer: {res['table1']['sequential'][res['group']]['trials']}"
-            f" vs {res['table1']['independent'][res['group']]['trials']} trials (speed-up "
-            f"{res['table1']['speedup']:.2f}, by the protocol, as in the paper), mean "
+            f"- Sequential transfer: {_fmt(res['table1']['sequential'][res['group']]['trials'])}"
+            f" vs {_fmt(res['table1']['independent'][res['group']]['trials'])} trials to the "
+            f"criterion (measured speed-up {_fmt(res['table1']['speedup'])}; paper 2.56), mean "
             f"deposit success {100 * np.mean(seq):.0f}% sequential vs "
             f"{100 * np.mean(ind):.0f}% independent: "
             f"{'at least the same' if np.mean(seq) >= np.mean(ind) else 'lower'}"
@@ -265,18 +423,8 @@ def _findings(res: dict) -> list[str]:
         )
     out += [
         "",
-        "Where the simulation disagrees, the likely reasons (not yet separated by experiment):",
-        "- the simulated arm's noise (about 1 cm per move, more vertically) and its soft, "
-        "sagging servos make the last centimetre harder than the paper's arm; the learner's "
-        "5 mm noise floor keeps the model from being over-confident but not exact;",
-        "- a collision here is any touch of an arm link, or of the held block anywhere but "
-        "the top face, with the tower: sliding the block onto the top block's edge on the "
-        "final approach counts, which the paper's operators may not have counted;",
-        "- a deposit needs the released block to rest within half an edge of the tower's "
-        "axis, within 1 cm of the right height; at 3-4 cm from the target at T most "
-        "releases miss;",
-        "- the policy is the paper's linear one on the camera-frame state, and some policy "
-        "searches end early (L-BFGS-B's own stopping rule), visible as iterations of 1-2 s.",
+        "What the simulation does and why it may differ from the paper is measured in "
+        "docs/reproduction.md and docs/experiments.md of the repository.",
     ]
     return out
 

@@ -120,14 +120,19 @@ def run_one(spec: tuple, plan: Plan) -> dict:
             s = _Session(block, 1, seed, learner=learner)
             if learner is None:
                 s.run.learner.add_trial(shared.states, shared.controls)
-            n = plan.iterations if learner is None else plan.sequential_trials
-            its = [s.learn() for _ in range(n)]
-            trials += n
+            its = []
+            while len(its) < plan.iterations and not (its and plan.meets(its[-1]["tests"])):
+                it = s.learn()
+                it["tests"] = s.tests(plan.test_runs)
+                its.append(it)
+            trials += len(its)
             blocks.append(
                 {
                     "block": block,
                     "iterations": its,
-                    "tests": s.tests(plan.test_runs),
+                    "tests": its[-1]["tests"],
+                    "trials": len(its),
+                    "met": plan.meets(its[-1]["tests"]),
                     "trials_so_far": trials,
                 }
             )
@@ -154,8 +159,7 @@ def run_one(spec: tuple, plan: Plan) -> dict:
 
 def run_reproduction_job(spec: list, plan: dict) -> dict:
     """One run in its own process (``server/experiments/executor.py``)."""
-    p = Plan(**{k: tuple(v) if isinstance(v, list) else v for k, v in plan.items()})
-    return run_one(tuple(spec), p)
+    return run_one(tuple(spec), Plan.from_dict(plan))
 
 
 def execute(

@@ -11,9 +11,7 @@ from tests.experiments.results import numbers
 
 pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
 
-PLAN = Plan(
-    blocks=(2,), seeds=(0, 1), iterations=2, test_runs=2, sequential_trials=1, collision_trials=2
-)
+PLAN = Plan(blocks=(2,), seeds=(0, 1), iterations=2, test_runs=2, collision_trials=2)
 
 
 @pytest.fixture(scope="module")
@@ -27,8 +25,12 @@ def report(tmp_path_factory):
 
 def test_results_have_the_papers_tables(report):
     res = json.loads((report / "results.json").read_text())
-    assert res["table1"]["independent"]["B2"] == {"trials": 3, "seconds": 15}
-    assert res["table1"]["sequential"]["B2"]["trials"] == 3
+    t1 = res["table1"]
+    assert t1["criterion"] == {"median_distance_cm": 1.5, "deposit": 0.8, "test_runs": 2, "cap": 2}
+    for kind in ("independent", "sequential"):
+        per_seed = t1[kind]["B2"]["per_seed"]
+        assert set(per_seed) == {"0", "1"} and all(2 <= n <= 3 for n in per_seed.values())
+        assert t1[kind]["B2"]["trials"] == pytest.approx(np.mean(list(per_seed.values())))
     assert set(res["table2"]) >= {"independent", "sequential"}
     for key in ("without", "with"):
         row = res["table3"][key]["B2"]
@@ -62,6 +64,15 @@ def test_numbers_come_from_the_stored_runs(report):
         for t in runs[f"independent-B2-seed{s}"]["iterations"][0]["tests"]
     ]
     assert res["fig5a"][1]["mean"] == pytest.approx(np.mean(first))
+    # Table I: the iterations until the tests first met the criterion, or the cap
+    for s in (0, 1):
+        its = runs[f"independent-B2-seed{s}"]["iterations"]
+        met = [PLAN.meets(it["tests"]) for it in its]
+        want = met.index(True) + 1 if any(met) else None
+        assert res["table1"]["independent"]["B2"]["blocks"]["B2"][s] == want
+        seq = runs[f"sequential-seed{s}"]["blocks"][0]
+        assert len(seq["iterations"]) == (met.index(True) + 1 if any(met) else 2)  # same runs
+        assert seq["met"] == PLAN.meets(seq["tests"])
     # the report is rebuilt from the stored runs alone
     before = (report / "results.json").read_text()
     write_report(report)
