@@ -68,6 +68,25 @@ def _deposits(res: dict, kind: str, block: str, per_seed: dict[int, list[dict]])
     }
 
 
+def calibration(ind: list[dict], col: list[dict], after: int = 5) -> dict:
+    """The learned trials after the first ``after`` trials (the random one included): the
+    coverage of the predicted 95% ellipsoids of the observed state, and the observed cost
+    over the predicted one (goal: 85-99% and within 25% on average)."""
+    its = [it for r in ind for it in r["iterations"][after - 1 :]]
+    its += [it for r in col for it in r["training"][after - 1 :]]
+    cov = [it["coverage"] for it in its if it.get("coverage") is not None]
+    ratio = [
+        it["observed_cost"] / it["predicted_cost"]
+        for it in its
+        if it.get("observed_cost") is not None and it.get("predicted_cost")
+    ]
+    return {
+        "after_trials": after,
+        "coverage": _mean_se(cov),
+        "cost_ratio": _mean_se(ratio),
+    }
+
+
 def _first_met(plan: Plan, iterations: list[dict]) -> int | None:
     """Learning iterations until the tests after one first met the criterion (None: never)."""
     return next((i + 1 for i, it in enumerate(iterations) if plan.meets(it["tests"])), None)
@@ -213,6 +232,7 @@ def aggregate(out: Path) -> dict:
     res["fig5a"] = fig
     learn = [it["learn_seconds"] for r in ind for it in r["iterations"]]
     learn += [it["learn_seconds"] for r in col for it in r["training"]]
+    res["calibration"] = calibration(ind, col)
     res["learn_seconds_per_iteration"] = _mean_se(learn) | {
         "max": float(np.max(learn)) if learn else None
     }
@@ -305,7 +325,23 @@ def write_report(out: Path) -> Path:
         lines.append(
             f"| {i} | {_fmt(f['mean'])} | {_fmt(f['se95'])} | {_fmt(f.get('median'))} | {f['n']} |"
         )
-    lines += ["", "## Findings against the paper's claims", "", *_findings(res)]
+    cal = res["calibration"]
+    lines += [
+        "",
+        "## Calibration of the predictions",
+        "",
+        f"Learned trials after the first {cal['after_trials']} (setups 1 and 2): the tracked "
+        "states inside the predicted 95% ellipsoids of the observed state (latent prediction "
+        f"plus the model's noise): mean {_fmt(cal['coverage']['mean'], True)}, median "
+        f"{_fmt(cal['coverage']['median'], True)} over {cal['coverage']['n']} trials (goal "
+        "85-99%). Observed over predicted cost: mean "
+        f"{_fmt(cal['cost_ratio']['mean'])}, median {_fmt(cal['cost_ratio']['median'])} "
+        "(goal: within 25%, 0.75-1.25).",
+        "",
+        "## Findings against the paper's claims",
+        "",
+        *_findings(res),
+    ]
     ls = res["learn_seconds_per_iteration"]
     lines += [
         "",

@@ -62,21 +62,26 @@ class _Session:
         return trial(run.robot, run.tracker, run.task, run.episode, policy, kind=kind, rng=run.rng)
 
     def learn(self) -> dict:
-        """One learning iteration: fit, improve, one training trial (added to the data)."""
-        from ..pilco_rig import improve
+        """One learning iteration: fit, improve, one training trial (added to the data), with
+        the calibration of its prediction: the coverage of the predicted 95% ellipsoids of the
+        observed state (``pilco_rig.coverage``) and the observed against the predicted cost."""
+        from ..db import arr
+        from ..pilco_rig import coverage, improve, outcome
 
         learner = self.run.learner
         t0 = time.perf_counter()
-        predicted = float(np.sum(improve(learner)[2]))  # fit, improve, predict
+        means, covs, costs = improve(learner)  # fit, improve, predict
         seconds = time.perf_counter() - t0
         rec = self.trial(learner.policy, "policy")
+        noise = learner.model.noise_std**2
+        observed = outcome(rec, learner).cost
         learner.add_trial(rec.states, rec.controls)
-        from ..db import arr
-
         return {
             **_outcome(rec, self.run.true_target),
             "learn_seconds": seconds,
-            "predicted_cost": predicted,
+            "predicted_cost": float(np.sum(costs)),
+            "observed_cost": observed,
+            "coverage": coverage(rec.states[1:], means, covs, noise),
             "n": int(len(learner.model.X)),
             "states": arr(rec.states),
         }
