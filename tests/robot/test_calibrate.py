@@ -61,3 +61,15 @@ def test_the_table_compares_the_learning_figures_with_the_papers_ranges():
     text = table(landing, figures, {"sim.servo.jerk": 0.6})
     assert "| Sec. V: inferred system noise std | 0.5-2 | 0.80 (0.60-1.00) | 100% inside |" in text
     assert "`sim.servo.jerk=0.6`" in text
+
+
+def test_calibrate_refuses_more_than_one_value_before_running(tmp_path, capsys):
+    import pytest
+
+    from server.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["calibrate", "--set", "sim.servo.jerk=0.6,1.8", "--out", str(tmp_path)])
+    assert e.value.code == 2
+    assert "one value" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
