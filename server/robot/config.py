@@ -172,11 +172,11 @@ class EpisodeSettings(_Settings):
         0.12, description="random trial: std of the pulse-width random walk per step (ms)"
     )
     tilt_scale: float = Field(
-        0.0,
+        0.08,
         ge=0,
         description="the cost's tilt coordinate: metres of distance per radian of the held "
-        "block's tilt (the pitch the commanded pulses give the hand); 0: the paper's cost on "
-        "the block's 3-D position alone",
+        "block's tilt (the pitch the commanded pulses give the hand; 0.08: a 20 deg tilt costs "
+        "as much as 2.8 cm off the target); 0: the paper's cost on the block's position alone",
     )
 
 
