@@ -63,6 +63,7 @@ class TrialReport:
     model_noise_cm: list[float] | None = None
     model_snr: list[float] | None = None
     tilt_deg: float | None = None  # the held block's tilt from level at T
+    clamped: int = 0  # steps whose command the driver's limits cut (unmodelled dynamics)
 
     def line(self) -> str:
         pred = "   -  " if self.predicted_cost is None else f"{self.predicted_cost:6.2f}"
@@ -152,6 +153,7 @@ def next_trial(run: HeadlessRun) -> TrialReport:
         **calibration,
         tower_displaced=out.tower_displaced,
         tilt_deg=out.tilt_deg,
+        clamped=out.clamped,
     )
     run.reports.append(report)
     return report

@@ -162,6 +162,7 @@ class Outcome:
     lost_steps: int
     tower_displaced: bool | None = None  # a tower block moved > 3 mm or 3 deg (sim)
     tilt_deg: float | None = None  # the held block's tilt from level at T (sim)
+    clamped: int = 0  # steps whose command the driver's limits cut
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -185,6 +186,7 @@ def outcome(record: TrialRecord, learner: Learner | None, true_target=None) -> O
         len(record.lost),
         record.tower_displaced,
         record.tilt_deg,
+        record.clamped,
     )
 
 

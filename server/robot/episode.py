@@ -42,6 +42,7 @@ class TrialRecord:
     deposit: bool | None = None  # the released block rests on the tower (simulation)
     tower_displaced: bool | None = None  # a tower block moved > 3 mm or 3 deg (simulation)
     tilt_deg: float | None = None  # the held block's tilt from level at T (simulation)
+    clamped: int = 0  # steps whose command the driver's limits cut (unmodelled by the GP)
 
 
 def random_walk(
@@ -89,6 +90,7 @@ def run_trial(
     t_begin = clock.now()
     states, s_times, trues, controls, c_times, lost = [], [], [], [], [], []
     complete = True
+    clamped = 0
     try:
         arm.close_gripper()
         arm.move_to(start_pulses, settings.ramp)
@@ -124,7 +126,9 @@ def run_trial(
             break
         try:
             if obs.position is not None:
-                u = arm.send(policy(obs.position), settings.command_duration)
+                wanted = np.asarray(policy(obs.position), float)
+                u = arm.send(wanted, settings.command_duration)
+                clamped += int(np.max(np.abs(np.asarray(u) - wanted)) > 1e-9)
             else:  # hold: there is no state to act on (move_to has set last_command)
                 assert arm.last_command is not None
                 u = arm.send(arm.last_command, settings.command_duration)
@@ -154,4 +158,5 @@ def run_trial(
         deposit=truth.deposit_success() if truth is not None and complete else None,
         tower_displaced=truth.tower_displaced() if truth is not None else None,
         tilt_deg=tilt,
+        clamped=clamped,
     )

@@ -103,6 +103,12 @@ def setting_rows(plan: SweepPlan, runs: list[dict[str, Any]]) -> list[dict[str, 
                             for t in r["trials"]
                             if t["kind"] != "random"
                         ],
+                        "clamped": [
+                            t.get("clamped", 0)
+                            for r in group
+                            for t in r["trials"]
+                            if t["kind"] != "random"
+                        ],
                         "tilt_deg": [
                             a for r in group for a in r.get("test_tilt_deg", []) if a is not None
                         ],
@@ -168,8 +174,9 @@ def markdown(plan: SweepPlan, out: Path, runs: list[dict[str, Any]], failed: dic
                 "| setting | runs | mean (cm) | median | seed-to-seed std | per-seed finals "
                 "(cm) | did not converge (seeds) | deposits | deposits within 1 cm | "
                 "training trials with a collision | test runs with a collision | "
-                "tests with the tower displaced | median tilt at T (deg) | coverage |",
-                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+                "tests with the tower displaced | median tilt at T (deg) | clamped steps per "
+                "training trial | coverage |",
+                "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
             ]
             for r in (r for r in rows if (r["block"], r["setup"]) == (block, setup)):
                 st = r["stats"]
@@ -178,12 +185,13 @@ def markdown(plan: SweepPlan, out: Path, runs: list[dict[str, Any]], failed: dic
                 hits = [c > 0 for c in r["test_collisions"]]
                 train = [c > 0 for c in r["train_collisions"]]
                 tilt = _fmt(np.median(r["tilt_deg"]), 1) if r["tilt_deg"] else "-"
+                clamp = _fmt(np.mean(r["clamped"]), 1) if r["clamped"] else "-"
                 lines.append(
                     f"| {r['setting']} | {st['n']} | {_fmt(st['mean'])} | {_fmt(st['median'])} "
                     f"| {_fmt(st['std'])} | {per_seed} | "
                     f"{len(r['not_converged'])} ({', '.join(map(str, r['not_converged'])) or '-'})"
                     f" | {_rate(r['deposits'])} | {_rate(r['near_deposits'])} | {_rate(train)}"
-                    f" | {_rate(hits)} | {_rate(r['tower_displaced'])} | {tilt} | {cov} |"
+                    f" | {_rate(hits)} | {_rate(r['tower_displaced'])} | {tilt} | {clamp} | {cov} |"
                 )
             diffs = [c for c in comparisons(rows) if (c["block"], c["setup"]) == (block, setup)]
             if diffs:
