@@ -104,10 +104,10 @@ def setting_rows(plan: SweepPlan, runs: list[dict[str, Any]]) -> list[dict[str, 
                             if t["kind"] != "random"
                         ],
                         "clamped": [
-                            t.get("clamped", 0)
+                            t["clamped"]
                             for r in group
                             for t in r["trials"]
-                            if t["kind"] != "random"
+                            if t["kind"] != "random" and "clamped" in t
                         ],
                         "tilt_deg": [
                             a for r in group for a in r.get("test_tilt_deg", []) if a is not None
