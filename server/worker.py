@@ -292,6 +292,8 @@ class Worker:
         r, arm = self.robot, self.robot.arm
         arm.close_gripper()
         arm.move_to(self.task.start_pulses(self.settings), self.episode.ramp)
+        if self.robot.ground_truth:  # the ramp from the rest pose may pass through a tall tower
+            r.rebuild_tower()
         r.clock.sleep_until(r.clock.now() + self.episode.observe)
         if arm.estopped:  # came during the observe wait: the arm already holds
             return self._cut()
