@@ -98,6 +98,7 @@ def test_pushing_into_the_tower_is_a_collision_and_resting_on_top_is_not():
             kinematics.inverse(beside, settings.arm), settings.servo
         )
         robot.arm.move_to(u_above, 1.0)
+        robot.rebuild_tower()  # solid from now on (as before every trial)
         t0 = robot.clock.now()
         assert robot.collisions_since(t0) == 0
         robot.arm.move_to(u_beside, 1.0)  # held block level with the tower: in the way
@@ -233,3 +234,16 @@ def test_the_tilt_map_of_the_pulses_is_the_held_blocks_tilt():
                 want, abs=0.3
             )  # the weld gives a little
             assert robot.world.block_tilt() == pytest.approx(commanded, abs=1.0)  # sag and play
+
+
+def test_the_rest_pose_does_not_scatter_a_tall_tower_before_the_first_trial():
+    """At the rest pose the held block overlaps a tower of three or more; until the tower is
+    first rebuilt (at the start pose) the arm passes through it, after that it is solid."""
+    with SimRobot(STIFF, n_tower=5, seed=0) as robot:
+        robot.clock.sleep_until(1.0)
+        assert robot.world.tower_displacement()[0] < 0.001
+        robot.arm.move_to(Task(6, 1).start_pulses(robot.settings), 1.5)
+        assert robot.world.tower_displacement()[0] < 0.001 and robot.collisions_since(0.0) == 0
+        robot.rebuild_tower()
+        robot.arm.move_to([1.5, 1.5, 1.5, 1.5], 1.5)  # back through it: now it is hit
+        assert robot.collisions_since(0.0) >= 1 and robot.tower_displaced()

@@ -34,6 +34,10 @@ COLLISION_GAP = 0.25  # s without contact that separate two collisions
 FINGER_GAP = 0.005  # m between the fingers' ends and the held block's bottom face
 FACE_TOLERANCE = 0.003  # m: a contact this close to a face is on that face
 DISPLACED_M, DISPLACED_DEG = 0.003, 3.0  # a tower block moved more than this was displaced
+#: Contact bits of the tower's geoms: solid (the arm, the table and each other), or, from a
+#: reset until the tower is first rebuilt, ghost (the table and each other only): the rest
+#: pose's held block overlaps a tower of three or more, and must not scatter it.
+TOWER_SOLID, TOWER_GHOST = (3, 3), (4, 6)
 JOINTS = ("base_yaw", "shoulder", "elbow", "wrist")
 JERK_GAIN = np.array([0.5, 2.0, 2.0, 1.0])  # per joint, times ServoModel.jerk
 SWAY_GAIN = np.array([0.3, 1.0, 1.0, 0.3])  # per joint, times ServoModel.sway
@@ -201,7 +205,7 @@ class SimWorld:
         self.captures: list[Capture] = []
         self._next_capture = 0
         self.grip()
-        self.rebuild_tower()
+        self.rebuild_tower(solid=False)
         self._schedule_capture()
 
     @property
@@ -292,13 +296,22 @@ class SimWorld:
         self.model.geom_contype[self._fingers] = self.model.geom_conaffinity[self._fingers] = 0
 
     # -- the tower -----------------------------------------------------------------------------
-    def rebuild_tower(self) -> None:
-        """Stack the tower as built, at rest (the operator, before every trial)."""
+    def rebuild_tower(self, solid: bool = True) -> None:
+        """Stack the tower as built, at rest (the operator, before every trial); ``solid``:
+        the arm and the block touch it (``TOWER_GHOST`` until then)."""
+        self._tower_contacts(solid)
         d = self.data
         for q, v in zip(self._tower_q, self._tower_v):
             d.qpos[q : q + 7] = self._tower_home[q : q + 7]
             d.qvel[v : v + 6] = 0.0
         mujoco.mj_forward(self.model, d)
+
+    def _tower_contacts(self, solid: bool) -> None:
+        bits = TOWER_SOLID if solid else TOWER_GHOST
+        (
+            self.model.geom_contype[self._tower_geoms],
+            self.model.geom_conaffinity[self._tower_geoms],
+        ) = bits
 
     def tower_displacement(self) -> tuple[float, float]:
         """(metres, degrees): how far the most moved tower block is from where it was built."""
@@ -321,7 +334,9 @@ class SimWorld:
         return self.data.geom_xpos[g].copy(), self.data.geom_xmat[g].reshape(3, 3).copy()
 
     def place_block(self, position: ArrayLike) -> None:
-        """Put the (released) block at ``position`` (world frame), upright and at rest."""
+        """Put the (released) block at ``position`` (world frame), upright and at rest (the
+        tower is solid from now on)."""
+        self._tower_contacts(True)
         self.release()
         d = self.data
         d.qpos[self._block_q : self._block_q + 3] = position
