@@ -46,7 +46,7 @@ class TrialReport:
     collisions: int
     deposit: bool | None
     predicted_cost: float | None  # J predicted for this trial's policy (None: random)
-    observed_cost: float  # sum_t c(x_t) on the tracked states
+    observed_cost: float | None  # sum_t c(x_t, u_t-1) on the tracked states (None: none)
     lost_steps: int
     seconds: float
     # the policy trials' calibration (pilco_rig.coverage): the tracked states in the predicted
@@ -70,11 +70,12 @@ class TrialReport:
         dep = {True: "yes", False: "no", None: "-"}[self.deposit]
         moved = {True: "moved", False: "still", None: "-"}[self.tower_displaced]
         cov = "  -  " if self.coverage is None else f"{100 * self.coverage:3.0f}%"
+        obs = "   -  " if self.observed_cost is None else f"{self.observed_cost:6.2f}"
         return (
             f"trial {self.trial:2d} {self.kind:6s}  distance {self.distance_cm:5.2f} cm  "
             f"collisions {self.collisions:3d}  tower {moved:5s}  deposit {dep:3s}  "
             f"cost predicted {pred}  "
-            f"observed {self.observed_cost:6.2f}  in 95% ellipsoids {cov}  "
+            f"observed {obs}  in 95% ellipsoids {cov}  "
             f"lost {self.lost_steps}  [{self.seconds:5.1f} s]"
         )
 
@@ -147,7 +148,7 @@ def next_trial(run: HeadlessRun) -> TrialReport:
         int(out.collisions),
         out.deposit,
         predicted,
-        out.cost or 0.0,
+        out.cost,
         out.lost_steps,
         time.perf_counter() - t0,
         **calibration,
