@@ -3,8 +3,9 @@ the block, apply the policy to the tracked state and command the arm; open the g
 let the block settle, and return everything that happened, with the times it really happened.
 
 A random trial (the paper's first) applies a random walk of pulse widths from the start pose,
-within the servo limits. When the tracker loses the block the arm holds its last command (the
-policy has no state to act on) and the step's state is NaN; the learner drops such steps. A
+within the servo limits; it needs no state, so it goes on while the block is hidden. When the
+tracker loses the block in a policy trial the arm holds its last command (the policy has no
+state to act on). A lost step's state is NaN; the learner drops such steps. A
 stop request (a ``threading.Event``) ends the trial within one control period with the arm
 holding its pose and the state at that moment recorded; the trial is then marked incomplete
 but kept.
@@ -80,6 +81,7 @@ def run_trial(
     ``stop`` is anything with ``is_set()`` (a threading or multiprocessing Event);
     ``on_step(k, frame, observation)`` is called after each observation (live views)."""
     kind = kind or ("random" if policy is None else "policy")
+    blind = policy is None  # the random walk needs no state: it goes on while the block is lost
     if policy is None:
         rng = rng or np.random.default_rng()
         lim = arm.limits
@@ -125,8 +127,9 @@ def run_trial(
         if k == T or not complete:
             break
         try:
-            if obs.position is not None:
-                wanted = np.asarray(policy(obs.position), float)
+            if obs.position is not None or blind:
+                x = obs.position if obs.position is not None else np.full(3, np.nan)
+                wanted = np.asarray(policy(x), float)
                 u = arm.send(wanted, settings.command_duration)
                 clamped += int(np.max(np.abs(np.asarray(u) - wanted)) > 1e-9)
             else:  # hold: there is no state to act on (move_to has set last_command)

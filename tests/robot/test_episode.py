@@ -91,3 +91,22 @@ def test_stop_ends_the_trial_within_one_control_period(seeded):
     held = sim.world.block_centre()
     sim.clock.sleep_until(sim.clock.now() + 1.0)
     assert np.linalg.norm(sim.world.block_centre() - held) < 0.02
+
+
+def test_the_random_walk_goes_on_while_the_block_is_hidden():
+    """A random trial needs no state: when the arm hides the block (here at step 2, seen from
+    the camera behind the hand) the walk goes on, and the block comes back into view."""
+    from server.headless import start_run
+    from server.pilco_rig import trial
+    from server.robot.config import RigSettings, ServoModel
+
+    settings = RigSettings(servo=ServoModel(jerk=0.6, repeatable=1.5))
+    run = start_run(Task(2, 1), 0, settings=settings)
+    try:
+        rec = trial(run.robot, run.tracker, run.task, run.episode, None, rng=run.rng)
+    finally:
+        run.robot.__exit__(None, None, None)
+    hidden = [k for k in range(len(rec.states)) if not np.all(np.isfinite(rec.states[k]))]
+    assert hidden and len(hidden) <= 3  # a random walk that stopped there stays hidden
+    moves = np.linalg.norm(np.diff(rec.controls[hidden[0] :], axis=0), axis=1)
+    assert np.all(moves > 0)  # every command after the block was lost is a new one
