@@ -54,13 +54,13 @@ class ServoModel(_Settings):
         "half of this, depending on direction (deg)",
     )
     jerk: float = Field(
-        1.8,
+        0.6,
         ge=0,
         description="std of the random error of each move (deg), drawn anew at every "
         "command; shoulder and elbow get twice this (vertical noise)",
     )
     repeatable: float = Field(
-        0.0,
+        1.5,
         ge=0,
         description="std of the repeatable landing error (deg): a fixed smooth function of "
         "the commanded angle (potentiometer nonlinearity, gear wear), the same every time the "

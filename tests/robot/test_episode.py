@@ -100,7 +100,7 @@ def test_the_random_walk_goes_on_while_the_block_is_hidden():
     from server.pilco_rig import trial
     from server.robot.config import RigSettings, ServoModel
 
-    settings = RigSettings(servo=ServoModel(jerk=0.6, repeatable=1.5))
+    settings = RigSettings(servo=ServoModel(jerk=0.6, repeatable=1.5))  # the defaults
     run = start_run(Task(2, 1), 0, settings=settings)
     try:
         rec = trial(run.robot, run.tracker, run.task, run.episode, None, rng=run.rng)

@@ -11,7 +11,9 @@ from server.robot.sim import SimRobot
 from server.robot.sim.camera import degrade_depth
 from server.robot.tasks import Task
 
-QUIET = RigSettings(servo=ServoModel(jerk=0.0, sway=0.0, backlash=0.0, deadband=0.0))
+QUIET = RigSettings(
+    servo=ServoModel(jerk=0.0, repeatable=0.0, sway=0.0, backlash=0.0, deadband=0.0)
+)
 
 
 def test_kinematics_inverse_is_forward_inverse():
@@ -112,7 +114,9 @@ def test_pushing_into_the_tower_is_a_collision_and_resting_on_top_is_not():
         assert not robot.tower_displaced()
 
 
-STIFF = RigSettings(servo=ServoModel(jerk=0, sway=0, backlash=0, stiffness=60, damping=0.19))
+STIFF = RigSettings(
+    servo=ServoModel(jerk=0, repeatable=0, sway=0, backlash=0, stiffness=60, damping=0.19)
+)
 
 
 @pytest.mark.parametrize("block", [2, 6])
