@@ -191,12 +191,14 @@ class Learner:
             progress=progress,
         )
 
-    def predict(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Predicted p(x_1..x_T) under the current policy and model: means, covs, E[c(x_t)]."""
+    def predict(self, observed: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Predicted p(x_1..x_T) under the current policy and model: means, covs, E[c(x_t)];
+        ``observed``: the costs of the observed states (the model's noise added)."""
         if self.model is None:
             raise RuntimeError("no model yet")
+        noise = self.model.noise_std**2 if observed else None
         return predict_costs(
-            self.model, self.policy, self.cost, self.m0, self.S0, self.config.horizon
+            self.model, self.policy, self.cost, self.m0, self.S0, self.config.horizon, noise
         )
 
     # -- transfer ----------------------------------------------------------------------------

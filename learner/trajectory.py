@@ -146,9 +146,10 @@ def _rollout_costs(
     S0: Array,
     horizon: int,
     cost: CostArrays,
+    noise: Array,
 ) -> Moments:
-    steps = rollout(raw_moments, squash, params, bounds, model, m0, S0, horizon)
-    return steps[0], steps[1], _costs(cost, *steps)
+    ms, Ss, mu, su, cxu = rollout(raw_moments, squash, params, bounds, model, m0, S0, horizon)
+    return ms, Ss, _costs(cost, ms, Ss + jnp.diag(noise), mu, su, cxu)
 
 
 def _check(gp: GP, policy: Policy, m0: ArrayLike) -> tuple[np.ndarray, int]:
@@ -181,10 +182,17 @@ def predict_trajectory(
 
 
 def predict_costs(
-    gp: GP, policy: Policy, cost: Cost, m0: ArrayLike, S0: ArrayLike, horizon: int
+    gp: GP,
+    policy: Policy,
+    cost: Cost,
+    m0: ArrayLike,
+    S0: ArrayLike,
+    horizon: int,
+    noise: ArrayLike | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Means, covariances and expected costs E[c(x_t, u_{t-1})] (T,) of the predicted
-    trajectory."""
+    trajectory; with ``noise`` (D,), a variance, the costs are those of the observed state
+    ``x_t + eps``, ``eps ~ N(0, diag(noise))`` (what a trial's tracked states are scored on)."""
     m, D = _check(gp, policy, m0)
     ms, Ss, cs = _rollout_costs(
         type(policy).raw_moments,
@@ -196,6 +204,7 @@ def predict_costs(
         np.asarray(S0, float).reshape(D, D),
         int(horizon),
         cost.arrays,
+        np.zeros(D) if noise is None else np.asarray(noise, float).reshape(D),
     )
     return np.asarray(ms), np.asarray(Ss), np.asarray(cs)
 

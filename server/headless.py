@@ -59,6 +59,8 @@ class TrialReport:
     search_stall: str | None = None  # why the search from the current policy looked stuck
     search_rescued: bool | None = None  # a search from the initial policy did better
     tower_displaced: bool | None = None  # a tower block moved > 3 mm or 3 deg
+    # J of the observed states (the model's noise added): what observed_cost estimates
+    predicted_observed_cost: float | None = None
     # the model this trial's policy was learned on: its noise std per axis and sf / sn
     model_noise_cm: list[float] | None = None
     model_snr: list[float] | None = None
@@ -135,6 +137,7 @@ def next_trial(run: HeadlessRun) -> TrialReport:
             "search_message": search.runs[search.best_run].message,
             "search_stall": search.stall,
             "search_rescued": search.rescued,
+            "predicted_observed_cost": float(np.sum(learner.predict(observed=True)[2])),
             "model_noise_cm": [float(v) for v in 100 * learner.model.noise_std],
             "model_snr": [float(v) for v in learner.model.snr],
         }

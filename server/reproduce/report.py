@@ -76,9 +76,9 @@ def calibration(ind: list[dict], col: list[dict], after: int = 5) -> dict:
     its += [it for r in col for it in r["training"][after - 1 :]]
     cov = [it["coverage"] for it in its if it.get("coverage") is not None]
     ratio = [
-        it["observed_cost"] / it["predicted_cost"]
+        it["observed_cost"] / it["predicted_observed_cost"]
         for it in its
-        if it.get("observed_cost") is not None and it.get("predicted_cost")
+        if it.get("observed_cost") is not None and it.get("predicted_observed_cost")
     ]
     return {
         "after_trials": after,
@@ -334,7 +334,8 @@ def write_report(out: Path) -> Path:
         "states inside the predicted 95% ellipsoids of the observed state (latent prediction "
         f"plus the model's noise): mean {_fmt(cal['coverage']['mean'], True)}, median "
         f"{_fmt(cal['coverage']['median'], True)} over {cal['coverage']['n']} trials (goal "
-        "85-99%). Observed over predicted cost: mean "
+        "85-99%). Observed cost over the predicted cost of the observed states (the model's "
+        "noise added): mean "
         f"{_fmt(cal['cost_ratio']['mean'])}, median {_fmt(cal['cost_ratio']['median'])} "
         "(goal: within 25%, 0.75-1.25).",
         "",

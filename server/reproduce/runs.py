@@ -72,6 +72,7 @@ class _Session:
         t0 = time.perf_counter()
         means, covs, costs = improve(learner)  # fit, improve, predict
         seconds = time.perf_counter() - t0
+        predicted_observed = float(np.sum(learner.predict(observed=True)[2]))
         rec = self.trial(learner.policy, "policy")
         noise = learner.model.noise_std**2
         observed = outcome(rec, learner).cost
@@ -81,6 +82,7 @@ class _Session:
             "learn_seconds": seconds,
             "predicted_cost": float(np.sum(costs)),
             "observed_cost": observed,
+            "predicted_observed_cost": predicted_observed,
             "coverage": coverage(rec.states[1:], means, covs, noise),
             "n": int(len(learner.model.X)),
             "states": arr(rec.states),

@@ -130,6 +130,14 @@ def test_trajectory_and_J_equal_the_propagate_transcription():
         u_center=1.5,
     )
     assert expected_return(gp, policy, cost, m0, S0, 10) == pytest.approx(J_ref, rel=1e-10)
+    # the costs of the observed states: the same moments with the noise added to each S_t
+    from learner import predict_costs
+
+    noise = np.array([1e-4, 4e-4, 9e-4])
+    ms, Ss, cs = predict_costs(gp, policy, cost, m0, S0, 10, noise)
+    want = [cost.expected(m, S + np.diag(noise)) for m, S in zip(ms, Ss)]
+    np.testing.assert_allclose(cs, want, rtol=1e-12)
+    assert np.all(cs > predict_costs(gp, policy, cost, m0, S0, 10)[2])  # blurred near the target
 
 
 def test_rollout_gives_the_covariance_of_the_next_state_with_the_control():
