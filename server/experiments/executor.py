@@ -196,7 +196,20 @@ class _Tally:
         self.bar.write(text)
 
 
+def _die_with_parent() -> None:
+    """Linux: the kernel kills this process when the command's process dies, however it dies
+    (a SIGTERM or SIGKILL to the command would otherwise leave its jobs running)."""
+    import ctypes
+    import signal
+    import sys
+
+    if sys.platform.startswith("linux"):
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
 def _child(conn: Connection, fn: str, kwargs: dict[str, Any], env: dict[str, str]) -> None:
+    _die_with_parent()
     try:
         conn.send(("ok", run_job(fn, kwargs, env)))
     except BaseException:

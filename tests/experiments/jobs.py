@@ -25,3 +25,12 @@ def die() -> dict:
 
 def fail() -> dict:
     raise ValueError("a job that raises")
+
+
+def linger(marker: str) -> dict:
+    """Write this process's pid, then stay for a minute."""
+    import time
+
+    Path(marker).write_text(str(os.getpid()))
+    time.sleep(60)
+    return {}

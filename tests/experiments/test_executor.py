@@ -47,3 +47,40 @@ def test_ray(tmp_path):
     out = execute(_jobs(tmp_path), store, Backend(processes=2, ray="local", retries=1))
     _check(out, store, tmp_path)
     assert "WorkerCrashedError" in out.failed["always-dies"]
+
+
+def test_jobs_die_with_the_command(tmp_path):
+    """A command killed from outside (SIGKILL: no cleanup runs) takes its running jobs with it:
+    they would otherwise go on using the cores, and write into a folder nobody reads."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    marker = tmp_path / "pid"
+    script = (
+        "from server.experiments.executor import Backend, Job, ResultStore, execute\n"
+        f"execute([Job('linger', 'tests.experiments.jobs:linger', {{'marker': {str(marker)!r}}})],"
+        f" ResultStore({str(tmp_path / 'runs')!r}), Backend(processes=1))\n"
+    )
+    command = subprocess.Popen([sys.executable, "-c", script])
+    deadline = time.monotonic() + 60
+    while not marker.exists() and time.monotonic() < deadline:
+        time.sleep(0.2)
+    job = int(marker.read_text())
+    os.kill(command.pid, signal.SIGKILL)
+    command.wait()
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        try:
+            os.kill(job, 0)
+        except ProcessLookupError:
+            break
+        with open(f"/proc/{job}/stat") as f:  # a zombie until init reaps it is gone too
+            if f.read().split(") ")[1].startswith("Z"):
+                break
+        time.sleep(0.1)
+    else:
+        os.kill(job, signal.SIGKILL)
+        raise AssertionError("the job outlived its command")
