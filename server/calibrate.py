@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from .experiments.executor import Backend
+from .pilco_rig import NOISE_FLOOR
 from .robot.config import RigSettings
 from .robot.tasks import Task
 
@@ -101,8 +102,12 @@ def learning_figures(runs: list[dict[str, Any]]) -> dict[str, Any]:
 
 def _within(values: list[float], lo: float, hi: float) -> str:
     v = np.asarray(values, float).ravel()
-    inside = np.mean((v >= lo) & (v <= hi))
-    return f"{100 * inside:.0f}% inside"
+    parts = [
+        (np.mean(v < lo), "below"),
+        (np.mean((v >= lo) & (v <= hi)), "inside"),
+        (np.mean(v > hi), "above"),
+    ]
+    return ", ".join(f"{100 * share:.0f}% {where}" for share, where in parts if share)
 
 
 def table(landing: dict[str, Any], learning: dict[str, Any], changes: dict[str, Any]) -> str:
@@ -112,9 +117,14 @@ def table(landing: dict[str, Any], learning: dict[str, Any], changes: dict[str, 
     ]
     for key, ((lo, hi), source) in PAPER.items():
         v = np.asarray(learning[key], float).ravel()
+        floor = (
+            " (all at the learner's noise floor)"
+            if key == "noise_cm" and np.allclose(v, 100 * NOISE_FLOOR)
+            else ""
+        )
         rows.append(
-            f"| {source} | {lo:g}-{hi:g} | {np.median(v):.2f} ({v.min():.2f}-{v.max():.2f}) "
-            f"| {_within(v.tolist(), lo, hi)} |"
+            f"| {source} | {lo:g}-{hi:g} | {np.median(v):.2f} ({v.min():.2f}-{v.max():.2f})"
+            f"{floor} | {_within(v.tolist(), lo, hi)} |"
         )
     rows += [
         f"| landing error, repeatable part (RMS, cm) | - | {landing['repeatable_cm']:.2f} | - |",

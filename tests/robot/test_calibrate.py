@@ -59,7 +59,11 @@ def test_the_table_compares_the_learning_figures_with_the_papers_ranges():
         "vertical_over_horizontal": 2.0,
     }
     text = table(landing, figures, {"sim.servo.jerk": 0.6})
-    assert "| Sec. V: inferred system noise std | 0.5-2 | 0.80 (0.60-1.00) | 100% inside |" in text
+    noise = "| Sec. V: inferred system noise std | 0.5-2 | 0.80 (0.60-1.00) | 100% inside |"
+    final = "| Table III: distance at T, about the noise level | 0.6-1.4 | 1.20 (1.20-1.20) |"
+    assert noise in text and final + " 100% inside |" in text
+    low = learning_figures([{**r, "test_distance_cm": [0.3, 0.4, 0.5]} for r in runs])
+    assert final.replace("1.20", "0.40") + " 100% below |" in table(landing, low, {})
     assert "`sim.servo.jerk=0.6`" in text
 
 
