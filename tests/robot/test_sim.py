@@ -251,3 +251,25 @@ def test_the_rest_pose_does_not_scatter_a_tall_tower_before_the_first_trial():
         robot.rebuild_tower()
         robot.arm.move_to([1.5, 1.5, 1.5, 1.5], 1.5)  # back through it: now it is hit
         assert robot.collisions_since(0.0) >= 1 and robot.tower_displaced()
+
+
+def test_the_block_goes_back_into_the_gripper_only_clear_of_the_table():
+    """A trial can end with the soft arm pressing the block onto the table, the gripper below
+    where the block rests. Gripping there would put the block inside the table: it waits
+    until the arm has lifted the gripper clear."""
+    with SimRobot(seed=0) as robot:
+        settings, world = robot.settings, robot.world
+        low = kinematics.degrees_to_pulses(
+            kinematics.inverse([0.15, -0.08, 0.0], settings.arm), settings.servo
+        )  # the block's centre at the table's top: half of it would be in the table
+        robot.arm.move_to(low, 1.5)
+        robot.arm.open_gripper()
+        robot.clock.sleep_until(robot.clock.now() + 0.5)
+        robot.arm.close_gripper()
+        assert not world.held  # the operator waits
+        robot.arm.move_to(Task(2, 1).start_pulses(settings), 1.5)
+        assert world.held
+        robot.clock.sleep_until(robot.clock.now() + 0.5)
+        frame = robot.camera.latest()
+        assert world.block_centre()[2] > 0.05  # in the gripper at the start pose, not the table
+        assert robot.true_state(frame)[2] > 0

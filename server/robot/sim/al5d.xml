@@ -1,5 +1,5 @@
 <!-- A Lynxmotion AL5D-like arm holding a foam block, a tower of blocks, a table and a
-     Kinect-like camera. The fingers hold the block's sides from the hand down to
+     Kinect-like camera. The fingers hold the block's sides from its top down to
      a few millimetres above its bottom face, as a real gripper does, so a placed block rests on
      its bottom and no finger touches the tower's top. The tower's blocks are free foam bodies
      that a hit displaces. A template: server/robot/sim/world.py fills the placeholders from the

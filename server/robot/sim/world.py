@@ -75,7 +75,7 @@ def build_xml(settings: RigSettings, n_tower: int) -> str:
     )
     hand = 0.025
     grip = a.wrist_to_block
-    finger_top, finger_bottom = 2 * hand, grip + e - FINGER_GAP  # along the hand, downwards
+    finger_top, finger_bottom = grip - e, grip + e - FINGER_GAP  # along the hand, downwards
     block_pos = (a.forearm, 0.0, a.base_height + a.upper_arm - grip)  # held, at joint zero
     fovy = float(np.rad2deg(2 * np.arctan(cam.height / 2 / cam.focal)))
     text = resources.files(__package__).joinpath("al5d.xml").read_text()
@@ -275,12 +275,25 @@ class SimWorld:
         return rel_p, rel_q
 
     def grip(self) -> None:
-        """Put the block into the gripper (the operator's hand in the real setup)."""
+        """Put the block into the gripper (the operator's hand in the real setup). Where the
+        block's place in the gripper is inside the table (a trial that ended pressing the
+        block down), the operator waits: the block goes in as soon as the arm has lifted the
+        gripper clear (checked at every servo update)."""
+        self._grip_pending = True
+        self._try_grip()
+
+    def _try_grip(self) -> None:
         mujoco.mj_kinematics(self.model, self.data)
         d, (rel_p, rel_q) = self.data, self._rel
         pos = d.xpos[self._wrist_body] + d.xmat[self._wrist_body].reshape(3, 3) @ rel_p
         quat = np.zeros(4)
         mujoco.mju_mulQuat(quat, d.xquat[self._wrist_body], rel_q)
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, quat)
+        lowest = pos[2] - np.abs(rot.reshape(3, 3)[2]) @ np.full(3, self.settings.block.edge / 2)
+        if lowest < -0.001:  # below the table's top
+            return
+        self._grip_pending = False
         d.qpos[self._block_q : self._block_q + 3] = pos
         d.qpos[self._block_q + 3 : self._block_q + 7] = quat
         d.qvel[self._block_v : self._block_v + 6] = 0.0
@@ -292,6 +305,7 @@ class SimWorld:
     def release(self) -> None:
         """Open the gripper: the block is let go, and the fingers spread wider than a block,
         so from now on they pass beside the tower's top block (they touch nothing)."""
+        self._grip_pending = False
         self.data.eq_active[self._hold] = 0
         self.model.geom_contype[self._fingers] = self.model.geom_conaffinity[self._fingers] = 0
 
@@ -353,6 +367,8 @@ class SimWorld:
         while self.time < t - 1e-9:
             if self._steps % servo_every == 0:
                 self._update_servos(servo_every * st.timestep)
+                if self._grip_pending:
+                    self._try_grip()
             if self.time >= self._next_sway - 1e-9:
                 self._sway = self.rng.normal(0.0, st.servo.sway, 4) * SWAY_GAIN
                 self._next_sway += SWAY_DT
