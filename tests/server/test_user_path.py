@@ -76,7 +76,13 @@ def test_whole_session_over_http(service):
     assert np.shape(preds[0]["means"]) == (10, 3) and np.shape(preds[0]["covs"]) == (10, 3, 3)
     assert np.isclose(sum(preds[1]["costs"]), trials[2]["predicted_cost"])
     models = c.get(f"/api/sessions/{sid}/models").json()
-    assert [m["n"] for m in models] == [10, 20]
+    usable = []  # the transitions with both ends tracked: what the model is fitted on
+    for i in (0, 1):
+        st = np.array(c.get(f"/api/sessions/{sid}/trials/{i}").json()["states"], dtype=float)
+        ok = np.all(np.isfinite(st), 1)
+        usable.append(int(np.sum(ok[:-1] & ok[1:])))
+    assert usable[1] >= 8  # the first policy trial kept the block in view
+    assert [m["n"] for m in models] == [usable[0], usable[0] + usable[1]]
     policies = c.get(f"/api/sessions/{sid}/policies").json()
     assert len(policies) == 2 and len(policies[0]["history"]) > 1
 
