@@ -115,21 +115,7 @@ def _objective(
     return jnp.sum(_costs(cost, *steps))
 
 
-def _states(
-    raw_moments: RawMoments,
-    squash: bool,
-    params: Params,
-    bounds: Bounds,
-    model: MMArrays,
-    m0: Array,
-    S0: Array,
-    horizon: int,
-) -> tuple[Array, Array]:
-    ms, Ss, *_ = rollout(raw_moments, squash, params, bounds, model, m0, S0, horizon)
-    return ms, Ss
-
-
-_rollout_jit = _jax.jit(_states, static_argnums=(0, 1, 7))
+_rollout_jit = _jax.jit(rollout, static_argnums=(0, 1, 7))
 objective_and_grad = _jax.jit(
     jax.value_and_grad(_objective, argnums=4), static_argnums=(0, 1, 2, 3)
 )
@@ -168,7 +154,7 @@ def predict_trajectory(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Predicted state distributions p(x_1), ..., p(x_T): means (T, D), covariances (T, D, D)."""
     m, D = _check(gp, policy, m0)
-    ms, Ss = _rollout_jit(
+    ms, Ss, *_ = _rollout_jit(
         type(policy).raw_moments,
         policy.squashed,
         policy.jax_params(),

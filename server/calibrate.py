@@ -74,15 +74,10 @@ def _landings(
         robot.arm.move_to(poses[0], 1.5)
         for visit in order:
             for i in visit:
-                robot.arm.send(_clip(poses[i], settings), 0.35)
+                robot.arm.send(poses[i], 0.35)  # the driver clamps to the limits
                 robot.clock.sleep_until(robot.clock.now() + 0.5)
                 out[i].append(robot.world.block_centre())
     return out
-
-
-def _clip(u: np.ndarray, settings: RigSettings) -> np.ndarray:
-    lim = settings.limits
-    return np.clip(u, lim.u_min, lim.u_max)
 
 
 def learning_figures(runs: list[dict[str, Any]]) -> dict[str, Any]:
