@@ -21,6 +21,7 @@ from scipy.stats import chi2
 from learner import Cost, Learner, LearnerConfig, LinearPolicy, block_widths, start_covariance
 
 from .cost_field import penalties
+from .forecast import Forecast, Tower, forecast
 from .robot import kinematics
 from .robot.config import EpisodeSettings, RigSettings
 from .robot.episode import TrialRecord, run_trial
@@ -151,6 +152,29 @@ def improve(learner: Learner, progress: Callable | None = None):
     learner.fit_model()
     learner.improve_policy(progress)
     return learner.predict()
+
+
+def tower_of(task: Task, edge: float, target, obstacles, frame) -> Tower | None:
+    """The tower's geometry in the camera frame for the forecast: ``up`` from the table's
+    plane in the depth ``frame`` (``robot/scene.py``); the blocks are the obstacle centres
+    given at capture, else the task's n blocks stacked under the target. None where the
+    table is not found."""
+    from .robot.scene import table_plane
+
+    try:
+        up = table_plane(frame).normal
+    except ValueError:
+        return None
+    if obstacles:
+        return Tower(np.asarray(obstacles, float), up, edge)
+    return Tower.under(target, up, edge, task.n_tower)
+
+
+def trial_forecast(learner: Learner, tower: Tower | None, prediction=None) -> Forecast:
+    """The forecast of the next trial of ``learner``'s policy (``server/forecast.py``) from
+    ``prediction`` (means, covs, costs), or from the learner's prediction now."""
+    means, covs, costs = prediction if prediction is not None else learner.predict()
+    return forecast(means, covs, costs, learner.cost.target, tower)
 
 
 @dataclass

@@ -41,6 +41,10 @@ class JobCancelled(Exception):
     pass
 
 
+class RiskRefused(Exception):
+    """The forecast says the policy trial would likely enter the tower (real arm)."""
+
+
 class ServiceGone(Exception):
     """The web process went away or said quit: end the job as interrupted and exit."""
 
@@ -97,6 +101,7 @@ class Worker:
             with suppress(EStopped):  # the operator confirmed
                 self._approach()
         self.learner = None
+        self._pending = None  # the prediction of a policy whose trial the forecast refused
         if row.seed_pixel is not None:  # a restarted worker: seed again where it was clicked
             pixel = self.robot.block_pixel() if self.robot.ground_truth else row.seed_pixel
             with suppress(ValueError):
@@ -126,6 +131,7 @@ class Worker:
             row.seed,
             self.episode,
         )
+        self._pending = None  # a refused policy is for the data it was searched on
         trials, policy = self.store.lineage_data(row)
         for states, controls, excluded in trials:
             learner.add_trial(states, controls, excluded)
@@ -184,6 +190,10 @@ class Worker:
                 return Reply(True, {"u": u, "v": v})
             if self.job_id is not None:
                 return _error(409, f"job {self.job_id} is running; wait for it or cancel it")
+            if kind == "forecast":
+                return self._forecast_reply()
+            if kind == "detect":
+                return self._detect()
             if kind in MOVES:  # the session's rules again, on the worker's own state
                 reason = blocked(MOVES[kind], self._facts(args))
                 if reason is not None:
@@ -277,6 +287,27 @@ class Worker:
         self.store.event("target", target=target.tolist(), pixel=[u, v])
         return Reply(True, {"target": target.tolist()})
 
+    def _detect(self) -> Reply:
+        """The tower found in the current depth frame (``robot/scene.py``); nothing is stored."""
+        from .robot.scene import detect_tower, table_plane
+
+        clock = self.robot.clock  # a frame taken now (the simulation's stands still when idle)
+        clock.sleep_until(clock.now() + 0.1)
+        frame = self.robot.camera.latest()
+        try:
+            plane = table_plane(frame)
+        except ValueError as e:
+            return _error(409, str(e))
+        blocks = detect_tower(frame, self.settings.block.edge, plane)
+        return Reply(
+            True,
+            {
+                "obstacles": [b.as_dict() for b in blocks],
+                "table": {"normal": plane.normal.tolist(), "offset": plane.offset},
+                "frame": frame.index,
+            },
+        )
+
     def _capture(self, args: dict) -> Reply:
         """x_0 from the tracker at the start pose. The target: ``args['target']``, else the one
         measured by clicking the block on the tower (``_measure_target``), else (simulation
@@ -352,6 +383,7 @@ class Worker:
                     self.store.progress(job.id, iteration=i, phase="model")
                     self._learn_iteration(job)
             elif job.kind == "test":
+                self._gate(job, self._forecast(job))
                 for _ in range(int(job.params.get("runs", 1))):
                     self._trial(job, self.learner.policy, "test")
             else:
@@ -360,6 +392,8 @@ class Worker:
             status = "cancelled"
         except ServiceGone as e:
             status, error = "interrupted", str(e)
+        except RiskRefused as e:
+            status, error = "failed", str(e)
         except Exception as e:
             status, error = "failed", f"{type(e).__name__}: {e}"
             traceback.print_exc()
@@ -388,11 +422,70 @@ class Worker:
                 return True
             return False
 
-        self._cancelled_in_search = False
-        prediction = pilco_rig.improve(self.learner, progress)
-        if self._cancelled_in_search:
-            raise JobCancelled()
+        if self._pending is not None:  # the refused policy, on the same data: run it as forecast
+            prediction, self._pending = self._pending, None
+        else:
+            self._cancelled_in_search = False
+            prediction = pilco_rig.improve(self.learner, progress)
+            if self._cancelled_in_search:
+                raise JobCancelled()
+        try:
+            self._gate(job, self._forecast(job, prediction))
+        except RiskRefused:
+            self._pending = prediction
+            raise
         self._trial(job, self.learner.policy, "policy", prediction=prediction)
+
+    # -- the forecast (server/forecast.py) ------------------------------------------------------
+    def _risk_limit(self) -> float | None:
+        """The real arm's largest accepted collision probability (None: the simulation)."""
+        hardware = self.store.session().config.get("hardware")
+        if self.robot.ground_truth or hardware is None:
+            return None
+        from .robot.hardware import HardwareSettings
+
+        return HardwareSettings.model_validate(hardware).max_collision_risk
+
+    def _forecast(self, job=None, prediction=None) -> dict:
+        """The forecast of the current policy's next trial (stored in the job's progress)."""
+        if self.learner is None:
+            raise RuntimeError("capture the start state and target first")
+        if prediction is None and self.learner.model is None:
+            self.learner.fit_model()
+        row = self.store.session()
+        tower = pilco_rig.tower_of(
+            self.task,
+            self.settings.block.edge,
+            row.target,
+            row.obstacles,
+            self.robot.camera.latest(),
+        )
+        f = pilco_rig.trial_forecast(self.learner, tower, prediction).as_dict()
+        out = {**f, "max_collision_risk": self._risk_limit(), "pending": self._pending is not None}
+        if job is not None:
+            self.store.progress(job.id, forecast=out)
+        return out
+
+    def _forecast_reply(self) -> Reply:
+        if self.learner is None:
+            return _error(409, "capture the start state and target first")
+        if not self.learner.trials:
+            return _error(409, "run the random trial first")
+        return Reply(True, self._forecast())
+
+    def _gate(self, job, forecast: dict) -> None:
+        """On the real arm, refuse a policy trial whose probability of entering the tower is
+        above the session's ``max_collision_risk``, or unknown, unless the job accepts it."""
+        limit = forecast["max_collision_risk"]
+        if limit is None or job.params.get("accept_risk"):
+            return
+        p = forecast["collision_probability"]
+        if p is None or p > limit:
+            said = "unknown (the table is not in view)" if p is None else f"{p:.0%}"
+            raise RiskRefused(
+                f"refused: the forecast collision probability is {said}, above the limit of "
+                f"{limit:.0%}; run it with accept_risk to go ahead"
+            )
 
     def _trial(self, job, policy, kind: str, prediction=None) -> None:
         if self.learner is None:
@@ -442,6 +535,7 @@ class Worker:
         self.store.commit_trial(job.id, record, t_start, out, prediction, self.learner)
         if record.kind != "test":
             self.learner.add_trial(record.states, record.controls)
+            self._pending = None
 
     # -- database helpers ----------------------------------------------------------------------
     def _write_jpeg(self, frame) -> None:

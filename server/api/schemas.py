@@ -170,6 +170,52 @@ class JobCreate(_In):
     kind: Literal["random_trial", "learn", "test"]
     iterations: int = Field(1, ge=1, le=100, description="learn: learning iterations")
     runs: int = Field(1, ge=1, le=100, description="test: trials with the current policy")
+    accept_risk: bool = Field(
+        False,
+        description="real arm: run the policy trial even when its forecast collision "
+        "probability is above the session's max_collision_risk",
+    )
+
+
+class DetectedObstacle(BaseModel):
+    center: tuple[float, float, float] = Field(description="camera frame (m)")
+    cov: list[list[float]] = Field(description="3 x 3 covariance of the block's volume (m^2)")
+
+
+class TablePlane(BaseModel):
+    normal: tuple[float, float, float] = Field(description="unit, up, in the camera frame")
+    offset: float = Field(description="normal . p + offset = 0 on the table (m)")
+
+
+class DetectedPublic(BaseModel):
+    obstacles: list[DetectedObstacle]
+    table: TablePlane
+    frame: int = Field(description="the frame the detection used")
+
+
+class ForecastPublic(BaseModel):
+    """The next policy trial's forecast (server/forecast.py, docs/forecast.md)."""
+
+    distance_cm: float = Field(
+        description="predicted mean distance of the block to the target at T"
+    )
+    distance_interval_cm: tuple[float, float] = Field(description="its 95% interval")
+    cost: float = Field(description="predicted cost J = sum_t E[c(x_t)]")
+    collision_probability: float | None = Field(
+        description="probability that the held block or the fingers enter a tower block "
+        "(null: the table is not in view, so the tower's geometry is unknown)"
+    )
+    collision_bounds: tuple[float, float] | None = Field(
+        description="what the marginals p(x_t) bound it by: max_t p_t and min(1, sum_t p_t)"
+    )
+    step_collision: list[float] = Field(description="p_t, the probability at each step t=1..T")
+    risky_steps: list[int] = Field(description="steps t whose p_t is above 1%")
+    max_collision_risk: float | None = Field(
+        description="the real arm refuses a trial above this (null: the simulation)"
+    )
+    pending: bool = Field(
+        description="a refused policy: the next learning iteration runs it without searching"
+    )
 
 
 class JobPublic(BaseModel):

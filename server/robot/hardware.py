@@ -24,6 +24,13 @@ class HardwareSettings(BaseModel):
         "openni", description="realsense[:serial], openni[:uri or file.oni] or replay:<frames.npz>"
     )
     calibration: LynxCalibration = LynxCalibration()
+    max_collision_risk: float = Field(
+        0.10,
+        ge=0.0,
+        le=1.0,
+        description="a policy trial whose forecast probability of entering a tower block is "
+        "above this is refused unless the request accepts the risk (server/forecast.py)",
+    )
 
 
 class LynxRobot:

@@ -121,3 +121,52 @@ def test_a_wrong_port_is_a_clear_error(rig):
     sid = c.post("/api/sessions", json={"hardware": {"serial": "/dev/ttyNOPE"}}).json()["id"]
     r = c.post(f"/api/sessions/{sid}/tracker/seed", json={"u": 10, "v": 10})
     assert r.status_code == 503 and "cannot open the SSC-32 port /dev/ttyNOPE" in r.text
+
+
+def _ready_real_session(c, pixel, **capture) -> int:
+    sid = c.post("/api/sessions", json={"task": {"block": "B2", "setup": 1}}).json()["id"]
+    assert c.post(
+        f"/api/sessions/{sid}/tracker/seed", json={"u": pixel[0], "v": pixel[1]}
+    ).is_success
+    assert c.post(f"/api/sessions/{sid}/target", json={"u": pixel[0], "v": pixel[1]}).is_success
+    assert c.post(f"/api/sessions/{sid}/limits/confirm").is_success
+    assert c.post(f"/api/sessions/{sid}/capture", json=capture).is_success
+    return sid
+
+
+def test_a_risky_policy_trial_is_refused_unless_the_risk_is_accepted(rig, frames):
+    """A tower block where the block is (the replayed frames do not move it): the forecast
+    says every trial enters it. A test run is refused with the forecast and nothing stored; a
+    learning iteration is refused by its worker after the search; the same policy then runs
+    when the request accepts the risk, without a new search."""
+    service, _ = rig
+    c, pixel = service.client, frames[1]
+    first = _ready_real_session(c, pixel)
+    x0 = c.get(f"/api/sessions/{first}").json()["start_state"]
+    sid = _ready_real_session(c, pixel, obstacles=[x0])
+    job = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "random_trial"}).json()
+    assert service.wait_job(job["id"])["status"] == "done"
+
+    forecast = c.get(f"/api/sessions/{sid}/forecast").json()
+    assert forecast["collision_probability"] > 0.9 and forecast["max_collision_risk"] == 0.1
+    jobs = len(c.get(f"/api/sessions/{sid}/jobs").json())
+    r = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "test"})
+    assert r.status_code == 409 and r.json()["forecast"]["collision_probability"] > 0.9
+    assert len(c.get(f"/api/sessions/{sid}/jobs").json()) == jobs  # nothing stored
+
+    job = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "learn"}).json()
+    done = service.wait_job(job["id"])
+    assert done["status"] == "failed" and done["error"].startswith("refused")
+    assert done["progress"]["forecast"]["collision_probability"] > 0.1
+    assert len(c.get(f"/api/sessions/{sid}/trials").json()) == 1  # the random trial only
+    pending = c.get(f"/api/sessions/{sid}/forecast").json()
+    assert pending["pending"] and pending["cost"] == done["progress"]["forecast"]["cost"]
+    r = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "learn"})
+    assert r.status_code == 409 and r.json()["forecast"]["pending"]
+
+    job = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "learn", "accept_risk": True}).json()
+    done = service.wait_job(job["id"])
+    assert done["status"] == "done", done["error"]
+    assert "optimisation_iteration" not in done["progress"]  # the refused policy, not searched
+    assert [t["kind"] for t in c.get(f"/api/sessions/{sid}/trials").json()] == ["random", "policy"]
+    assert not c.get(f"/api/sessions/{sid}/forecast").json()["pending"]

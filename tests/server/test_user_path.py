@@ -75,6 +75,13 @@ def test_whole_session_over_http(service):
     assert [p["trial_index"] for p in preds] == [1, 2]
     assert np.shape(preds[0]["means"]) == (10, 3) and np.shape(preds[0]["covs"]) == (10, 3, 3)
     assert np.isclose(sum(preds[1]["costs"]), trials[2]["predicted_cost"])
+    told = finished["progress"]["forecast"]  # the last iteration's, before its trial
+    assert np.isclose(told["cost"], trials[2]["predicted_cost"])
+    assert told["max_collision_risk"] is None  # the simulation runs what it forecasts
+    now = c.get(f"/api/sessions/{sid}/forecast").json()  # the policy a test run would use
+    lo, hi = now["distance_interval_cm"]
+    assert 0 <= lo <= now["distance_cm"] <= hi and 0 <= now["collision_probability"] <= 1
+    assert len(now["step_collision"]) == 10 and not now["pending"]
     models = c.get(f"/api/sessions/{sid}/models").json()
     usable = []  # the transitions with both ends tracked: what the model is fitted on
     for i in (0, 1):

@@ -9,7 +9,7 @@ from sqlmodel import Session, select
 from ...db import JobRow, TrialRow, add_event
 from ...rules import ACTIVE, Action, JobKind, JobStatus
 from .. import schemas
-from ..deps import DB, Ctx, Row, auth, job_row, refuse_if_blocked, start_worker
+from ..deps import DB, Ctx, Refused, Row, ask, auth, job_row, refuse_if_blocked, start_worker
 
 router = APIRouter(prefix="/api", tags=["jobs"], dependencies=[Depends(auth)])
 
@@ -26,15 +26,50 @@ def queue_job(ctx, d: Session, session_id: int, kind: JobKind, params: dict, **e
     return job
 
 
+@router.get("/sessions/{session_id:int}/forecast", response_model=schemas.ForecastPublic)
+def get_forecast(row: Row, ctx: Ctx):
+    """The forecast of the policy that runs next: a test run's, or the next learning
+    iteration's where the last one was refused (``pending``); otherwise the current policy's,
+    which the next learning iteration improves first."""
+    return ask(ctx, row.id, "forecast")
+
+
+def refuse_if_risky(ctx, row, kind: JobKind) -> None:
+    """The real arm: a policy trial whose forecast is above the session's limit is refused
+    here, with the forecast, before anything is stored. A learn job is checked here when it
+    would run a refused policy, otherwise by its worker after the policy search."""
+    if row.driver == "sim" or kind == JobKind.random_trial:
+        return
+    f = ask(ctx, row.id, "forecast")
+    if kind == JobKind.learn and not f["pending"]:
+        return
+    p, limit = f["collision_probability"], f["max_collision_risk"]
+    if limit is not None and (p is None or p > limit):
+        said = "unknown (the table is not in view)" if p is None else f"{p:.0%}"
+        raise Refused(
+            409,
+            {
+                "detail": f"the forecast collision probability is {said}, above the limit of "
+                f"{limit:.0%}: send accept_risk to run it",
+                "forecast": f,
+            },
+        )
+
+
 @router.post("/sessions/{session_id:int}/jobs", status_code=201, response_model=schemas.JobPublic)
 def create_job(body: schemas.JobCreate, row: Row, ctx: Ctx, d: DB):
     refuse_if_blocked(Action(body.kind), d, row)
-    params = (
+    kind = JobKind(body.kind)
+    if not body.accept_risk:
+        refuse_if_risky(ctx, row, kind)
+    params: dict = (
         {"iterations": body.iterations}
-        if body.kind == JobKind.learn
-        else ({"runs": body.runs} if body.kind == JobKind.test else {})
+        if kind == JobKind.learn
+        else ({"runs": body.runs} if kind == JobKind.test else {})
     )
-    return queue_job(ctx, d, row.id, JobKind(body.kind), params)
+    if body.accept_risk:
+        params["accept_risk"] = True
+    return queue_job(ctx, d, row.id, kind, params)
 
 
 @router.get("/sessions/{session_id:int}/jobs", response_model=list[schemas.JobPublic])

@@ -41,6 +41,14 @@ def capture(row: Row, ctx: Ctx, d: DB, body: schemas.CaptureIn | None = None):
     return ask(ctx, row.id, "capture", body.model_dump(), timeout=120)
 
 
+@router.post("/obstacles/detect", response_model=schemas.DetectedPublic)
+def detect_obstacles(row: Row, ctx: Ctx):
+    """The tower's blocks in the current depth frame, as block-sized Gaussians in the camera
+    frame (server/robot/scene.py); nothing is stored: ``capture`` stores what the operator
+    accepts (``obstacles``: their centres)."""
+    return ask(ctx, row.id, "detect")
+
+
 @router.post("/target", response_model=schemas.TargetPublic)
 def measure_target(body: schemas.PixelIn, row: Row, ctx: Ctx, d: DB):
     """Measure the target: the operator puts the block on the tower's top and clicks it."""
