@@ -87,6 +87,75 @@ def calibration(ind: list[dict], col: list[dict], after: int = 5) -> dict:
     }
 
 
+RELIABILITY_BINS = (0.0, 0.02, 0.1, 0.3, 0.6, 1.0)
+
+
+def reliability(col: list[dict]) -> dict:
+    """The forecast (``server/forecast.py``) against what happened, over the setup-2 training
+    trials: per bin of the predicted collision probability, the trials, the mean predicted
+    probability and the observed frequency of a collision; the Brier score; and how often the
+    true distance at T fell inside the predicted 95% interval."""
+    its = [it for r in col for it in r["training"] if it.get("forecast")]
+    told = [it for it in its if it["forecast"]["collision_probability"] is not None]
+    p = np.array([it["forecast"]["collision_probability"] for it in told])
+    hit = np.array([it["collisions"] > 0 for it in told], float)
+    rows = []
+    edges = RELIABILITY_BINS
+    for i, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
+        mine = (p >= lo) & ((p < hi) if i < len(edges) - 2 else (p <= hi))
+        rows.append(
+            {
+                "bin": [lo, hi],
+                "trials": int(mine.sum()),
+                "predicted": float(p[mine].mean()) if mine.any() else None,
+                "observed": float(hit[mine].mean()) if mine.any() else None,
+            }
+        )
+    inside = [
+        it["forecast"]["distance_interval_cm"][0]
+        <= it["distance_cm"]
+        <= it["forecast"]["distance_interval_cm"][1]
+        for it in its
+    ]
+    return {
+        "trials": len(told),
+        "bins": rows,
+        "mean_predicted": float(p.mean()) if len(p) else None,
+        "observed": float(hit.mean()) if len(p) else None,
+        "brier": float(np.mean((p - hit) ** 2)) if len(p) else None,
+        "brier_of_base_rate": float(np.mean((hit.mean() - hit) ** 2)) if len(p) else None,
+        "distance_interval_coverage": _rate(inside),
+    }
+
+
+def _reliability_lines(res: dict) -> list[str]:
+    r = res.get("forecast_reliability")
+    if not r or not r["trials"]:
+        return ["No stored forecasts (runs made before the forecast was recorded)."]
+    lines = [
+        "Before every setup-2 training trial, the probability that the held block or the "
+        "fingers enter a tower block (`server/forecast.py`), against whether the trial "
+        f"collided, over {r['trials']} trials:",
+        "",
+        "| predicted probability | trials | mean predicted | observed frequency |",
+        "|---|---|---|---|",
+    ]
+    for b in r["bins"]:
+        lines.append(
+            f"| {b['bin'][0]:.2f}-{b['bin'][1]:.2f} | {b['trials']} | "
+            f"{_fmt(b['predicted'], True)} | {_fmt(b['observed'], True)} |"
+        )
+    lines += [
+        "",
+        f"Overall: {_fmt(r['mean_predicted'], True)} predicted, {_fmt(r['observed'], True)} "
+        f"observed; Brier score {_fmt(r['brier'], digits=3)} (a constant forecast of the "
+        f"observed rate: {_fmt(r['brier_of_base_rate'], digits=3)}). The true distance at T "
+        f"was inside the forecast's 95% interval in {_fmt(r['distance_interval_coverage'], True)}"
+        " of the trials.",
+    ]
+    return lines
+
+
 def _first_met(plan: Plan, iterations: list[dict]) -> int | None:
     """Learning iterations until the tests after one first met the criterion (None: never)."""
     return next((i + 1 for i, it in enumerate(iterations) if plan.meets(it["tests"])), None)
@@ -233,6 +302,7 @@ def aggregate(out: Path) -> dict:
     learn = [it["learn_seconds"] for r in ind for it in r["iterations"]]
     learn += [it["learn_seconds"] for r in col for it in r["training"]]
     res["calibration"] = calibration(ind, col)
+    res["forecast_reliability"] = reliability(col)
     res["learn_seconds_per_iteration"] = _mean_se(learn) | {
         "max": float(np.max(learn)) if learn else None
     }
@@ -338,6 +408,10 @@ def write_report(out: Path) -> Path:
         "noise added): mean "
         f"{_fmt(cal['cost_ratio']['mean'])}, median {_fmt(cal['cost_ratio']['median'])} "
         "(goal: within 25%, 0.75-1.25).",
+        "",
+        "## The forecast's reliability (setup 2)",
+        "",
+        *_reliability_lines(res),
         "",
         "## Findings against the paper's claims",
         "",

@@ -66,12 +66,16 @@ class _Session:
         the calibration of its prediction: the coverage of the predicted 95% ellipsoids of the
         observed state (``pilco_rig.coverage``) and the observed against the predicted cost."""
         from ..db import arr
-        from ..pilco_rig import coverage, improve, outcome
+        from ..pilco_rig import coverage, improve, outcome, tower_of, trial_forecast
 
-        learner = self.run.learner
+        learner, run = self.run.learner, self.run
         t0 = time.perf_counter()
         means, covs, costs = improve(learner)  # fit, improve, predict
         seconds = time.perf_counter() - t0
+        tower = tower_of(  # the task's tower under the target, with or without penalties
+            run.task, run.robot.settings.block.edge, run.target, [], run.robot.camera.latest()
+        )
+        told = trial_forecast(learner, tower, (means, covs, costs))
         predicted_observed = float(np.sum(learner.predict(observed=True)[2]))
         rec = self.trial(learner.policy, "policy")
         noise = learner.model.noise_std**2
@@ -84,6 +88,12 @@ class _Session:
             "observed_cost": observed,
             "predicted_observed_cost": predicted_observed,
             "coverage": coverage(rec.states[1:], means, covs, noise),
+            "forecast": {  # server/forecast.py, before the trial
+                "collision_probability": told.collision_probability,
+                "collision_bounds": told.collision_bounds,
+                "distance_cm": told.distance_cm,
+                "distance_interval_cm": told.distance_interval_cm,
+            },
             "n": int(len(learner.model.X)),
             "states": arr(rec.states),
         }

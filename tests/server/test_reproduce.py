@@ -39,7 +39,7 @@ def test_results_have_the_papers_tables(report):
     assert len(res["fig5a"]) == 1 + PLAN.iterations
     assert all(p["n"] > 0 and p["mean"] > 0 for p in res["fig5a"])
     text = (report / "report.md").read_text()
-    for heading in ("Table I", "Table II", "Table III", "Fig. 5a", "Fig. 5b"):
+    for heading in ("Table I", "Table II", "Table III", "Fig. 5a", "Fig. 5b", "reliability"):
         assert heading in text
     assert (report / "fig5a.png").read_bytes()[:4] == b"\x89PNG"
     assert (report / "fig5b.png").read_bytes()[:4] == b"\x89PNG"
@@ -55,6 +55,14 @@ def test_numbers_come_from_the_stored_runs(report):
     train = [t for s in (0, 1) for t in runs[f"collision-B2-seed{s}-with"]["training"]]
     assert res["table3"]["with"]["B2"]["collisions"] == pytest.approx(
         np.mean([t["collisions"] > 0 for t in train])
+    )
+    train += [t for s in (0, 1) for t in runs[f"collision-B2-seed{s}-without"]["training"]]
+    rel = res["forecast_reliability"]  # every setup-2 training trial has its forecast
+    p = [t["forecast"]["collision_probability"] for t in train]
+    assert rel["trials"] == len(train) == sum(b["trials"] for b in rel["bins"])
+    assert rel["mean_predicted"] == pytest.approx(np.mean(p))
+    assert rel["brier"] == pytest.approx(
+        np.mean((np.array(p) - [t["collisions"] > 0 for t in train]) ** 2)
     )
     d = [t["distance_cm"] for s in (0, 1) for t in runs[f"collision-B2-seed{s}-without"]["tests"]]
     assert res["table3"]["without"]["B2"]["distance_cm"]["mean"] == pytest.approx(np.mean(d))
