@@ -15,6 +15,7 @@ III). So the simulator is calibrated by measuring the same things on it:
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -67,16 +68,18 @@ def landing_errors(
 def _landings(
     settings: RigSettings, poses: np.ndarray, order: list[list[int]], seed: int
 ) -> dict[int, list[np.ndarray]]:
+    from tqdm import tqdm
+
     from .robot.sim import SimRobot
 
     out: dict[int, list[np.ndarray]] = {i: [] for i in range(len(poses))}
+    moves = [i for visit in order for i in visit]
     with SimRobot(settings, seed=seed) as robot:
         robot.arm.move_to(poses[0], 1.5)
-        for visit in order:
-            for i in visit:
-                robot.arm.send(poses[i], 0.35)  # the driver clamps to the limits
-                robot.clock.sleep_until(robot.clock.now() + 0.5)
-                out[i].append(robot.world.block_centre())
+        for i in tqdm(moves, desc="landings", unit="move", file=sys.stderr):
+            robot.arm.send(poses[i], 0.35)  # the driver clamps to the limits
+            robot.clock.sleep_until(robot.clock.now() + 0.5)
+            out[i].append(robot.world.block_centre())
     return out
 
 

@@ -161,15 +161,12 @@ def _add_backend(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _bar(done: int, total: int, width: int = 24) -> str:
-    filled = round(width * done / max(total, 1))
-    return f"[{'#' * filled}{'.' * (width - filled)}] {done}/{total}"
-
-
 def run(args) -> int:
     _setup_numerics()
     os.environ.setdefault("MUJOCO_GL", "egl")
     import json
+
+    from tqdm import tqdm
 
     from server.headless import next_trial, save_run, start_run
     from server.robot.config import RigSettings
@@ -185,12 +182,9 @@ def run(args) -> int:
             f"(1 random + {args.iterations - 1} learning iterations), seed {args.seed}"
         )
     session = start_run(task, args.seed, settings=settings, obstacles=args.obstacles)
-    for i in range(args.iterations):
-        print(f"\r{_bar(i, args.iterations)} trial {i}...", end="", file=sys.stderr, flush=True)
+    for _ in tqdm(range(args.iterations), desc="run", unit="trial", file=sys.stderr):
         report = next_trial(session)
-        print("\r" + " " * 60 + "\r", end="", file=sys.stderr)
-        print(json.dumps(vars(report)) if args.json else report.line(), flush=True)
-    print(f"\r{_bar(args.iterations, args.iterations)}", file=sys.stderr)
+        tqdm.write(json.dumps(vars(report)) if args.json else report.line(), file=sys.stdout)
     save_run(session, out)
     session.robot.__exit__(None, None, None)
     if not args.json:

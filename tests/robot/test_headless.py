@@ -103,6 +103,7 @@ def test_run_command_prints_one_json_object_per_trial(tmp_path):
         timeout=600,
     )
     rows = [json.loads(line) for line in out.stdout.splitlines()]
+    assert "run: 100%" in out.stderr and "2/2" in out.stderr  # the progress bar, on stderr
     assert [r["trial"] for r in rows] == [0, 1]
     assert [r["kind"] for r in rows] == ["random", "policy"]
     for r in rows:
