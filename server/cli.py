@@ -96,6 +96,12 @@ def serve(args) -> int:
         if v is not None
     }
     settings = ServiceSettings(**flags)
+    if not args.no_warmup:  # compile the learner's functions ahead (server/warmup.py)
+        from server.warmup import start_in_background
+
+        cache = Path(os.environ.get("PILCO_JAX_CACHE") or settings.data / "jax-cache")
+        cache.mkdir(parents=True, exist_ok=True)
+        start_in_background(cache)
     print(
         f"pilco-lab: http://{settings.host}:{settings.port} (API docs at /docs), "
         f"database {settings.db_path}",
@@ -317,6 +323,28 @@ def _serve_args(s: argparse.ArgumentParser) -> None:
         type=Path,
         help="the arm's calibration JSON (default data/calibration/lynx.json)",
     )
+    s.add_argument(
+        "--no-warmup",
+        action="store_true",
+        help="do not compile the learner ahead in the background (server/warmup.py)",
+    )
+
+
+def _warmup_args(w: argparse.ArgumentParser) -> None:
+    w.add_argument(
+        "--cache",
+        type=Path,
+        default=Path(os.environ.get("PILCO_JAX_CACHE") or DATA / "jax-cache"),
+        help="jax's compilation cache (default $PILCO_JAX_CACHE or data/jax-cache)",
+    )
+
+
+def warmup(args) -> int:
+    from server.warmup import main as compile_ahead
+
+    done = compile_ahead(args.cache)
+    print(f"compiled ahead into {args.cache}" if done else "another warm-up holds the cache")
+    return 0
 
 
 def _run_args(r: argparse.ArgumentParser) -> None:
@@ -414,6 +442,11 @@ COMMANDS = {
         "the headless learner demo on the toy arm",
         _demo_args,
         lambda a, p: demo(a.trials, a.seed),
+    ),
+    "warmup": (
+        "compile the learner's functions ahead into jax's cache",
+        _warmup_args,
+        lambda a, p: warmup(a),
     ),
     "run": ("a headless PILCO session on the simulated arm", _run_args, lambda a, p: run(a)),
     "reproduce": (

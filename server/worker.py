@@ -370,7 +370,7 @@ class Worker:
 
     # -- jobs --------------------------------------------------------------------------------
     def _run_job(self, job) -> None:
-        self.job_id = job.id
+        self.job_id, self._job_start, self._searched = job.id, time.monotonic(), False
         self.stop.clear()
         status, error = "done", None
         try:
@@ -414,6 +414,9 @@ class Worker:
 
     def _learn_iteration(self, job) -> None:
         def progress(restart, iteration, J):
+            if not self._searched:  # the job's first L-BFGS iteration (pilco-lab bench service)
+                self._searched = True
+                self.store.progress(job.id, first_search_s=time.monotonic() - self._job_start)
             self.store.progress(job.id, phase="policy", optimisation_iteration=iteration, J=J)
             try:
                 self._check(job)

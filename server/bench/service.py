@@ -1,7 +1,11 @@
 """``pilco-lab bench service``: API read latency (median, p99) while a policy optimisation runs
-in a worker, and the time from a job's start to its first committed trial. The service runs
-as ``pilco-lab serve`` in its own process on a free port with a fresh SQLite file.
-Goal: read latency p99 under 50 ms while learning runs.
+in a worker, the time from a job's start to its first committed trial, and from a learn job's
+start to its first L-BFGS iteration, on a fresh service twice: cold (``--no-warmup``: the
+worker compiles every shape), and compiled ahead (the service's background warm-up,
+``server/warmup.py``, done before the session starts). The service runs as ``pilco-lab serve``
+in its own process on a free port with a fresh SQLite file and a fresh jax cache.
+Goals: read latency p99 under 50 ms while learning runs; first L-BFGS iteration <= 4 s
+compiled ahead.
 """
 
 from __future__ import annotations
@@ -54,7 +58,7 @@ def _first_trial_seconds(client, sid: int, job: dict) -> float:
     return (first - started).total_seconds()
 
 
-def serve(data: Path):
+def serve(data: Path, extra: tuple[str, ...] = ()):
     """``pilco-lab serve`` on free ports with a fresh database under ``data``, once it answers:
     (the process, an httpx client on it)."""
     import httpx
@@ -71,10 +75,12 @@ def serve(data: Path):
         str(data / "pilco.db"),
         "--viser-port",
         str(_port()),
+        *extra,
     ]
+    env = {k: v for k, v in os.environ.items() if k != "PILCO_JAX_CACHE"}
     proc = subprocess.Popen(
         cmd,
-        env={**os.environ, "PILCO_DATA": str(data)},
+        env={**env, "PILCO_DATA": str(data)},
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )
@@ -88,10 +94,23 @@ def serve(data: Path):
     return proc, client
 
 
-def measure(data: Path, readers: int = 3, iterations: int = 2) -> dict:
+def _wait_for_warmup(data: Path, timeout: float = 1800) -> float:
+    """Seconds until the service's background warm-up wrote its marker."""
+    from ..warmup import marker
+
+    t0, path = time.monotonic(), marker(data / "jax-cache")
+    while not path.exists():
+        if time.monotonic() - t0 > timeout:
+            raise RuntimeError("the warm-up did not finish")
+        time.sleep(0.5)
+    return time.monotonic() - t0
+
+
+def measure(data: Path, readers: int = 3, iterations: int = 2, ahead: bool = True) -> dict:
     import httpx
 
-    proc, c = serve(data)
+    proc, c = serve(data, () if ahead else ("--no-warmup",))
+    warmup_s = _wait_for_warmup(data) if ahead else None
     try:
         sid = c.post("/api/sessions", json={"driver": "sim"}).json()["id"]
         for r in (
@@ -138,6 +157,7 @@ def measure(data: Path, readers: int = 3, iterations: int = 2) -> dict:
         for t in threads:
             t.join()
         learn_first = _first_trial_seconds(c, sid, job)
+        first_search = job["progress"].get("first_search_s")
     finally:
         c.close()
         proc.terminate()
@@ -151,38 +171,55 @@ def measure(data: Path, readers: int = 3, iterations: int = 2) -> dict:
         "read_max_ms": float(ms.max()),
         "random_trial_job_to_first_trial_s": random_first,
         "learn_job_to_first_trial_s": learn_first,
+        "learn_job_to_first_search_iteration_s": first_search,
+        "warmup_s": warmup_s,
         "learn_iterations": iterations,
         "learn_job_status": job["status"],
     }
 
 
 def run(out: Path, cpu: int | None = None) -> dict:
-    with tempfile.TemporaryDirectory(prefix="pilco-bench-service-") as tmp:
-        result = measure(Path(tmp))
+    result = {}
+    for name, ahead in (("cold", False), ("ahead", True)):
+        with tempfile.TemporaryDirectory(prefix="pilco-bench-service-") as tmp:
+            result[name] = measure(Path(tmp), ahead=ahead)
     result["meta"] = {
         "python": platform.python_version(),
         "machine": platform.machine(),
         "cpus": os.cpu_count(),
     }
+    cold, ahead = result["cold"], result["ahead"]
     rows = [
-        ("API read latency while learning, median", f"{result['read_median_ms']:.2f} ms", "-"),
-        ("API read latency while learning, p99", f"{result['read_p99_ms']:.2f} ms", "< 50 ms"),
-        ("API read latency while learning, max", f"{result['read_max_ms']:.2f} ms", "-"),
+        ("API read latency while learning, median", f"{ahead['read_median_ms']:.2f} ms", "-"),
+        ("API read latency while learning, p99", f"{ahead['read_p99_ms']:.2f} ms", "< 50 ms"),
+        ("API read latency while learning, max", f"{ahead['read_max_ms']:.2f} ms", "-"),
         (
             "random-trial job start to trial committed",
-            f"{result['random_trial_job_to_first_trial_s']:.2f} s",
+            f"{ahead['random_trial_job_to_first_trial_s']:.2f} s",
             "-",
         ),
         (
-            "learn job start to first trial committed (fit + policy search + trial)",
-            f"{result['learn_job_to_first_trial_s']:.2f} s",
+            "learn job start to first L-BFGS iteration, cold (compiling)",
+            f"{cold['learn_job_to_first_search_iteration_s']:.2f} s",
             "-",
         ),
+        (
+            "learn job start to first L-BFGS iteration, compiled ahead",
+            f"{ahead['learn_job_to_first_search_iteration_s']:.2f} s",
+            "<= 4 s",
+        ),
+        (
+            "learn job start to first trial committed, cold / compiled ahead",
+            f"{cold['learn_job_to_first_trial_s']:.2f} s / "
+            f"{ahead['learn_job_to_first_trial_s']:.2f} s",
+            "-",
+        ),
+        ("the service's background warm-up (server/warmup.py)", f"{ahead['warmup_s']:.0f} s", "-"),
     ]
     text = "\n".join(
         ["| what | value | goal |", "|---|---|---|", *[f"| {a} | {b} | {g} |" for a, b, g in rows]]
     )
-    text += f"\n\n({result['reads']} reads by {result['readers']} clients)"
+    text += f"\n\n({ahead['reads']} reads by {ahead['readers']} clients)"
     out.mkdir(parents=True, exist_ok=True)
     (out / "service.json").write_text(json.dumps(result, indent=2))
     (out / "service.md").write_text(text + "\n")

@@ -48,6 +48,7 @@ class Service:
                 str(self.db),
                 "--viser-port",
                 str(self.viser_port),
+                "--no-warmup",  # tests/server/test_warmup.py and the service bench cover it
                 *extra_args,
             ],
             cwd=REPO,
