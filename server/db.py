@@ -84,6 +84,9 @@ class TrialRow(SQLModel, table=True):
     collisions: int | None = None
     deposit: bool | None = None
     tower_displaced: bool | None = None  # a tower block moved > 3 mm or 3 deg (simulation)
+    # the tracked states in the predicted 95% ellipsoids of the observed state (policy trials)
+    coverage: float | None = None
+    forecast: dict | None = Field(default=None, sa_column=Column(JSON))  # before it ran
 
 
 class PredictionRow(SQLModel, table=True):

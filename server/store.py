@@ -115,7 +115,17 @@ class SessionStore:
                 )
         return trials, None if snap is None else snap.params
 
-    def commit_trial(self, job_id: int, record, t_start: float, out, prediction, learner) -> int:
+    def commit_trial(
+        self,
+        job_id: int,
+        record,
+        t_start: float,
+        out,
+        prediction,
+        learner,
+        coverage: float | None = None,
+        forecast: dict | None = None,
+    ) -> int:
         """The trial, its prediction, the model and policy it ran with: one transaction."""
         with Session(self.engine) as db:
             index = next_trial_index(db, self.session_id)
@@ -141,6 +151,8 @@ class SessionStore:
                     collisions=record.collisions,
                     deposit=record.deposit,
                     tower_displaced=record.tower_displaced,
+                    coverage=coverage,
+                    forecast=forecast,
                 )
             )
             if prediction is not None:

@@ -102,6 +102,7 @@ class Worker:
                 self._approach()
         self.learner = None
         self._pending = None  # the prediction of a policy whose trial the forecast refused
+        self._told: dict | None = None  # the forecast of the trial about to run
         if row.seed_pixel is not None:  # a restarted worker: seed again where it was clicked
             pixel = self.robot.block_pixel() if self.robot.ground_truth else row.seed_pixel
             with suppress(ValueError):
@@ -302,7 +303,10 @@ class Worker:
         return Reply(
             True,
             {
-                "obstacles": [b.as_dict() for b in blocks],
+                "obstacles": [
+                    {**b.as_dict(), "pixel": frame.intrinsics.project(b.center).tolist()}
+                    for b in blocks
+                ],
                 "table": {"normal": plane.normal.tolist(), "offset": plane.offset},
                 "frame": frame.index,
             },
@@ -467,6 +471,7 @@ class Worker:
         out = {**f, "max_collision_risk": self._risk_limit(), "pending": self._pending is not None}
         if job is not None:
             self.store.progress(job.id, forecast=out)
+            self._told = {k: out[k] for k in ("distance_cm", "cost", "collision_probability")}
         return out
 
     def _forecast_reply(self) -> Reply:
@@ -535,7 +540,14 @@ class Worker:
     def _commit_trial(self, job, record, t_start: float, prediction) -> None:
         truth = self.robot.target_state() if self.robot.ground_truth else None
         out = pilco_rig.outcome(record, self.learner, truth)
-        self.store.commit_trial(job.id, record, t_start, out, prediction, self.learner)
+        covered = None
+        if prediction is not None and self.learner.model is not None:
+            noise = self.learner.model.noise_std**2  # the observed state's predicted spread
+            covered = pilco_rig.coverage(record.states[1:], prediction[0], prediction[1], noise)
+        told, self._told = self._told, None
+        self.store.commit_trial(
+            job.id, record, t_start, out, prediction, self.learner, covered, told
+        )
         if record.kind != "test":
             self.learner.add_trial(record.states, record.controls)
             self._pending = None

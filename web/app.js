@@ -4,7 +4,8 @@
 
 const $ = (id) => document.getElementById(id);
 const state = { sessions: [], sid: null, session: null, trials: [], jobs: [], config: {},
-  ws: null, progress: null, frameTimer: null, clickMode: "seed", limitsFor: null };
+  ws: null, progress: null, frameTimer: null, clickMode: "seed", limitsFor: null,
+  detected: null, forecast: null, forecastKey: null };
 
 // A service bound off loopback needs its bearer token: asked once, kept for the tab
 // (sessionStorage), sent on every fetch (header) and on images and the WebSocket (?token=).
@@ -32,7 +33,11 @@ async function api(method, path, body, retried) {
   }
   const text = await r.text();
   const data = text ? JSON.parse(text) : null;
-  if (!r.ok) throw new Error((data && data.detail) || `${r.status} ${r.statusText}`);
+  if (!r.ok) {
+    const e = new Error((data && data.detail) || `${r.status} ${r.statusText}`);
+    e.status = r.status; e.data = data;
+    throw e;
+  }
   return data;
 }
 
@@ -78,16 +83,53 @@ async function refresh() {
     api("GET", `/api/sessions/${sid}`), api("GET", `/api/sessions/${sid}/trials`),
     api("GET", `/api/sessions/${sid}/jobs`)]);
   render();
-  await plots();
+  await Promise.all([plots(), loadForecast()]);
 }
 
 // -- the camera ----------------------------------------------------------------------------
+const EMPTY = document.getElementById("camera-empty").innerHTML;  // no session: what to do first
+
+function cameraMessage(html) {
+  const box = $("camera-empty");
+  box.hidden = html === null;
+  if (html !== null) box.innerHTML = html;
+  $("camera").hidden = html !== null;
+}
+
 function startFrames() {
   clearInterval(state.frameTimer);
   const img = $("camera");
-  const next = () => { img.src = withToken(`/api/sessions/${state.sid}/camera/latest.jpg?t=${Date.now()}`); };
+  const url = () => withToken(`/api/sessions/${state.sid}/camera/latest.jpg?t=${Date.now()}`);
+  const sid = state.sid;
+  let loading = false;  // one request at a time: a slow worker start is not asked again and again
+  // fetched rather than set as the <img>'s src, so that a refusal's reason can be shown where
+  // the image would be (all workers busy, a camera or port that does not open)
+  const next = async () => {
+    if (loading) return;
+    loading = true;
+    try {
+      const r = await fetch(url());
+      if (state.sid !== sid) return;
+      if (!r.ok) {
+        const d = await r.json().catch(() => ({}));
+        cameraMessage(`<strong>No camera image.</strong><p>${escapeHtml(d.detail || r.statusText)}</p>`);
+        return;
+      }
+      const old = img.src;
+      img.src = URL.createObjectURL(await r.blob());
+      if (old.startsWith("blob:")) URL.revokeObjectURL(old);
+      cameraMessage(null);
+    } catch (e) {
+      cameraMessage(`<strong>No camera image.</strong><p>${escapeHtml(e.message)}</p>`);
+    } finally { loading = false; }
+  };
+  cameraMessage("<strong>Starting the session's worker and camera…</strong>");
   next();
   state.frameTimer = setInterval(next, 700);
+}
+
+function escapeHtml(s) {
+  return String(s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" })[c]);
 }
 
 $("camera").addEventListener("click", async (ev) => {
@@ -149,6 +191,8 @@ function render() {
   if (s && s.tracker_seeded && $("tracker-status").textContent.startsWith("click the block")) {
     tracker("tracker seeded (click the block again to re-seed)");
   }
+  if (!s) cameraMessage(EMPTY);
+  $("detect").disabled = !s || !!s.job;
   $("session-info").textContent = s ? `${s.task.block}, setup ${s.task.setup}, seed ${s.seed}, ` +
     `${s.trials} trials${s.estop ? " — E-STOP" : ""}` : "";
   const why = reasons();
@@ -192,6 +236,91 @@ async function showLimits(sid) {
   ].join("\n");
 }
 
+// -- the forecast of the next policy trial (server/forecast.py) ------------------------------
+async function loadForecast() {
+  const s = state.session;
+  const el = $("forecast");
+  if (!s || !state.trials.length || !s.start_state) {
+    el.textContent = "forecast: after the random trial";
+    el.className = "forecast";
+    return;
+  }
+  const key = `${s.id}:${state.trials.length}:${state.jobs.length}`;
+  if (s.job || key === state.forecastKey) return;  // the worker forecasts each trial itself
+  state.forecastKey = key;
+  try {
+    state.forecast = await api("GET", `/api/sessions/${s.id}/forecast`);
+  } catch (e) {
+    state.forecast = null;
+    el.textContent = `forecast: ${e.message}`;
+    el.className = "forecast";
+    return;
+  }
+  renderForecast(state.forecast, el);
+}
+
+function pct(p) { return p === null || p === undefined ? "unknown" : `${(100 * p).toFixed(p < 0.1 ? 1 : 0)}%`; }
+
+function renderForecast(f, el) {
+  const [lo, hi] = f.distance_interval_cm;
+  const risky = f.max_collision_risk !== null && (f.collision_probability === null || f.collision_probability > f.max_collision_risk);
+  el.className = "forecast" + (risky || (f.collision_probability || 0) > 0.1 ? " risky" : "");
+  el.innerHTML = `<strong>next policy trial, forecast${f.pending ? " (the refused policy)" : ""}:</strong> ` +
+    `distance at T <span id="fc-distance">${f.distance_cm.toFixed(2)}</span> cm (95%: ${lo.toFixed(2)}-${hi.toFixed(2)}), ` +
+    `J = ${f.cost.toFixed(2)}, collision probability <span id="fc-collision">${pct(f.collision_probability)}</span>` +
+    (f.collision_bounds ? ` (bounds ${pct(f.collision_bounds[0])}-${pct(f.collision_bounds[1])})` : "") +
+    (f.risky_steps.length ? `; risky steps ${f.risky_steps.join(", ")}` : "") +
+    (f.max_collision_risk !== null ? `; the real arm refuses above ${pct(f.max_collision_risk)}` : "");
+}
+
+/** A job; on the real arm a risky forecast is refused (409 with the forecast): ask first. */
+async function runJob(body) {
+  try {
+    return await api("POST", `/api/sessions/${state.sid}/jobs`, body);
+  } catch (e) {
+    if (e.status !== 409 || !e.data || !e.data.forecast) throw e;
+    const f = e.data.forecast;
+    if (!window.confirm(`The forecast gives this trial a ${pct(f.collision_probability)} chance of ` +
+      `hitting the tower (the limit is ${pct(f.max_collision_risk)}). Run it anyway?`)) throw e;
+    log(`risk accepted: collision probability ${pct(f.collision_probability)}`, "error");
+    return api("POST", `/api/sessions/${state.sid}/jobs`, { ...body, accept_risk: true });
+  }
+}
+
+// -- obstacles found in the depth image ------------------------------------------------------
+function renderDetected() {
+  const list = $("obstacle-list"), body = list.querySelector("tbody");
+  const d = state.detected;
+  list.hidden = !d;
+  $("overlay").querySelectorAll(".detected").forEach((n) => n.remove());
+  if (!d) return;
+  body.innerHTML = d.map((o, i) => `<tr data-i="${i}"><td><input type="checkbox" class="use" ${o.use ? "checked" : ""} aria-label="use block ${i + 1}"></td>
+    <td>${i + 1}</td>${o.center.map((v, k) => `<td><input type="number" step="0.001" class="coord" data-k="${k}" value="${v.toFixed(4)}" aria-label="block ${i + 1} ${"xyz"[k]}"></td>`).join("")}</tr>`).join("");
+  body.querySelectorAll("input").forEach((inp) => inp.addEventListener("change", (ev) => {
+    const o = d[Number(ev.target.closest("tr").dataset.i)];
+    if (ev.target.classList.contains("use")) o.use = ev.target.checked;
+    else o.center[Number(ev.target.dataset.k)] = Number(ev.target.value);
+    renderDetected();
+  }));
+  const svg = $("overlay"), NS = "http://www.w3.org/2000/svg";
+  d.forEach((o, i) => {
+    const g = document.createElementNS(NS, "g");
+    g.setAttribute("class", "detected" + (o.use ? "" : " unused"));
+    const c = document.createElementNS(NS, "circle");
+    c.setAttribute("cx", o.pixel[0]); c.setAttribute("cy", o.pixel[1]); c.setAttribute("r", 9);
+    const t = document.createElementNS(NS, "text");
+    t.setAttribute("x", o.pixel[0] + 12); t.setAttribute("y", o.pixel[1] + 4);
+    t.textContent = String(i + 1);
+    g.append(c, t);
+    svg.appendChild(g);
+  });
+}
+
+function duration(s) {
+  if (!Number.isFinite(s) || s < 0) return "";
+  return s >= 90 ? `${Math.floor(s / 60)} min ${Math.round(s % 60)} s` : `${Math.round(s)} s`;
+}
+
 function renderProgress() {
   const p = state.progress, job = state.session && state.session.job;
   if (!job || !p) {
@@ -211,6 +340,12 @@ function renderProgress() {
   } else if (p.phase === "model") {
     frac = it / iters;
     text += ` iteration ${it + 1}: fitting the GP model`;
+  }
+  const row = state.jobs.find((j) => j.id === p.job);
+  if (row && row.started && frac > 0.03) {  // time left at the pace so far
+    const zoned = /([zZ]|[+-]\d\d:\d\d)$/.test(row.started);
+    const elapsed = (Date.now() - Date.parse(zoned ? row.started : row.started + "Z")) / 1000;
+    text += ` — about ${duration(elapsed * (1 - frac) / frac)} left`;
   }
   $("progress-bar").style.width = `${Math.round(100 * Math.min(frac, 1))}%`;
   $("progress-text").textContent = text;
@@ -248,12 +383,21 @@ async function plots() {
   }
   const mean = groups.map((g) => g.reduce((a, b) => a + b, 0) / Math.max(g.length, 1));
   const err = groups.map((g, i) => g.length > 1 ? Math.sqrt(g.reduce((a, b) => a + (b - mean[i]) ** 2, 0) / (g.length - 1)) : 0);
-  Plot.draw($("plot-curve"), [{ x: groups.map((_, i) => i), y: mean, err, color: "#1e88e5", dots: true }]);
+  Plot.draw($("plot-curve"), [{ x: groups.map((_, i) => i), y: mean, err, color: "#1e88e5", dots: true,
+    label: "trial, with its test runs (mean ± std)", unit: "cm" }],
+  { xlabel: "learning iteration", ylabel: "distance at T (cm)", integerX: true, yMin: 0,
+    refs: [{ y: 1.0, label: "paper: about 1 cm", color: "#2e7d32" }] });
+  const covered = state.trials.filter((t) => t.coverage !== null && t.coverage !== undefined);
+  Plot.draw($("plot-coverage"), [{ x: covered.map((t) => t.index), y: covered.map((t) => 100 * t.coverage),
+    color: "#00897b", dots: true, label: "policy trial", unit: "%" }],
+  { xlabel: "trial", ylabel: "inside 95% (%)", integerX: true, yMin: 0,
+    refs: [{ y: 95, label: "calibrated: 95%", color: "#2e7d32" }] });
   if (!state.trials.length) return;
-  const [policies, preds] = await Promise.all([api("GET", `/api/sessions/${s.id}/policies`),
-    api("GET", `/api/sessions/${s.id}/predictions`)]);
+  const [policies, preds, models] = await Promise.all([api("GET", `/api/sessions/${s.id}/policies`),
+    api("GET", `/api/sessions/${s.id}/predictions`), api("GET", `/api/sessions/${s.id}/models`)]);
   const last = policies[policies.length - 1];
-  Plot.draw($("plot-j"), [{ x: last ? last.history.map((_, i) => i) : [], y: last ? last.history : [], color: "#6a1b9a" }]);
+  Plot.draw($("plot-j"), [{ x: last ? last.history.map((_, i) => i) : [], y: last ? last.history : [], color: "#6a1b9a",
+    label: "J" }], { xlabel: "L-BFGS iteration", ylabel: "J (sum of E[c])", integerX: true });
   const pred = preds[preds.length - 1];
   const trial = pred ? await api("GET", `/api/sessions/${s.id}/trials/${pred.trial_index}`) :
     await api("GET", `/api/sessions/${s.id}/trials/${state.trials[state.trials.length - 1].index}`);
@@ -261,19 +405,24 @@ async function plots() {
     " block position per camera axis (m), and cost per step";
   const T = trial.states.length;
   const steps = [...Array(T).keys()];
+  // the model the prediction was made with: its noise widens the band to the observed state's
+  const model = pred && [...models].reverse().find((m) => m.trial_index <= pred.trial_index);
+  const noise = model ? model.noise_std : [0, 0, 0];
   ["x", "y", "z"].forEach((axis, d) => {
-    const series = [{ x: steps, y: trial.states.map((v) => v[d]), color: "#e65100", dots: true, cls: "observed" }];
+    const series = [{ x: steps, y: trial.states.map((v) => v[d]), color: "#e65100", dots: true, cls: "observed",
+      label: "observed", unit: "m" }];
     if (pred) {
       const m = [s.start_state[d], ...pred.means.map((v) => v[d])];
-      const sd = [0.01, ...pred.covs.map((c) => Math.sqrt(c[d][d]))];
-      series.unshift({ x: steps, y: m, lo: m.map((v, i) => v - 2 * sd[i]), hi: m.map((v, i) => v + 2 * sd[i]), color: "#1e88e5", cls: "predicted" });
+      const sd = [0.01, ...pred.covs.map((c) => Math.sqrt(c[d][d] + noise[d] ** 2))];
+      series.unshift({ x: steps, y: m, lo: m.map((v, i) => v - 2 * sd[i]), hi: m.map((v, i) => v + 2 * sd[i]),
+        color: "#1e88e5", cls: "predicted", label: "predicted", unit: "m" });
     }
-    Plot.draw($(`plot-${axis}`), series);
+    Plot.draw($(`plot-${axis}`), series, { xlabel: "step", ylabel: `${axis} (m, camera)`, integerX: true });
   });
   const observed = trial.step_costs.slice(1);  // the service's cost (server/cost_field.py)
-  const cs = [{ x: steps.slice(1), y: observed, color: "#e65100", dots: true }];
-  if (pred) cs.unshift({ x: steps.slice(1), y: pred.costs, color: "#1e88e5" });
-  Plot.draw($("plot-cost"), cs);
+  const cs = [{ x: steps.slice(1), y: observed, color: "#e65100", dots: true, label: "observed" }];
+  if (pred) cs.unshift({ x: steps.slice(1), y: pred.costs, color: "#1e88e5", label: "predicted E[c]" });
+  Plot.draw($("plot-cost"), cs, { xlabel: "step", ylabel: "cost c(x_t)", integerX: true, yMin: 0 });
 }
 
 // -- live updates --------------------------------------------------------------------------
@@ -296,13 +445,28 @@ function connect(sid) {
       log(`trial ${m.index} (${m.trial_kind})` + (known ? `: ${m.distance_cm.toFixed(2)} cm, ` +
         `collisions ${m.collisions}, deposit ${m.deposit}` : ": tracked only (no ground truth)"));
     }
-    else if (m.kind === "job") log(`job ${m.id ?? ""} ${m.status}${m.error ? ": " + m.error : ""}${m.job ? " " + m.job : ""}`, m.error ? "error" : "");
+    else if (m.kind === "job") {
+      log(`job ${m.id ?? ""} ${m.status}${m.error ? ": " + m.error : ""}${m.job ? " " + m.job : ""}`, m.error ? "error" : "");
+      if (m.error && m.error.startsWith("refused")) askRefused();
+    }
     else if (m.kind === "estop") log(m.active ? "E-STOP" : "e-stop cleared", "error");
     else log(`${m.kind}`);
     if (m.kind === "job" && m.status !== "queued") state.progress = null;
     later();
   };
   ws.onclose = () => { if (state.ws === ws) setTimeout(() => state.sid === sid && connect(sid), 2000); };
+}
+
+/** A learning iteration the worker refused after its search: its policy waits (pending). */
+async function askRefused() {
+  let f;
+  try { f = await api("GET", `/api/sessions/${state.sid}/forecast`); } catch (e) { return; }
+  state.forecastKey = null;
+  renderForecast(f, $("forecast"));
+  if (f.pending && window.confirm(`The searched policy's forecast gives a ${pct(f.collision_probability)} ` +
+    `chance of hitting the tower (the limit is ${pct(f.max_collision_risk)}). Run its trial anyway?`)) {
+    act("learn", () => api("POST", `/api/sessions/${state.sid}/jobs`, { kind: "learn", iterations: 1, accept_risk: true }));
+  }
 }
 
 // -- buttons -------------------------------------------------------------------------------
@@ -333,11 +497,21 @@ $("target-mode").addEventListener("click", () => {
   tracker("click the block on the tower's top to measure the target");
 });
 $("capture").addEventListener("click", () => act("capture", async () => {
-  const body = state.obstacles === "on" ? { obstacles: true } : state.obstacles === "off" ? { obstacles: false } : {};
+  let body = state.obstacles === "on" ? { obstacles: true } : state.obstacles === "off" ? { obstacles: false } : {};
+  if (state.detected) body = { obstacles: state.detected.filter((o) => o.use).map((o) => o.center) };
   const r = await api("POST", `/api/sessions/${state.sid}/capture`, body);
   log(`start state and target captured (${r.obstacles.length} obstacles)`);
+  state.detected = null;
+  renderDetected();
 }));
-const job = (body) => api("POST", `/api/sessions/${state.sid}/jobs`, body);
+$("detect").addEventListener("click", () => act("detect tower", async () => {
+  const r = await api("POST", `/api/sessions/${state.sid}/obstacles/detect`);
+  state.detected = r.obstacles.map((o) => ({ ...o, use: true }));
+  $("detect-status").textContent = `${r.obstacles.length} tower blocks found in frame ${r.frame}: ` +
+    "untick or edit them, then capture";
+  renderDetected();
+}));
+const job = runJob;
 $("random").addEventListener("click", () => act("random trial", () => job({ kind: "random_trial" })));
 $("learn").addEventListener("click", () => act("learn", () => job({ kind: "learn", iterations: Number($("learn-n").value) })));
 $("test").addEventListener("click", () => act("test", () => job({ kind: "test", runs: Number($("test-n").value) })));

@@ -112,6 +112,8 @@ class ArchivedTrial(_Row):
     collisions: int | None = Field(None, ge=0)
     deposit: bool | None = None
     tower_displaced: bool | None = None
+    coverage: float | None = Field(None, ge=0, le=1)
+    forecast: dict[str, Finite | None] | None = None
 
     @model_validator(mode="after")
     def _shapes(self):

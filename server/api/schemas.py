@@ -180,6 +180,7 @@ class JobCreate(_In):
 class DetectedObstacle(BaseModel):
     center: tuple[float, float, float] = Field(description="camera frame (m)")
     cov: list[list[float]] = Field(description="3 x 3 covariance of the block's volume (m^2)")
+    pixel: tuple[float, float] = Field(description="where the centre is in the image (u, v)")
 
 
 class TablePlane(BaseModel):
@@ -252,6 +253,14 @@ class TrialSummary(BaseModel):
     deposit: bool | None
     tower_displaced: bool | None = None
     lost_steps: int
+    coverage: float | None = Field(
+        None, description="tracked states inside the predicted 95% ellipsoids (policy trials)"
+    )
+    forecast: dict | None = Field(
+        None,
+        description="what the forecast said before it ran: distance_cm, cost, "
+        "collision_probability",
+    )
 
 
 class TrialPublic(TrialSummary):

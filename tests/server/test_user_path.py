@@ -78,6 +78,8 @@ def test_whole_session_over_http(service):
     told = finished["progress"]["forecast"]  # the last iteration's, before its trial
     assert np.isclose(told["cost"], trials[2]["predicted_cost"])
     assert told["max_collision_risk"] is None  # the simulation runs what it forecasts
+    assert trials[2]["forecast"]["collision_probability"] == told["collision_probability"]
+    assert all(0 <= t["coverage"] <= 1 for t in trials[1:]) and trials[0]["coverage"] is None
     now = c.get(f"/api/sessions/{sid}/forecast").json()  # the policy a test run would use
     lo, hi = now["distance_interval_cm"]
     assert 0 <= lo <= now["distance_cm"] <= hi and 0 <= now["collision_probability"] <= 1

@@ -19,6 +19,10 @@ def service(tmp_path_factory):
 def test_operator_path_in_the_browser(service, page):
     page.goto(service.url + "/")
     expect(page.locator("#estop")).to_be_visible()
+    # no session yet: the camera's place says what to do first, and no broken image shows
+    expect(page.locator("#camera-empty")).to_contain_text("No session yet")
+    expect(page.locator("#camera")).to_be_hidden()
+    shot(page, "0-empty")
     page.select_option("select[name=block]", "B2")
     page.click("#create")
     expect(page.locator("#session-info")).to_contain_text("B2, setup 1", timeout=30_000)
@@ -49,6 +53,21 @@ def test_operator_path_in_the_browser(service, page):
     expect(page.locator("#plot-curve .point")).to_have_count(2, timeout=30_000)
     expect(page.locator("#plot-x .predicted")).to_have_count(1, timeout=30_000)
     expect(page.locator("#plot-j .line")).to_have_count(1)
+    # plots people read: axis titles with units, whole-number iterations, legends, the
+    # paper's level, values on hover, the coverage of each policy trial
+    curve = page.locator("#plot-curve")
+    expect(curve.locator("text.label")).to_have_text(["learning iteration", "distance at T (cm)"])
+    assert all(t == str(int(t)) for t in curve.locator("text.tick").all_text_contents()[-2:])
+    expect(curve.locator(".legend-text")).to_contain_text(["trial", "paper: about 1 cm"])
+    expect(curve.locator("line.ref")).to_have_count(1)
+    expect(curve.locator("circle title").first).to_contain_text("learning iteration 0")
+    expect(page.locator("#plot-coverage .point")).to_have_count(1)
+    expect(page.locator("#plot-x text.label")).to_have_text(["step", "x (m, camera)"])
+    # the forecast of the next trial, beside the run buttons
+    expect(page.locator("#forecast")).to_contain_text("distance at T", timeout=30_000)
+    expect(page.locator("#forecast")).to_contain_text("collision probability")
+    told = service.client.get(f"/api/sessions/{sid}/forecast").json()
+    assert page.locator("#fc-distance").text_content() == f"{told['distance_cm']:.2f}"
     shot(page, "2-learned")
 
     # the 3-D view renders inside the page
@@ -78,3 +97,57 @@ def test_narrow_screen(service, page):
     width = page.evaluate("document.documentElement.scrollWidth")
     assert width <= 440  # one column, no sideways scrolling
     shot(page, "4-narrow")
+
+
+def test_detected_tower_is_drawn_edited_and_captured(service, page):
+    """B4, setup 2: the three tower blocks found in the depth image, drawn on the camera
+    image; the operator unticks one and captures: the two others are stored."""
+    page.goto(service.url + "/")
+    page.select_option("select[name=block]", "B4")
+    page.select_option("select[name=setup]", "2")
+    page.click("#create")
+    expect(page.locator("#session-info")).to_contain_text("B4, setup 2", timeout=30_000)
+    sid = int(page.locator("#session-select").input_value())
+    page.wait_for_function("document.getElementById('camera').naturalWidth > 0", timeout=60_000)
+    u, v = service.client.get(f"/api/sessions/{sid}/tracker/suggest").json().values()
+    box = page.locator("#camera").bounding_box()
+    page.mouse.click(box["x"] + u * box["width"] / 640, box["y"] + v * box["height"] / 480)
+    expect(page.locator("#capture")).to_be_enabled(timeout=30_000)
+    page.click("#detect")
+    expect(page.locator("#obstacle-list tbody tr")).to_have_count(3, timeout=60_000)
+    expect(page.locator("#overlay .detected")).to_have_count(3)
+    page.locator("#obstacle-list .use").nth(2).uncheck()
+    expect(page.locator("#overlay .detected.unused")).to_have_count(1)
+    kept = [
+        [
+            float(
+                page.locator("#obstacle-list tbody tr")
+                .nth(i)
+                .locator(".coord")
+                .nth(k)
+                .input_value()
+            )
+            for k in range(3)
+        ]
+        for i in range(2)
+    ]
+    shot(page, "5-detected")
+    page.click("#capture")
+    expect(page.locator("#random")).to_be_enabled(timeout=60_000)
+    stored = service.client.get(f"/api/sessions/{sid}").json()["obstacles"]
+    assert len(stored) == 2
+    for s, k in zip(stored, kept):
+        assert max(abs(a - b) for a, b in zip(s, k)) < 1e-4  # as shown, to its 4 decimals
+
+
+def test_a_camera_that_cannot_start_says_why_where_the_image_would_be(service, page):
+    sid = service.client.post(
+        "/api/sessions", json={"driver": "lynx", "hardware": {"serial": "/dev/ttyNOPE"}}
+    ).json()["id"]
+    page.goto(service.url + "/")
+    page.select_option("#session-select", str(sid))
+    expect(page.locator("#camera-empty")).to_contain_text(
+        "cannot open the SSC-32 port", timeout=30_000
+    )
+    expect(page.locator("#camera")).to_be_hidden()
+    shot(page, "6-no-camera")

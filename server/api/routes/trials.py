@@ -33,6 +33,8 @@ def summary(t: TrialRow) -> dict:
         deposit=t.deposit,
         tower_displaced=t.tower_displaced,
         lost_steps=len(t.lost),
+        coverage=t.coverage,
+        forecast=t.forecast,
     )
 
 
