@@ -100,6 +100,34 @@ def cost_colours(c: np.ndarray) -> np.ndarray:
     )
 
 
+#: The slice's colour scale: the saturating part of the cost, 0 (the target) .. 1 (far), from
+#: dark blue through green to pale yellow (viridis' ends and middle), fading out towards 1 so
+#: that the structure near the target shows and the saturated plateau is see-through; the
+#: obstacle penalties (cost above 1) in red, more opaque the higher.
+SCALE = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]])
+
+
+def cost_rgba(c: np.ndarray) -> np.ndarray:
+    """RGBA (uint8) of cost values ``c`` (any shape) for the translucent slice."""
+    t = np.clip(c, 0.0, 1.0)
+    pos = t * (len(SCALE) - 1)
+    i = np.minimum(pos.astype(int), len(SCALE) - 2)
+    f = (pos - i)[..., None]
+    rgb = SCALE[i] * (1 - f) + SCALE[i + 1] * f
+    alpha = 0.85 * (1.0 - t) ** 0.7
+    over = np.clip(c - 1.0, 0.0, 1.0)[..., None]  # the tower's penalty
+    rgb = rgb * (1 - over) + np.array([215, 25, 28]) * over
+    alpha = np.maximum(alpha, 0.75 * over[..., 0])
+    return np.concatenate([rgb, 255 * alpha[..., None]], -1).astype(np.uint8)
+
+
+def colour_bar(width: int = 256, height: int = 18) -> np.ndarray:
+    """The slice's colour scale as an image (cost 0 .. 2, left to right), on white."""
+    c = np.linspace(0, 2, width)[None, :].repeat(height, 0)
+    rgba = cost_rgba(c).astype(float) / 255
+    return (255 * (rgba[..., :3] * rgba[..., 3:] + (1 - rgba[..., 3:]))).astype(np.uint8)
+
+
 class SceneView:
     def __init__(self, engine, host: str, port: int):
         import viser
@@ -107,12 +135,14 @@ class SceneView:
         self.engine = engine
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.scene.set_up_direction("+z")
-
-        @self.server.on_client_connect
-        def _(client) -> None:  # look at the tower from beside the camera
-            client.camera.position = (0.55, -0.5, 0.38)
-            client.camera.look_at = (0.12, 0.0, 0.06)
-
+        # the workspace in frame (table, arm, tower, target), from beside the real camera; also
+        # where "reset view" goes
+        self.server.initial_camera.position = (0.44, -0.36, 0.3)
+        self.server.initial_camera.look_at = (0.11, 0.0, 0.09)
+        # a small panel docked beside the scene, not over it (and it minimises to a strip)
+        self.server.gui.configure_theme(control_width="small", show_share_button=False)
+        self.server.gui.main_panel.dock_right()
+        self.server.gui.main_panel.set_width(240)
         gui = self.server.gui
         self.session = gui.add_dropdown("session", ["-"], initial_value="-")
         self.trial = gui.add_dropdown("trial", ["latest"], initial_value="latest")
@@ -128,6 +158,16 @@ class SceneView:
             )
         }
         self.status = gui.add_markdown("no session yet")
+        with gui.add_folder("cost slice", expand_by_default=False):
+            gui.add_markdown(
+                "At the target's height. Colour: the cost c(x) from 0 at the target (dark) to "
+                "1 far away (see-through); red: the tower's penalties (above 1)."
+            )
+            gui.add_image(colour_bar(), label="cost 0 .. 1 .. 2")
+        gui.add_markdown(
+            "Ellipsoids: 95% of the predicted p(x_t); **red**: the steps the forecast found "
+            "risky (collision probability above 1%)."
+        )
         for handle in (self.session, self.trial, *self.layers.values()):
             handle.on_update(self._on_gui)
         self._signature = None
@@ -218,7 +258,8 @@ class SceneView:
         )
         self._draw_trials(trials, chosen, R, c, show)
         pred = preds.get(chosen.index) if chosen is not None else None
-        self._draw_prediction(pred, R, c, show)
+        told = (chosen.forecast or {}) if chosen is not None else {}
+        self._draw_prediction(pred, R, c, show, set(told.get("risky_steps") or []))
         if pred is not None:
             text.append(
                 f"prediction of trial {chosen.index}: {len(pred.means)} steps, "
@@ -259,11 +300,16 @@ class SceneView:
         )
         pts = kinematics.chain(kinematics.pulses_to_degrees(pulses, settings.servo), settings.arm)
         sc.add_line_segments(
-            "/arm",
+            "/arm/links",
             np.stack([pts[:-1], pts[1:]], 1),
             (120, 120, 130),
             thickness=0.012,
             visible=show["arm"],
+        )
+        for k, p in enumerate(pts[:-1]):  # base, shoulder, elbow, wrist
+            sc.add_icosphere(f"/arm/joint{k}", 0.012, (60, 60, 70), position=p, visible=show["arm"])
+        sc.add_box(  # the held block in the gripper
+            "/arm/block", (230, 120, 30), (edge,) * 3, position=pts[-1], visible=show["arm"]
         )
 
     def _draw_trials(self, trials, chosen, R, c, show) -> None:
@@ -281,8 +327,9 @@ class SceneView:
                     visible=show["trajectories"],
                 )
 
-    def _draw_prediction(self, pred, R, c, show) -> None:
-        """The predicted p(x_t) of the chosen trial's policy, as 95% ellipsoids."""
+    def _draw_prediction(self, pred, R, c, show, risky: set[int]) -> None:
+        """The predicted p(x_t) of the chosen trial's policy, as 95% ellipsoids; the steps the
+        forecast found risky in red."""
         for handle in self._predictions:
             handle.remove()
         self._predictions = []
@@ -295,8 +342,8 @@ class SceneView:
                     f"/prediction/{k}",
                     ellipsoid(np.asarray(m) @ R.T + c, R @ np.array(S) @ R.T),
                     SPHERE[1],
-                    color=(255, 255 - shade // 2, 60),
-                    opacity=0.3,
+                    color=(220, 30, 30) if k + 1 in risky else (255, 255 - shade // 2, 60),
+                    opacity=0.5 if k + 1 in risky else 0.3,
                     visible=show["predictions"],
                 )
             )
@@ -309,16 +356,18 @@ class SceneView:
             return cost_at((points - c) @ R, row.target, edge, row.obstacles or [])
 
         sc = self.server.scene
-        g = np.linspace(-0.15, 0.15, 61)
-        X, Y = np.meshgrid(g, g)
-        plane = np.stack(
-            [X.ravel() + target[0], Y.ravel() + target[1], np.full(X.size, target[2])], 1
-        )
-        sc.add_point_cloud(
+        half, n = 0.15, 121
+        g = np.linspace(-half, half, n)
+        X, Y = np.meshgrid(g, g[::-1])  # image rows from +y (top) to -y
+        plane = np.stack([X + target[0], Y + target[1], np.full(X.shape, target[2])], -1)
+        sc.add_image(
             "/cost/slice",
-            plane,
-            cost_colours(cost(plane)),
-            point_size=0.005,
+            cost_rgba(cost(plane.reshape(-1, 3)).reshape(n, n)),
+            2 * half,
+            2 * half,
+            position=target,
+            cast_shadow=False,
+            receive_shadow=False,
             visible=show["cost slice"],
         )
         if show["cost cloud"]:

@@ -471,7 +471,9 @@ class Worker:
         out = {**f, "max_collision_risk": self._risk_limit(), "pending": self._pending is not None}
         if job is not None:
             self.store.progress(job.id, forecast=out)
-            self._told = {k: out[k] for k in ("distance_cm", "cost", "collision_probability")}
+            self._told = {
+                k: out[k] for k in ("distance_cm", "cost", "collision_probability", "risky_steps")
+            }
         return out
 
     def _forecast_reply(self) -> Reply:

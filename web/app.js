@@ -488,6 +488,7 @@ $("create-form").addEventListener("submit", (ev) => {
   });
 });
 $("session-select").addEventListener("change", (ev) => openSession(Number(ev.target.value)));
+$("view3d-full").addEventListener("click", () => $("view3d").requestFullscreen().catch((e) => log(`full screen: ${e.message}`, "error")));
 $("confirm-limits").addEventListener("click", () => act("confirm limits", async () => {
   const r = await api("POST", `/api/sessions/${state.sid}/limits/confirm`);
   log(`limits confirmed; the arm is at the start pose (${r.sent.map((u) => u.toFixed(3)).join(", ")} ms)`);

@@ -113,7 +113,7 @@ class ArchivedTrial(_Row):
     deposit: bool | None = None
     tower_displaced: bool | None = None
     coverage: float | None = Field(None, ge=0, le=1)
-    forecast: dict[str, Finite | None] | None = None
+    forecast: dict[str, Finite | list[int] | None] | None = None
 
     @model_validator(mode="after")
     def _shapes(self):

@@ -81,3 +81,13 @@ def test_scene_draws_a_real_arm_session_without_ground_truth(tmp_path):
         assert "trial 0 (random): tracked" in view.status.content, view.status.content
     finally:
         view.close()
+
+
+def test_cost_slice_is_see_through_where_the_cost_saturates_and_red_at_the_tower():
+    from server.view3d import cost_rgba
+
+    rgba = cost_rgba(np.array([0.0, 0.5, 1.0, 2.0]))
+    assert rgba[0, 3] > 200 and rgba[1, 3] > 80  # the target's neighbourhood shows
+    assert rgba[2, 3] == 0  # the saturated plateau hides nothing
+    assert rgba[3, 0] > 200 and rgba[3, 1] < 40 and rgba[3, 3] > 180  # the penalty: red
+    assert np.all(np.diff(rgba[:3, 3].astype(int)) < 0)  # fading out towards 1
