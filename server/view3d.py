@@ -171,12 +171,26 @@ class SceneView:
         for handle in (self.session, self.trial, *self.layers.values()):
             handle.on_update(self._on_gui)
         self._signature = None
+        self._replay: tuple[int, int, int] | None = None  # session, trial, step (dashboard)
         self._predictions: list = []
         self._lock = threading.RLock()
         self._updating = False  # the view itself is setting GUI values
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._poll, daemon=True, name="viser-scene")
         self._thread.start()
+
+    def replay(self, session_id: int, trial: int, step: int) -> None:
+        """Show one step of a trial: the session and trial are chosen, the observed block and
+        the predicted 95% ellipsoid of that step are marked (the dashboard's replay)."""
+        with self._lock:
+            self._replay = (session_id, trial, step)
+            self._updating = True
+            try:
+                if str(session_id) in self.session.options:
+                    self.session.value = str(session_id)
+            finally:
+                self._updating = False
+        self.redraw(force=True)
 
     def close(self) -> None:
         self._stop.set()
@@ -217,9 +231,18 @@ class SceneView:
                     keep = self.trial.value if self.trial.value in options else "latest"
                     self.trial.options = options
                     self.trial.value = keep
+                replay = self._replay
+                if replay is not None and replay[0] == row.id and str(replay[1]) in options:
+                    self.trial.value = str(replay[1])
             finally:
                 self._updating = False
-            signature = (row.id, len(trials), row.target is not None, self.trial.value)
+            signature = (
+                row.id,
+                len(trials),
+                row.target is not None,
+                self.trial.value,
+                self._replay,
+            )
             if signature == self._signature and not force:
                 return
             self._signature = signature
@@ -266,6 +289,7 @@ class SceneView:
                 f"J = {sum(pred.costs):.2f}"
             )
         self._draw_cost(row, edge, target, R, c, show)
+        self._draw_replay(row, chosen, pred, R, c)
         if chosen is not None:
             known = chosen.distance_cm is not None  # the real arm knows no true distance
             text.append(
@@ -347,6 +371,36 @@ class SceneView:
                     visible=show["predictions"],
                 )
             )
+
+    def _draw_replay(self, row, chosen, pred, R, c) -> None:
+        """The replayed step: the observed block (orange ball) and its predicted ellipsoid."""
+        sc, replay = self.server.scene, self._replay
+        on = replay is not None and chosen is not None and replay[:2] == (row.id, chosen.index)
+        k = replay[2] if on and replay is not None else 0
+        state = chosen.states[k] if on and chosen is not None and k < len(chosen.states) else None
+        seen = state is not None and None not in state
+        sc.add_icosphere(
+            "/replay/observed",
+            0.008,
+            (255, 110, 0),
+            position=np.asarray(state, float) @ R.T + c if seen else (0.0, 0.0, 0.0),
+            visible=bool(seen),
+        )
+        m, S = (
+            (pred.means[k - 1], pred.covs[k - 1])
+            if on and pred and 1 <= k <= len(pred.means)
+            else (None, None)
+        )
+        sc.add_mesh_simple(
+            "/replay/predicted",
+            ellipsoid(np.asarray(m) @ R.T + c, R @ np.array(S) @ R.T)
+            if m is not None
+            else SPHERE[0],
+            SPHERE[1],
+            color=(30, 110, 255),
+            opacity=0.55,
+            visible=m is not None,
+        )
 
     def _draw_cost(self, row, edge, target, R, c, show) -> None:
         """The cost function: a slice at the target's height, and optionally a cloud."""

@@ -506,8 +506,11 @@ class Worker:
         r = self.robot
         t_start = time.time()
 
+        self._thumbs: list[bytes] = []
+
         def on_step(k, frame, obs):
             self._write_jpeg(frame)
+            self._thumbs.append(_thumbnail(frame))
             self.store.progress(
                 job.id,
                 phase="trial",
@@ -547,9 +550,13 @@ class Worker:
             noise = self.learner.model.noise_std**2  # the observed state's predicted spread
             covered = pilco_rig.coverage(record.states[1:], prediction[0], prediction[1], noise)
         told, self._told = self._told, None
-        self.store.commit_trial(
+        index = self.store.commit_trial(
             job.id, record, t_start, out, prediction, self.learner, covered, told
         )
+        frames = self.dir / "trials" / str(index)  # the replay's thumbnails, step by step
+        frames.mkdir(parents=True, exist_ok=True)
+        for k, jpeg in enumerate(self._thumbs):
+            (frames / f"{k}.jpg").write_bytes(jpeg)
         if record.kind != "test":
             self.learner.add_trial(record.states, record.controls)
             self._pending = None
@@ -563,6 +570,16 @@ class Worker:
             tmp = self.dir / "latest.jpg.tmp"
             tmp.write_bytes(buf.tobytes())
             os.replace(tmp, self.dir / "latest.jpg")
+
+
+def _thumbnail(frame, width: int = 160) -> bytes:
+    """A small JPEG of a trial step's camera frame (the dashboard's replay)."""
+    import cv2
+
+    h, w = frame.rgb.shape[:2]
+    small = cv2.resize(frame.rgb, (width, round(h * width / w)), interpolation=cv2.INTER_AREA)
+    ok, buf = cv2.imencode(".jpg", small[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, 70])
+    return buf.tobytes() if ok else b""
 
 
 def main(session_id: int, db_path: str, data_dir: str, conn, line: SafetyLine) -> None:

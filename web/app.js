@@ -363,6 +363,9 @@ function renderTrials() {
     <td>${t.collisions ?? "-"}</td><td>${t.deposit === null ? "-" : t.deposit ? "yes" : "no"}</td>
     <td>${t.predicted_cost === null ? "-" : t.predicted_cost.toFixed(2)} / ${t.cost === null ? "-" : t.cost.toFixed(2)}</td>
     <td><input type="checkbox" class="exclude" ${t.excluded ? "checked" : ""} aria-label="exclude trial ${t.index}"></td></tr>`).join("");
+  body.querySelectorAll("tr").forEach((tr) => tr.addEventListener("click", (ev) => {
+    if (!ev.target.classList.contains("exclude")) openReplay(Number(tr.dataset.index));
+  }));
   body.querySelectorAll(".exclude").forEach((box) => box.addEventListener("change", async (ev) => {
     const index = ev.target.closest("tr").dataset.index;
     try { await api("PATCH", `/api/sessions/${state.sid}/trials/${index}`, { excluded: ev.target.checked }); }
@@ -370,6 +373,54 @@ function renderTrials() {
     refresh();
   }));
 }
+
+// -- replay: a trial step by step (its thumbnails, states and prediction; the 3-D view marks it)
+async function openReplay(index) {
+  const sid = state.sid;
+  const [trial, preds] = await Promise.all([api("GET", `/api/sessions/${sid}/trials/${index}`),
+    api("GET", `/api/sessions/${sid}/predictions`)]);
+  state.replay = { sid, trial, pred: preds.find((p) => p.trial_index === index) || null };
+  $("replay-panel").hidden = false;
+  $("replay-trial").textContent = `${index} (${trial.kind})`;
+  const slider = $("replay-step");
+  slider.max = String(trial.states.length - 1);
+  slider.value = "0";
+  await showStep(0);
+}
+
+async function showStep(k) {
+  const r = state.replay;
+  if (!r) return;
+  const { trial, pred } = r;
+  $("replay-step").value = String(k);
+  $("replay-label").textContent = `step ${k} of ${trial.states.length - 1}`;
+  const x = trial.states[k];
+  const fmt = (v) => v.map((a) => (a === null ? "lost" : a.toFixed(3))).join(", ");
+  const lines = [`observed: ${x && x[0] !== null ? fmt(x) : "lost"} m`];
+  if (pred && k >= 1 && k <= pred.means.length) {
+    const m = pred.means[k - 1], S = pred.covs[k - 1];
+    lines.push(`predicted: ${fmt(m)} m, ±2σ ${fmt([0, 1, 2].map((d) => 2 * Math.sqrt(S[d][d])))} m`);
+    lines.push(`predicted cost E[c]: ${pred.costs[k - 1].toFixed(3)}`);
+  }
+  if (k >= 1 && trial.step_costs[k] !== null) lines.push(`observed cost: ${trial.step_costs[k].toFixed(3)}`);
+  if (k >= 1 && k - 1 < trial.controls.length) lines.push(`command u_${k - 1}: ${trial.controls[k - 1].map((u) => u.toFixed(3)).join(", ")} ms`);
+  $("replay-text").textContent = lines.join("\n");
+  const img = $("replay-frame");
+  try {
+    const f = await fetch(withToken(`/api/sessions/${r.sid}/trials/${trial.index}/frames/${k}.jpg`));
+    if (f.ok) {
+      const old = img.src;
+      img.src = URL.createObjectURL(await f.blob());
+      if (old.startsWith("blob:")) URL.revokeObjectURL(old);
+      img.hidden = false;
+    } else img.hidden = true;
+  } catch (e) { img.hidden = true; }
+  api("PUT", `/api/sessions/${r.sid}/view3d/replay`, { trial: trial.index, step: k }).catch(() => {});
+}
+
+$("replay-step").addEventListener("input", (ev) => showStep(Number(ev.target.value)));
+$("replay-prev").addEventListener("click", () => showStep(Math.max(0, Number($("replay-step").value) - 1)));
+$("replay-next").addEventListener("click", () => showStep(Math.min(Number($("replay-step").max), Number($("replay-step").value) + 1)));
 
 // -- plots ---------------------------------------------------------------------------------
 async function plots() {

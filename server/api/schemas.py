@@ -177,6 +177,11 @@ class JobCreate(_In):
     )
 
 
+class ReplayIn(_In):
+    trial: int = Field(ge=0, le=10**6)
+    step: int = Field(ge=0, le=10**4)
+
+
 class DetectedObstacle(BaseModel):
     center: tuple[float, float, float] = Field(description="camera frame (m)")
     cov: list[list[float]] = Field(description="3 x 3 covariance of the block's volume (m^2)")

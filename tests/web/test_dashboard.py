@@ -70,6 +70,20 @@ def test_operator_path_in_the_browser(service, page):
     assert page.locator("#fc-distance").text_content() == f"{told['distance_cm']:.2f}"
     shot(page, "2-learned")
 
+    # replay: the policy trial step by step, with its stored thumbnails
+    page.locator("#trials tbody tr").nth(1).click()
+    expect(page.locator("#replay-panel")).to_be_visible()
+    expect(page.locator("#replay-trial")).to_contain_text("1 (policy)")
+    page.locator("#replay-step").fill("5")
+    expect(page.locator("#replay-label")).to_have_text("step 5 of 10")
+    expect(page.locator("#replay-text")).to_contain_text("predicted:")
+    page.wait_for_function(
+        "document.getElementById('replay-frame').naturalWidth === 160", timeout=30_000
+    )
+    thumbs = sorted((service.root / "sessions" / str(sid) / "trials" / "1").glob("*.jpg"))
+    assert len(thumbs) == 11  # x_0 .. x_T
+    shot(page, "7-replay")
+
     # the 3-D view renders inside the page
     frame = page.frame_locator("#view3d")
     expect(frame.locator("canvas").first).to_be_visible(timeout=60_000)

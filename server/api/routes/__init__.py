@@ -1,6 +1,6 @@
 """One router per resource; ``server/api/app.py`` includes them all."""
 
-from . import arm, camera, hardware, jobs, live, service, sessions, tracker, trials
+from . import arm, camera, hardware, jobs, live, service, sessions, tracker, trials, view
 
 ROUTERS = [
     service.router,
@@ -12,4 +12,5 @@ ROUTERS = [
     trials.router,
     camera.router,
     live.router,
+    view.router,
 ]

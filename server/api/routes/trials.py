@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Annotated
 
 from fastapi import APIRouter, Depends, HTTPException, Query
+from fastapi.responses import FileResponse
 from sqlmodel import Session, select
 
 from ...cost_field import cost_at
@@ -81,6 +82,16 @@ def get_trial(index: DBInt, row: Row, d: DB):
         "true_states": t.true_states,
         "lost": t.lost,
     }
+
+
+@router.get("/trials/{index:int}/frames/{step:int}.jpg", response_class=FileResponse)
+def trial_frame(index: DBInt, step: DBInt, row: Row, ctx: Ctx, d: DB):
+    """The camera frame of a trial's step, as a thumbnail (the dashboard's replay)."""
+    trial_row(d, row.id, index)
+    path = ctx.settings.data / "sessions" / str(row.id) / "trials" / str(index) / f"{step}.jpg"
+    if not path.is_file():
+        raise HTTPException(404, f"trial {index} has no stored frame of step {step}")
+    return FileResponse(path, media_type="image/jpeg")
 
 
 @router.patch("/trials/{index:int}", response_model=schemas.TrialSummary)
