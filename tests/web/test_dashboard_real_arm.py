@@ -24,6 +24,8 @@ def rig(tmp_path_factory, frames):
 
 
 def _click(page, u, v):
+    # the image in the middle of the window, clear of the sticky header
+    page.evaluate("document.getElementById('camera').scrollIntoView({block: 'center'})")
     box = page.locator("#camera").bounding_box()
     page.mouse.click(box["x"] + u * box["width"] / 640, box["y"] + v * box["height"] / 480)
 
@@ -65,3 +67,42 @@ def test_real_arm_path_in_the_browser(rig, frames, page):
     expect(page.locator("#log")).to_contain_text("trial 0 (random): tracked only", timeout=120_000)
     expect(page.locator("#trials tbody tr")).to_have_count(1, timeout=30_000)
     assert not errors, errors
+
+
+def test_a_risky_trial_is_asked_before_it_runs(rig, frames, page):
+    """A tower block where the block is: the forecast beside the buttons says so, and a test
+    run is sent with accept_risk only when the operator says yes to the dialog."""
+    service, _ = rig
+    c, (u, v) = service.client, frames[1]
+    sid = c.post("/api/sessions", json={"task": {"block": "B2", "setup": 1}}).json()["id"]
+    for path, body in (
+        ("tracker/seed", {"u": u, "v": v}),
+        ("target", {"u": u, "v": v}),
+        ("limits/confirm", None),
+    ):
+        assert c.post(f"/api/sessions/{sid}/{path}", json=body).is_success, path
+    x0 = c.post(f"/api/sessions/{sid}/capture", json={}).json()["start_state"]
+    assert c.post(f"/api/sessions/{sid}/capture", json={"obstacles": [x0]}).is_success
+    job = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "random_trial"}).json()
+    assert service.wait_job(job["id"])["status"] == "done"
+
+    page.goto(service.url + "/")
+    page.select_option("#session-select", str(sid))
+    expect(page.locator("#forecast")).to_have_class("forecast risky", timeout=60_000)
+    expect(page.locator("#forecast")).to_contain_text("the real arm refuses above 10%")
+    shot(page, "lynx-3-risky-forecast")
+    jobs = len(c.get(f"/api/sessions/{sid}/jobs").json())
+    asked = []
+    page.once("dialog", lambda d: (asked.append(d.message), d.dismiss()))
+    page.fill("#test-n", "1")
+    page.click("#test")
+    expect(page.locator("#log")).to_contain_text(
+        "forecast collision probability", timeout=30_000
+    )
+    assert asked and "hitting the tower" in asked[0]
+    assert len(c.get(f"/api/sessions/{sid}/jobs").json()) == jobs  # no: nothing stored
+    page.once("dialog", lambda d: d.accept())
+    page.click("#test")
+    expect(page.locator("#trials tbody tr")).to_have_count(2, timeout=120_000)
+    last = c.get(f"/api/sessions/{sid}/jobs").json()[-1]
+    assert last["kind"] == "test" and last["params"]["accept_risk"] is True
