@@ -96,9 +96,7 @@ def test_a_risky_trial_is_asked_before_it_runs(rig, frames, page):
     page.once("dialog", lambda d: (asked.append(d.message), d.dismiss()))
     page.fill("#test-n", "1")
     page.click("#test")
-    expect(page.locator("#log")).to_contain_text(
-        "forecast collision probability", timeout=30_000
-    )
+    expect(page.locator("#log")).to_contain_text("forecast collision probability", timeout=30_000)
     assert asked and "hitting the tower" in asked[0]
     assert len(c.get(f"/api/sessions/{sid}/jobs").json()) == jobs  # no: nothing stored
     page.once("dialog", lambda d: d.accept())
