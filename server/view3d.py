@@ -172,6 +172,9 @@ class SceneView:
             handle.on_update(self._on_gui)
         self._signature = None
         self._replay: tuple[int, int, int] | None = None  # session, trial, step (dashboard)
+        self._detected: tuple[int, list] = (-1, [])  # a session's detected, unstored blocks
+        self._detected_handles: list = []
+        self.replay_marks: dict = {}  # the replayed step's handles (observed, predicted)
         self._predictions: list = []
         self._lock = threading.RLock()
         self._updating = False  # the view itself is setting GUI values
@@ -190,6 +193,13 @@ class SceneView:
                     self.session.value = str(session_id)
             finally:
                 self._updating = False
+        self.redraw(force=True)
+
+    def show_detected(self, session_id: int, centres: list) -> None:
+        """Draw the tower blocks the dashboard found in the depth image (camera frame), before
+        the operator accepts them (nothing is stored)."""
+        with self._lock:
+            self._detected = (session_id, [list(map(float, c)) for c in centres])
         self.redraw(force=True)
 
     def close(self) -> None:
@@ -242,6 +252,7 @@ class SceneView:
                 row.target is not None,
                 self.trial.value,
                 self._replay,
+                repr(self._detected),
             )
             if signature == self._signature and not force:
                 return
@@ -290,6 +301,7 @@ class SceneView:
             )
         self._draw_cost(row, edge, target, R, c, show)
         self._draw_replay(row, chosen, pred, R, c)
+        self._draw_detected(row, edge, R, c)
         if chosen is not None:
             known = chosen.distance_cm is not None  # the real arm knows no true distance
             text.append(
@@ -372,6 +384,22 @@ class SceneView:
                 )
             )
 
+    def _draw_detected(self, row, edge, R, c) -> None:
+        """The detected blocks: orange wireframe cubes where the depth image put them."""
+        for h in self._detected_handles:
+            h.remove()
+        sid, centres = self._detected
+        self._detected_handles = [
+            self.server.scene.add_box(
+                f"/detected/{k}",
+                (255, 150, 0),
+                (edge,) * 3,
+                wireframe=True,
+                position=np.asarray(p, float) @ R.T + c,
+            )
+            for k, p in enumerate(centres if sid == row.id else [])
+        ]
+
     def _draw_replay(self, row, chosen, pred, R, c) -> None:
         """The replayed step: the observed block (orange ball) and its predicted ellipsoid."""
         sc, replay = self.server.scene, self._replay
@@ -379,7 +407,8 @@ class SceneView:
         k = replay[2] if on and replay is not None else 0
         state = chosen.states[k] if on and chosen is not None and k < len(chosen.states) else None
         seen = state is not None and None not in state
-        sc.add_icosphere(
+        self.replay_marks = {}
+        self.replay_marks["observed"] = sc.add_icosphere(
             "/replay/observed",
             0.008,
             (255, 110, 0),
@@ -391,7 +420,7 @@ class SceneView:
             if on and pred and 1 <= k <= len(pred.means)
             else (None, None)
         )
-        sc.add_mesh_simple(
+        self.replay_marks["predicted"] = sc.add_mesh_simple(
             "/replay/predicted",
             ellipsoid(np.asarray(m) @ R.T + c, R @ np.array(S) @ R.T)
             if m is not None

@@ -293,7 +293,10 @@ function renderDetected() {
   const d = state.detected;
   list.hidden = !d;
   $("overlay").querySelectorAll(".detected").forEach((n) => n.remove());
-  if (!d) return;
+  if (!d) {
+    if (state.sid !== null) api("PUT", `/api/sessions/${state.sid}/view3d/detected`, { centres: [] }).catch(() => {});
+    return;
+  }
   body.innerHTML = d.map((o, i) => `<tr data-i="${i}"><td><input type="checkbox" class="use" ${o.use ? "checked" : ""} aria-label="use block ${i + 1}"></td>
     <td>${i + 1}</td>${o.center.map((v, k) => `<td><input type="number" step="0.001" class="coord" data-k="${k}" value="${v.toFixed(4)}" aria-label="block ${i + 1} ${"xyz"[k]}"></td>`).join("")}</tr>`).join("");
   body.querySelectorAll("input").forEach((inp) => inp.addEventListener("change", (ev) => {
@@ -302,6 +305,8 @@ function renderDetected() {
     else o.center[Number(ev.target.dataset.k)] = Number(ev.target.value);
     renderDetected();
   }));
+  api("PUT", `/api/sessions/${state.sid}/view3d/detected`,  // drawn in the 3-D view too
+    { centres: d.filter((o) => o.use).map((o) => o.center) }).catch(() => {});
   const svg = $("overlay"), NS = "http://www.w3.org/2000/svg";
   d.forEach((o, i) => {
     const g = document.createElementNS(NS, "g");

@@ -182,6 +182,10 @@ class ReplayIn(_In):
     step: int = Field(ge=0, le=10**4)
 
 
+class DetectedIn(_In):
+    centres: list[Vec3] = Field(max_length=20, description="camera frame (m)")
+
+
 class DetectedObstacle(BaseModel):
     center: tuple[float, float, float] = Field(description="camera frame (m)")
     cov: list[list[float]] = Field(description="3 x 3 covariance of the block's volume (m^2)")

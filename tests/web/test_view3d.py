@@ -79,6 +79,21 @@ def test_scene_draws_a_real_arm_session_without_ground_truth(tmp_path):
     try:
         view.redraw(force=True)
         assert "trial 0 (random): tracked" in view.status.content, view.status.content
+        assert not view.replay_marks["observed"].visible
+        # the dashboard's replay of step 1 and its detected blocks, drawn in the arm's frame
+        settings = RigSettings()
+        R, c = camera_pose(settings.camera.model_dump())
+        view.replay(1, 0, 1)
+        mark = view.replay_marks["observed"]
+        assert mark.visible and np.allclose(mark.position, np.array([0.01, 0.02, 1.08]) @ R.T + c)
+        assert not view.replay_marks["predicted"].visible  # the random trial has no prediction
+        view.show_detected(1, [[0.0, 0.09, 1.1], [0.0, 0.05, 1.1]])
+        boxes = view._detected_handles
+        assert len(boxes) == 2 and np.allclose(
+            boxes[0].position, np.array([0.0, 0.09, 1.1]) @ R.T + c
+        )
+        view.show_detected(1, [])
+        assert view._detected_handles == []
     finally:
         view.close()
 
@@ -91,3 +106,27 @@ def test_cost_slice_is_see_through_where_the_cost_saturates_and_red_at_the_tower
     assert rgba[2, 3] == 0  # the saturated plateau hides nothing
     assert rgba[3, 0] > 200 and rgba[3, 1] < 40 and rgba[3, 3] > 180  # the penalty: red
     assert np.all(np.diff(rgba[:3, 3].astype(int)) < 0)  # fading out towards 1
+
+
+def test_the_dashboard_marks_a_step_and_the_detected_tower_in_the_view(tmp_path):
+    """The view's replay and detected blocks are set through the API (the view's own state:
+    the database is unchanged), and malformed requests are refused."""
+    from tests.server.conftest import Service
+    from tests.web.test_security import fingerprint
+
+    s = Service(tmp_path)
+    try:
+        c = s.client
+        sid = s.ready_session()
+        job = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "random_trial"}).json()
+        assert s.wait_job(job["id"])["status"] == "done"
+        before = fingerprint(s.db)
+        url = f"/api/sessions/{sid}/view3d"
+        assert c.put(f"{url}/replay", json={"trial": 0, "step": 4}).status_code == 204
+        x = c.get(f"/api/sessions/{sid}").json()["start_state"]
+        assert c.put(f"{url}/detected", json={"centres": [x]}).status_code == 204
+        assert c.put(f"{url}/detected", json={"centres": [[0, 0]]}).status_code == 422
+        assert c.put(f"{url}/replay", json={"trial": -1, "step": 0}).status_code == 422
+        assert fingerprint(s.db) == before
+    finally:
+        s.close()
