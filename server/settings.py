@@ -44,6 +44,13 @@ class ServiceSettings(BaseSettings):
         "pages may call the API (CORS), e.g. "
         "http://localhost:8888 for a notebook",
     )
+    max_workers: int = Field(
+        4,
+        ge=1,
+        le=64,
+        description="session workers at once (each holds a simulation, a renderer and a "
+        "learner: about one core while it learns)",
+    )
     max_body_bytes: int = Field(
         1 << 20, ge=1024, description="largest request body (413); imports take up to 256 MiB"
     )

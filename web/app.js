@@ -70,6 +70,11 @@ async function openSession(sid) {
   if (state.sid !== sid) {
     state.sid = sid;
     $("overlay").innerHTML = "";
+    state.detected = null; state.replay = null; state.forecastKey = null;  // the other session's
+    renderDetected();
+    $("replay-panel").hidden = true;
+    $("detect-status").textContent = "";
+    tracker("click the block in the image to seed the tracker");
     connect(sid);
     startFrames();
   }
@@ -429,11 +434,11 @@ $("replay-next").addEventListener("click", () => showStep(Math.min(Number($("rep
 
 // -- plots ---------------------------------------------------------------------------------
 async function plots() {
-  const s = state.session;
+  const s = state.session, trials = state.trials;  // as they were when this redraw began
   if (!s) return;
   // learning curve: one point per learning iteration, error bars over its test runs
   const groups = [];
-  for (const t of state.trials) {
+  for (const t of trials) {
     if (t.kind !== "test" || !groups.length) groups.push([]);
     if (t.distance_cm !== null) groups[groups.length - 1].push(t.distance_cm);
   }
@@ -443,12 +448,12 @@ async function plots() {
     label: "trial, with its test runs (mean ± std)", unit: "cm" }],
   { xlabel: "learning iteration", ylabel: "distance at T (cm)", integerX: true, yMin: 0,
     refs: [{ y: 1.0, label: "paper: about 1 cm", color: "#2e7d32" }] });
-  const covered = state.trials.filter((t) => t.coverage !== null && t.coverage !== undefined);
+  const covered = trials.filter((t) => t.coverage !== null && t.coverage !== undefined);
   Plot.draw($("plot-coverage"), [{ x: covered.map((t) => t.index), y: covered.map((t) => 100 * t.coverage),
     color: "#00897b", dots: true, label: "policy trial", unit: "%" }],
   { xlabel: "trial", ylabel: "inside 95% (%)", integerX: true, yMin: 0,
     refs: [{ y: 95, label: "calibrated: 95%", color: "#2e7d32" }] });
-  if (!state.trials.length) return;
+  if (!trials.length) return;
   const [policies, preds, models] = await Promise.all([api("GET", `/api/sessions/${s.id}/policies`),
     api("GET", `/api/sessions/${s.id}/predictions`), api("GET", `/api/sessions/${s.id}/models`)]);
   const last = policies[policies.length - 1];
@@ -456,7 +461,7 @@ async function plots() {
     label: "J" }], { xlabel: "L-BFGS iteration", ylabel: "J (sum of E[c])", integerX: true });
   const pred = preds[preds.length - 1];
   const trial = pred ? await api("GET", `/api/sessions/${s.id}/trials/${pred.trial_index}`) :
-    await api("GET", `/api/sessions/${s.id}/trials/${state.trials[state.trials.length - 1].index}`);
+    await api("GET", `/api/sessions/${s.id}/trials/${trials[trials.length - 1].index}`);
   $("pred-caption").textContent = `trial ${trial.index}: ` + (pred ? "predicted (mean ± 2σ) and observed" : "observed") +
     " block position per camera axis (m), and cost per step";
   const T = trial.states.length;

@@ -77,7 +77,10 @@ def create_app(settings: ServiceSettings | None = None) -> FastAPI:
     engine = make_engine(settings.db_path)
     token = settings.token or (secrets.token_urlsafe(24) if settings.needs_token else None)
     ctx = Context(
-        settings, engine, Manager(engine, str(settings.db_path), str(settings.data)), token
+        settings,
+        engine,
+        Manager(engine, str(settings.db_path), str(settings.data), settings.max_workers),
+        token,
     )
     app = FastAPI(
         title="pilco-lab",

@@ -165,3 +165,22 @@ def test_a_camera_that_cannot_start_says_why_where_the_image_would_be(service, p
     )
     expect(page.locator("#camera")).to_be_hidden()
     shot(page, "6-no-camera")
+
+
+def test_busy_workers_are_said_where_the_camera_would_be(tmp_path, page):
+    """One worker allowed, and it is learning: another session's camera says so."""
+    s = Service(tmp_path, env={"PILCO_MAX_WORKERS": "1"})
+    try:
+        c = s.client
+        busy = s.ready_session()
+        job = c.post(f"/api/sessions/{busy}/jobs", json={"kind": "random_trial"}).json()
+        assert s.wait_job(job["id"])["status"] == "done"
+        job = c.post(f"/api/sessions/{busy}/jobs", json={"kind": "learn", "iterations": 3}).json()
+        other = c.post("/api/sessions", json={}).json()["id"]
+        page.goto(s.url + "/")
+        page.select_option("#session-select", str(other))
+        expect(page.locator("#camera-empty")).to_contain_text("workers are busy", timeout=60_000)
+        shot(page, "8-workers-busy")
+        c.post(f"/api/jobs/{job['id']}/cancel")
+    finally:
+        s.close()
