@@ -453,7 +453,11 @@ async function plots() {
     color: "#00897b", dots: true, label: "policy trial", unit: "%" }],
   { xlabel: "trial", ylabel: "inside 95% (%)", integerX: true, yMin: 0,
     refs: [{ y: 95, label: "calibrated: 95%", color: "#2e7d32" }] });
-  if (!trials.length) return;
+  if (!trials.length) {  // nothing of another session's left on the plots
+    for (const id of ["plot-j", "plot-x", "plot-y", "plot-z", "plot-cost"]) $(id).innerHTML = "";
+    $("pred-caption").textContent = "predicted (mean ± 2σ, the model's noise included) and observed state, and cost per step";
+    return;
+  }
   const [policies, preds, models] = await Promise.all([api("GET", `/api/sessions/${s.id}/policies`),
     api("GET", `/api/sessions/${s.id}/predictions`), api("GET", `/api/sessions/${s.id}/models`)]);
   const last = policies[policies.length - 1];

@@ -145,7 +145,7 @@ def test_detected_tower_is_drawn_edited_and_captured(service, page):
         ]
         for i in range(2)
     ]
-    shot(page, "5-detected")
+    shot(page, "9-detected")
     page.click("#capture")
     expect(page.locator("#random")).to_be_enabled(timeout=60_000)
     stored = service.client.get(f"/api/sessions/{sid}").json()["obstacles"]
