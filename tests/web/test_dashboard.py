@@ -116,6 +116,7 @@ def test_narrow_screen(service, page):
 def test_detected_tower_is_drawn_edited_and_captured(service, page):
     """B4, setup 2: the three tower blocks found in the depth image, drawn on the camera
     image; the operator unticks one and captures: the two others are stored."""
+    page.set_viewport_size({"width": 1280, "height": 800})
     page.goto(service.url + "/")
     page.select_option("select[name=block]", "B4")
     page.select_option("select[name=setup]", "2")
