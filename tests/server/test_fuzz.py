@@ -11,6 +11,7 @@ schema-valid request must not get 4xx) is not run on them: an archive's cross-fi
 (states = controls + 1, unique trial indices) and a calibration's distinct channels."""
 
 import random
+import re
 
 import pytest
 import schemathesis
@@ -107,7 +108,7 @@ def test_unsupported_methods_answer_405_with_allow(service):
     exactly the methods the document lists for that path."""
     doc = service.client.get("/openapi.json").json()
     for path, ops in doc["paths"].items():
-        url = path.replace("{session_id}", "1").replace("{job_id}", "1").replace("{index}", "0")
+        url = re.sub(r"\{(\w+)\}", lambda m: "1" if m[1].endswith("_id") else "0", path)
         documented = {m.upper() for m in ops}
         for method in {"OPTIONS", "PUT", "PATCH", "DELETE", "POST"} - documented:
             r = service.client.request(method, url)
