@@ -387,7 +387,7 @@ class Worker:
                     self.store.progress(job.id, iteration=i, phase="model")
                     self._learn_iteration(job)
             elif job.kind == "test":
-                self._gate(job, self._forecast(job))
+                self._gate(self._forecast(job), accepted=bool(job.params.get("accept_risk")))
                 for _ in range(int(job.params.get("runs", 1))):
                     self._trial(job, self.learner.policy, "test")
             else:
@@ -429,6 +429,8 @@ class Worker:
                 return True
             return False
 
+        # accept_risk covers only the refused policy the operator was shown, never a new one
+        accepted = self._pending is not None and bool(job.params.get("accept_risk"))
         if self._pending is not None:  # the refused policy, on the same data: run it as forecast
             prediction, self._pending = self._pending, None
         else:
@@ -437,7 +439,7 @@ class Worker:
             if self._cancelled_in_search:
                 raise JobCancelled()
         try:
-            self._gate(job, self._forecast(job, prediction))
+            self._gate(self._forecast(job, prediction), accepted)
         except RiskRefused:
             self._pending = prediction
             raise
@@ -483,11 +485,12 @@ class Worker:
             return _error(409, "run the random trial first")
         return Reply(True, self._forecast())
 
-    def _gate(self, job, forecast: dict) -> None:
+    def _gate(self, forecast: dict, accepted: bool) -> None:
         """On the real arm, refuse a policy trial whose probability of entering the tower is
-        above the session's ``max_collision_risk``, or unknown, unless the job accepts it."""
+        above the session's ``max_collision_risk``, or unknown, unless the operator accepted
+        the risk of this very policy (a test job's, or a learn job's pending one)."""
         limit = forecast["max_collision_risk"]
-        if limit is None or job.params.get("accept_risk"):
+        if limit is None or accepted:
             return
         p = forecast["collision_probability"]
         if p is None or p > limit:

@@ -138,7 +138,8 @@ def test_a_risky_policy_trial_is_refused_unless_the_risk_is_accepted(rig, frames
     """A tower block where the block is (the replayed frames do not move it): the forecast
     says every trial enters it. A test run is refused with the forecast and nothing stored; a
     learning iteration is refused by its worker after the search; the same policy then runs
-    when the request accepts the risk, without a new search."""
+    when the request accepts the risk, without a new search, and the job's next iteration,
+    a policy nobody was shown, is refused again."""
     service, _ = rig
     c, pixel = service.client, frames[1]
     first = _ready_real_session(c, pixel)
@@ -164,9 +165,14 @@ def test_a_risky_policy_trial_is_refused_unless_the_risk_is_accepted(rig, frames
     r = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "learn"})
     assert r.status_code == 409 and r.json()["forecast"]["pending"]
 
-    job = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "learn", "accept_risk": True}).json()
+    # Accepting covers the policy shown, not the next iteration's new one: refused again.
+    job = c.post(
+        f"/api/sessions/{sid}/jobs", json={"kind": "learn", "iterations": 2, "accept_risk": True}
+    ).json()
     done = service.wait_job(job["id"])
-    assert done["status"] == "done", done["error"]
-    assert "optimisation_iteration" not in done["progress"]  # the refused policy, not searched
-    assert [t["kind"] for t in c.get(f"/api/sessions/{sid}/trials").json()] == ["random", "policy"]
-    assert not c.get(f"/api/sessions/{sid}/forecast").json()["pending"]
+    assert done["status"] == "failed" and done["error"].startswith("refused")
+    trials = c.get(f"/api/sessions/{sid}/trials").json()
+    assert [t["kind"] for t in trials] == ["random", "policy"]
+    assert trials[1]["forecast"]["cost"] == pending["cost"]  # the refused policy, not searched
+    again = c.get(f"/api/sessions/{sid}/forecast").json()
+    assert again["pending"] and again["cost"] != pending["cost"]
