@@ -154,16 +154,23 @@ def improve(learner: Learner, progress: Callable | None = None):
     return learner.predict()
 
 
-def tower_of(task: Task, edge: float, target, obstacles, frame) -> Tower | None:
-    """The tower's geometry in the camera frame for the forecast: ``up`` from the table's
-    plane in the depth ``frame`` (``robot/scene.py``); the blocks are the obstacle centres
-    given at capture, else the task's n blocks stacked under the target. None where the
-    table is not found."""
+def table_up(frame) -> np.ndarray | None:
+    """The table plane's normal ("up") in the camera frame from the depth ``frame``
+    (``robot/scene.py``), or None where the table is not found. The camera and the table stand
+    still, so callers fit it once per capture (a RANSAC fit takes about 0.5 s)."""
     from .robot.scene import table_plane
 
     try:
-        up = table_plane(frame).normal
+        return table_plane(frame).normal
     except ValueError:
+        return None
+
+
+def tower_of(task: Task, edge: float, target, obstacles, up) -> Tower | None:
+    """The tower's geometry in the camera frame for the forecast, "up" being the table's normal
+    (``table_up``): the blocks are the obstacle centres given at capture, else the task's n
+    blocks stacked under the target. None where the table was not found."""
+    if up is None:
         return None
     if obstacles:
         return Tower(np.asarray(obstacles, float), up, edge)

@@ -103,6 +103,7 @@ class Worker:
         self.learner = None
         self._pending = None  # the prediction of a policy whose trial the forecast refused
         self._told: dict | None = None  # the forecast of the trial about to run
+        self._up = None  # the table's normal, fitted once per capture (pilco_rig.table_up)
         if row.seed_pixel is not None:  # a restarted worker: seed again where it was clicked
             pixel = self.robot.block_pixel() if self.robot.ground_truth else row.seed_pixel
             with suppress(ValueError):
@@ -325,6 +326,7 @@ class Worker:
                 409, "on the real arm give the obstacles as a list of centres (camera frame, m)"
             )
         r, arm = self.robot, self.robot.arm
+        self._up = None  # the table is fitted again for the new capture's forecasts
         arm.close_gripper()
         arm.move_to(self.task.start_pulses(self.settings), self.episode.ramp)
         if self.robot.ground_truth:  # the ramp from the rest pose may pass through a tall tower
@@ -462,12 +464,10 @@ class Worker:
         if prediction is None and self.learner.model is None:
             self.learner.fit_model()
         row = self.store.session()
+        if self._up is None:
+            self._up = pilco_rig.table_up(self.robot.camera.latest())
         tower = pilco_rig.tower_of(
-            self.task,
-            self.settings.block.edge,
-            row.target,
-            row.obstacles,
-            self.robot.camera.latest(),
+            self.task, self.settings.block.edge, row.target, row.obstacles, self._up
         )
         f = pilco_rig.trial_forecast(self.learner, tower, prediction).as_dict()
         out = {**f, "max_collision_risk": self._risk_limit(), "pending": self._pending is not None}

@@ -50,6 +50,7 @@ class _Session:
         from ..robot.tasks import Task
 
         self.run = start_run(Task(block, setup), seed, obstacles=obstacles)
+        self.up = None  # the table's normal in the camera frame (pilco_rig.table_up)
         if learner is not None:  # transfer: this task's cost and p(x0), the old data and model
             new = self.run.learner
             self.run.learner = learner.transfer(cost=new.cost, m0=new.m0, S0=new.S0)
@@ -66,14 +67,16 @@ class _Session:
         the calibration of its prediction: the coverage of the predicted 95% ellipsoids of the
         observed state (``pilco_rig.coverage``) and the observed against the predicted cost."""
         from ..db import arr
-        from ..pilco_rig import coverage, improve, outcome, tower_of, trial_forecast
+        from ..pilco_rig import coverage, improve, outcome, table_up, tower_of, trial_forecast
 
         learner, run = self.run.learner, self.run
         t0 = time.perf_counter()
         means, covs, costs = improve(learner)  # fit, improve, predict
         seconds = time.perf_counter() - t0
+        if self.up is None:  # the table, fitted once: the camera stands still
+            self.up = table_up(run.robot.camera.latest())
         tower = tower_of(  # the task's tower under the target, with or without penalties
-            run.task, run.robot.settings.block.edge, run.target, [], run.robot.camera.latest()
+            run.task, run.robot.settings.block.edge, run.target, [], self.up
         )
         told = trial_forecast(learner, tower, (means, covs, costs))
         predicted_observed = float(np.sum(learner.predict(observed=True)[2]))
