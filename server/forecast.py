@@ -6,15 +6,18 @@ the gripper's fingers enter a tower block.
 How, and how exact (docs/forecast.md):
 
 - **Where a collision is.** A tower block of edge ``e`` centred at ``c`` is entered when the
-  held block's centre x is at most ``e + FINGER - PENETRATION`` from the tower block's vertical
-  axis and its height above ``c`` is within ``e - PENETRATION`` (a cylinder around the block:
-  the fingers add ``FINGER`` on the sides; the cylinder is yaw-free, since neither the block's
-  nor the tower's yaw is in the state). The held block resting on the top block is at height
-  ``e`` above it: a placement, outside. ``PENETRATION`` absorbs what the tracker and the
-  moment-matched Gaussian cannot resolve (a block pressed 1-3 mm into soft foam is a placement).
-- **Each step.** p_t = P(x_t in the union of the cylinders) under N(m_t, S_t), estimated with
-  ``SAMPLES`` scrambled Sobol points pushed through the Cholesky factor of S_t (quasi Monte
-  Carlo: a fixed point set, so the forecast is deterministic; error well under 1% absolute).
+  held block's centre x is less than ``e + FINGER`` from the tower block's vertical axis and its
+  height above ``c`` is within ``e - PLACEMENT`` (a cylinder around the block: two blocks touch
+  side by side at ``e``, and the fingers add ``FINGER`` on the sides; the cylinder is yaw-free,
+  since neither the block's nor the tower's yaw is in the state). The held block resting on
+  the top block is at height ``e`` above it: a placement, outside; ``PLACEMENT`` is the
+  simulator's tolerance of its placement rule (a block pressed up to 3 mm into the foam).
+- **Each step.** The block moves up to 8 cm in one 0.5 s step, so a step's state alone misses
+  a path that crosses a block between two states: step t is entered when the straight path
+  from x_{t-1} to x_t is (``SUBSTEPS`` points on it, x_0 from p(x_0)). p_t is that probability
+  under N(m_t, S_t), estimated with ``SAMPLES`` scrambled Sobol points pushed through the
+  Cholesky factor of S_t (quasi Monte Carlo: a fixed point set, so the forecast is
+  deterministic; error well under 1% absolute).
 - **The trial.** The marginals p(x_t) do not give the joint over time, so the probability that
   some step enters is bounded: max_t p_t <= P <= min(1, sum_t p_t). The estimate reported
   couples the steps by the same standard-normal point at every step (the i-th point is one
@@ -32,7 +35,8 @@ from numpy.typing import ArrayLike
 from scipy.stats import norm, qmc
 
 SAMPLES = 4096
-PENETRATION = 0.01  # m: a placement pressed into the top block is not a collision
+PLACEMENT = 0.003  # m: a placement pressed this far into the top block is not a collision
+SUBSTEPS = 8  # points on each step's straight path from x_{t-1} to x_t
 FINGER = 0.008  # m: the fingers' reach beyond the held block's sides (sim: 4 mm gap + 4 mm)
 RISKY = 0.01  # a step whose collision probability exceeds this is shown as risky
 
@@ -56,7 +60,7 @@ class Tower:
     def entered(self, points: np.ndarray) -> np.ndarray:
         """Whether each point (..., 3), as the held block's centre, enters a tower block."""
         hit = np.zeros(points.shape[:-1], bool)
-        radius, half_height = self.edge + FINGER - PENETRATION, self.edge - PENETRATION
+        radius, half_height = self.edge + FINGER, self.edge - PLACEMENT
         for c in self.centres:
             d = points - c
             height = d @ self.up
@@ -104,8 +108,10 @@ def forecast(
     target: ArrayLike,
     tower: Tower | None,
     z: np.ndarray | None = None,
+    start: tuple[ArrayLike, ArrayLike] | None = None,
 ) -> Forecast:
-    """The forecast of a trial from its predicted p(x_1..x_T) and E[c(x_t)]."""
+    """The forecast of a trial from its predicted p(x_1..x_T), E[c(x_t)] and ``start``, the
+    mean and covariance of p(x_0) (without it, step 1 is its state x_1 alone)."""
     z = standard_points() if z is None else z
     x = trajectories(means, covs, z)
     d = 100 * np.linalg.norm(x[-1] - np.asarray(target, float), axis=-1)
@@ -113,7 +119,7 @@ def forecast(
     probability = bounds = None
     steps: list[float] = []
     if tower is not None and len(tower.centres):
-        hit = tower.entered(x)  # (T, n)
+        hit = _entered_on_paths(tower, x, None if start is None else trajectories(*start, z))
         p = hit.mean(1)
         steps = [float(v) for v in p]
         probability = float(hit.any(0).mean())
@@ -127,3 +133,13 @@ def forecast(
         step_collision=steps,
         risky_steps=[t + 1 for t, v in enumerate(steps) if v > RISKY],
     )
+
+
+def _entered_on_paths(tower: Tower, x: np.ndarray, x0: np.ndarray | None) -> np.ndarray:
+    """(T, n): whether point i's straight path from x_{t-1} to x_t enters the tower."""
+    s = np.linspace(0.0, 1.0, SUBSTEPS + 1)[1:, None, None]
+    hit = np.empty(x.shape[:2], bool)
+    for t in range(len(x)):
+        before = x[t - 1] if t > 0 else (x0[0] if x0 is not None else x[0])
+        hit[t] = tower.entered(before + s * (x[t] - before)).any(0)
+    return hit

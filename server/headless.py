@@ -106,6 +106,8 @@ def start_run(
     robot = SimRobot(settings, task.n_tower, seed).__enter__()
     tracker = Tracker(settings.block.edge, TrackerSettings())
     x0, target = capture_start_and_target(robot, task, tracker, episode)
+    if obstacles is None:
+        obstacles = episode.tower_penalties
     use_obstacles = task.setup == 2 if obstacles is None else obstacles
     centres = [robot.to_camera(c) for c in task.obstacles(settings)] if use_obstacles else []
     learner = make_learner(task, settings, x0, target, centres, seed, episode, config)

@@ -181,7 +181,9 @@ def trial_forecast(learner: Learner, tower: Tower | None, prediction=None) -> Fo
     """The forecast of the next trial of ``learner``'s policy (``server/forecast.py``) from
     ``prediction`` (means, covs, costs), or from the learner's prediction now."""
     means, covs, costs = prediction if prediction is not None else learner.predict()
-    return forecast(means, covs, costs, learner.cost.target, tower)
+    return forecast(
+        means, covs, costs, learner.cost.target, tower, start=(learner.m0[None], learner.S0[None])
+    )
 
 
 @dataclass

@@ -178,6 +178,11 @@ class EpisodeSettings(_Settings):
         "block's tilt (the pitch the commanded pulses give the hand; 0.08: a 20 deg tilt costs "
         "as much as 2.8 cm off the target); 0: the paper's cost on the block's position alone",
     )
+    tower_penalties: bool | None = Field(
+        None,
+        description="headless runs (run, sweep): the tower's Gaussian penalties in the cost "
+        "(RSS 2011 Sec. IV-D) in either setup; null: the paper's protocol, setup 2 only",
+    )
 
 
 class TrackerSettings(_Settings):

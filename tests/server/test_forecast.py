@@ -3,7 +3,7 @@
 import numpy as np
 from scipy.stats import norm, rice
 
-from server.forecast import FINGER, PENETRATION, Tower, forecast
+from server.forecast import FINGER, PLACEMENT, Tower, forecast
 
 EDGE = 0.04
 UP = np.array([0.1, -0.9, 0.3]) / np.linalg.norm([0.1, -0.9, 0.3])  # a camera frame's "up"
@@ -30,7 +30,7 @@ def test_step_probability_matches_the_closed_form_of_an_isotropic_gaussian():
     tower = _tower()
     c = tower.centres[0]
     s = 0.012
-    R, H = EDGE + FINGER - PENETRATION, EDGE - PENETRATION
+    R, H = EDGE + FINGER, EDGE - PLACEMENT
     for off_h, off_up in [(0.0, 0.0), (0.03, 0.02), (0.045, -0.01), (0.01, 0.035)]:
         m = c + _horizontal(off_h) + off_up * UP
         f = forecast([m], [s**2 * np.eye(3)], [0.0], TARGET, tower)
@@ -53,13 +53,28 @@ def test_step_probability_of_a_correlated_gaussian_matches_monte_carlo():
 
 def test_a_placement_is_not_a_collision_and_pressing_through_the_top_is():
     tower = _tower(2)
-    S = [0.002**2 * np.eye(3)]
+    S = [0.001**2 * np.eye(3)]
     on_top = forecast([TARGET], S, [0.0], TARGET, tower)
-    assert on_top.collision_probability < 1e-3
+    assert on_top.collision_probability < 0.01  # 3 sigma above the placement tolerance
     inside = forecast([TARGET - 0.025 * UP], S, [0.0], TARGET, tower)
     assert inside.collision_probability > 0.999
     beside = forecast([tower.centres[0] + _horizontal(0.06)], S, [0.0], TARGET, tower)
     assert beside.collision_probability < 1e-3  # beyond the block and the fingers
+
+
+def test_a_path_that_crosses_a_block_between_two_steps_enters_it():
+    """Two states on either side of the top block, at its height: neither enters, the straight
+    path between them does; from p(x_0), the first step's path counts too."""
+    tower = _tower(2)
+    c, S = tower.centres[1], [0.002**2 * np.eye(3)] * 2
+    left, right = c + _horizontal(-0.07), c + _horizontal(0.07)
+    assert not tower.entered(np.array([left, right])).any()
+    crossing = forecast([left, right], S, [0.0, 0.0], TARGET, tower)
+    assert crossing.step_collision[0] < 1e-3 and crossing.step_collision[1] > 0.999
+    above = right + 0.1 * UP
+    f = forecast([right, above], S, [0.0, 0.0], TARGET, tower, start=(left[None], S[0][None]))
+    assert f.step_collision[0] > 0.999 and f.step_collision[1] < 1e-3
+    assert f.risky_steps == [1]
 
 
 def test_the_trial_probability_lies_between_its_bounds():
