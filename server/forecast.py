@@ -119,7 +119,7 @@ def forecast(
     probability = bounds = None
     steps: list[float] = []
     if tower is not None and len(tower.centres):
-        hit = _entered_on_paths(tower, x, None if start is None else trajectories(*start, z))
+        hit = entered_on_paths(tower, x, None if start is None else trajectories(*start, z))
         p = hit.mean(1)
         steps = [float(v) for v in p]
         probability = float(hit.any(0).mean())
@@ -135,7 +135,7 @@ def forecast(
     )
 
 
-def _entered_on_paths(tower: Tower, x: np.ndarray, x0: np.ndarray | None) -> np.ndarray:
+def entered_on_paths(tower: Tower, x: np.ndarray, x0: np.ndarray | None) -> np.ndarray:
     """(T, n): whether point i's straight path from x_{t-1} to x_t enters the tower."""
     s = np.linspace(0.0, 1.0, SUBSTEPS + 1)[1:, None, None]
     hit = np.empty(x.shape[:2], bool)

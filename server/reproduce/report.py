@@ -120,12 +120,35 @@ def reliability(col: list[dict]) -> dict:
     return {
         "trials": len(told),
         "bins": rows,
+        "observed_path": _observed_path_split(told),
         "mean_predicted": float(p.mean()) if len(p) else None,
         "observed": float(hit.mean()) if len(p) else None,
         "brier": float(np.mean((p - hit) ** 2)) if len(p) else None,
         "brier_of_base_rate": float(np.mean((hit.mean() - hit) ** 2)) if len(p) else None,
         "distance_interval_coverage": _rate(inside),
     }
+
+
+def _observed_path_split(told: list[dict]) -> dict | None:
+    """Which of the forecast's misses are its region's and which its probabilities': whether
+    each trial's observed path (the tracked states, straight between steps) entered the
+    region, beside whether the trial collided. A collision whose path stayed outside is a
+    miss of the geometry; one whose path entered but was given a low probability, of p(x_t)."""
+    from ..forecast import Tower, entered_on_paths
+
+    split = {"collided_inside": 0, "collided_outside": 0, "clean_inside": 0, "clean_outside": 0}
+    for it in told:
+        geo, states = it["forecast"].get("tower"), np.array(it.get("states") or [], float)
+        if not geo or len(states) < 2:
+            continue
+        tower = Tower(np.array(geo["centres"]), np.array(geo["up"]), geo["edge"])
+        states = states[~np.isnan(states).any(1)]
+        entered = bool(entered_on_paths(tower, states[1:, None], states[:1, None]).any())
+        key = ("collided_" if it["collisions"] > 0 else "clean_") + (
+            "inside" if entered else "outside"
+        )
+        split[key] += 1
+    return split if sum(split.values()) else None
 
 
 def _reliability_lines(res: dict) -> list[str]:
@@ -153,6 +176,16 @@ def _reliability_lines(res: dict) -> list[str]:
         f"was inside the forecast's 95% interval in {_fmt(r['distance_interval_coverage'], True)}"
         " of the trials.",
     ]
+    o = r.get("observed_path")
+    if o:
+        lines += [
+            "",
+            "Whose misses (the observed path, straight between the tracked states, against the "
+            f"forecast's region): of {o['collided_inside'] + o['collided_outside']} trials that "
+            f"collided, {o['collided_outside']} never entered the region (the geometry's "
+            f"misses); of {o['clean_inside'] + o['clean_outside']} that did not, "
+            f"{o['clean_inside']} entered it. The rest of the gap is the predicted p(x_t).",
+        ]
     return lines
 
 

@@ -96,6 +96,9 @@ class _Session:
                 "collision_bounds": told.collision_bounds,
                 "distance_cm": told.distance_cm,
                 "distance_interval_cm": told.distance_interval_cm,
+                "tower": None  # its geometry: the report checks the observed path against it
+                if tower is None
+                else {"centres": arr(tower.centres), "up": arr(tower.up), "edge": tower.edge},
             },
             "n": int(len(learner.model.X)),
             "states": arr(rec.states),

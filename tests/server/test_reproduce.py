@@ -64,6 +64,11 @@ def test_numbers_come_from_the_stored_runs(report):
     assert rel["brier"] == pytest.approx(
         np.mean((np.array(p) - [t["collisions"] > 0 for t in train]) ** 2)
     )
+    split = rel["observed_path"]  # each trial's tracked path against its stored tower
+    assert sum(split.values()) == len(train)
+    assert split["collided_inside"] + split["collided_outside"] == sum(
+        t["collisions"] > 0 for t in train
+    )
     d = [t["distance_cm"] for s in (0, 1) for t in runs[f"collision-B2-seed{s}-without"]["tests"]]
     assert res["table3"]["without"]["B2"]["distance_cm"]["mean"] == pytest.approx(np.mean(d))
     first = [
