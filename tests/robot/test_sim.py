@@ -273,3 +273,35 @@ def test_the_block_goes_back_into_the_gripper_only_clear_of_the_table():
         frame = robot.camera.latest()
         assert world.block_centre()[2] > 0.05  # in the gripper at the start pose, not the table
         assert robot.true_state(frame)[2] > 0
+
+
+@pytest.mark.parametrize("beside", [0.0, 0.05])
+def test_a_block_that_lands_on_the_top_while_moving_sideways_drags_it_along(beside):
+    """What the learned setup-1 policies that fail to deposit do (docs/reproduction.md): one
+    command from 4 cm above and ``beside`` the target to 3 cm below it. Straight down (1 cm
+    below), the block lands and is deposited with the tower in place. Coming from the side, it
+    lands on the top face short of the target and slides there pressing, dragging the top
+    block along by centimetres: no collision by the paper's rule (its bottom face on the top
+    face), but the tower is displaced."""
+    task = Task(3, 1)
+    with SimRobot(QUIET, n_tower=task.n_tower, seed=0) as robot:
+        settings = robot.settings
+        target = task.target_position(settings)
+
+        def pulses(p):
+            q = kinematics.inverse(p, settings.arm)
+            return kinematics.degrees_to_pulses(q, settings.servo)
+
+        robot.arm.move_to(pulses(target + [-beside, 0.0, 0.04]), 1.5)
+        robot.rebuild_tower()
+        t0 = robot.clock.now()
+        robot.arm.send(pulses(target - [0.0, 0.0, 0.03 if beside else 0.01]), 0.35)
+        robot.clock.sleep_until(t0 + 2.0)
+        assert robot.collisions_since(t0) == 0
+        shift, _ = robot.world.tower_displacement()
+        if beside:
+            assert shift > 0.02
+        else:
+            robot.arm.open_gripper()
+            robot.clock.sleep_until(robot.clock.now() + 1.5)
+            assert shift < 0.003 and robot.deposit_success()
