@@ -161,8 +161,8 @@ def test_a_camera_that_cannot_start_says_why_where_the_image_would_be(service, p
     ).json()["id"]
     page.goto(service.url + "/")
     page.select_option("#session-select", str(sid))
-    expect(page.locator("#camera-empty")).to_contain_text(
-        "cannot open the SSC-32 port", timeout=30_000
+    expect(page.locator("#camera-empty")).to_contain_text(  # a worker process starts first
+        "cannot open the SSC-32 port", timeout=90_000
     )
     expect(page.locator("#camera")).to_be_hidden()
     shot(page, "6-no-camera")
