@@ -277,7 +277,7 @@ def test_the_block_goes_back_into_the_gripper_only_clear_of_the_table():
 
 @pytest.mark.parametrize("beside", [0.0, 0.05])
 def test_a_block_that_lands_on_the_top_while_moving_sideways_drags_it_along(beside):
-    """What the learned setup-1 policies that fail to deposit do (docs/reproduction.md): one
+    """What the learned setup-1 policies that fail to deposit do (docs/experiments.md): one
     command from 4 cm above and ``beside`` the target to 3 cm below it. Straight down (1 cm
     below), the block lands and is deposited with the tower in place. Coming from the side, it
     lands on the top face short of the target and slides there pressing, dragging the top
