@@ -86,16 +86,34 @@ def make_learner(
     lim = settings.limits
     policy = holding_policy(task.start_pulses(settings), 3, [lim.u_min] * 4, [lim.u_max] * 4)
     config = config or default_learner_config(episode, seed)
-    cost = Cost(target, block_widths(edge), obstacles, tilt_coordinate(settings, episode))
+    controls = control_coordinates(task, settings, episode)
+    cost = Cost(target, block_widths(edge), obstacles, controls)
     return Learner(policy, cost, x0, start_covariance(edge), config)
 
 
-def tilt_coordinate(settings: RigSettings, episode: EpisodeSettings):
-    """The cost's control coordinate y = tilt_scale * tilt(u) (m), or None (the paper)."""
-    if not episode.tilt_scale:
-        return None
-    p, q = kinematics.tilt_map(settings.servo)
-    return episode.tilt_scale * p[None, :], [episode.tilt_scale * q]
+def control_coordinates(task: Task, settings: RigSettings, episode: EpisodeSettings):
+    """The cost's control coordinates ``y = P u + q`` (m, target 0), or None (the paper):
+
+    - tilt: ``tilt_scale * tilt(u)``, the pitch the pulses give the hand;
+    - aim: ``aim_scale * (h(u) - h*)``, the height the pulses would hold the block at (the
+      kinematics linearized at the target's pulses) above the target's height h*. The tower
+      stops a block commanded below the target at the target's height, so without it the
+      learner sees no cost in aiming into the tower, and a block that lands on the top face
+      short of the target drags the top block along (docs/experiments.md).
+    """
+    rows, offsets = [], []
+    if episode.tilt_scale:
+        p, q = kinematics.tilt_map(settings.servo)
+        rows.append(episode.tilt_scale * p)
+        offsets.append(episode.tilt_scale * q)
+    if episode.aim_scale:
+        goal = task.target_position(settings)
+        pose = kinematics.inverse(goal, settings.arm)
+        u_goal = kinematics.degrees_to_pulses(pose, settings.servo)
+        p, q = kinematics.height_map(u_goal, settings.servo, settings.arm)
+        rows.append(episode.aim_scale * p)
+        offsets.append(episode.aim_scale * (q - goal[2]))
+    return (np.array(rows), offsets) if rows else None
 
 
 def capture_start_and_target(

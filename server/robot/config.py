@@ -178,6 +178,14 @@ class EpisodeSettings(_Settings):
         "block's tilt (the pitch the commanded pulses give the hand; 0.08: a 20 deg tilt costs "
         "as much as 2.8 cm off the target); 0: the paper's cost on the block's position alone",
     )
+    aim_scale: float = Field(
+        0.0,
+        ge=0,
+        description="the cost's aim coordinate: metres of distance per metre that the "
+        "commanded pulses would hold the block above or below the target's height (the arm's "
+        "kinematics, linearized at the target); it keeps the policy from pressing the block "
+        "into the tower; 0: the paper's cost (docs/experiments.md, the aim sweep)",
+    )
     tower_penalties: bool | None = Field(
         None,
         description="headless runs (run, sweep): the tower's Gaussian penalties in the cost "

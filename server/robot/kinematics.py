@@ -33,6 +33,21 @@ def tilt_map(servo: ServoModel) -> tuple[np.ndarray, float]:
     return p, -3.0 * per_ms * servo.centre
 
 
+def height_map(u: ArrayLike, servo: ServoModel, arm: ArmGeometry) -> tuple[np.ndarray, float]:
+    """(p, q): the block centre's height for pulses v, linearized at pulses u:
+    ``h(v) ~ p @ v + q`` (m, v in ms), by central differences of ``forward``. For the
+    wrist-down poses within 1 cm of the targets of B2-B6 it is off by at most 1.2 mm, within
+    3 cm by 5-19 mm (B6, the highest, the most)."""
+    u = np.asarray(u, float)
+
+    def h(v: np.ndarray) -> float:
+        return float(forward(pulses_to_degrees(v, servo), arm)[2])
+
+    step = 1e-4
+    p = np.array([(h(u + step * e) - h(u - step * e)) / (2 * step) for e in np.eye(len(u))])
+    return p, h(u) - float(p @ u)
+
+
 def forward(q_deg: ArrayLike, arm: ArmGeometry) -> np.ndarray:
     """Block centre (..., 3) for joint angles (..., 4) in degrees."""
     q = np.deg2rad(np.asarray(q_deg, float))

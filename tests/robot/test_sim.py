@@ -240,6 +240,27 @@ def test_the_tilt_map_of_the_pulses_is_the_held_blocks_tilt():
             assert robot.world.block_tilt() == pytest.approx(commanded, abs=1.0)  # sag and play
 
 
+def test_the_height_map_of_the_pulses_is_the_held_blocks_height_near_the_target():
+    """kinematics.height_map against the simulation (no tower): around B4's target, the change
+    of the held block's height from the target's pulses is p @ (u - u*), to the sag."""
+    task = Task(4, 1)
+    goal = task.target_position(STIFF)
+    pose = kinematics.inverse(goal, STIFF.arm)
+    u_goal = kinematics.degrees_to_pulses(pose, STIFF.servo)
+    p, q = kinematics.height_map(u_goal, STIFF.servo, STIFF.arm)
+    assert p @ u_goal + q == pytest.approx(goal[2], abs=1e-9)
+    with SimRobot(STIFF, seed=0) as robot:
+        heights = []
+        for d in ([0, 0, 0], [0, 0, -0.01], [0.008, -0.005, 0.006], [-0.006, 0.008, -0.004]):
+            u = kinematics.degrees_to_pulses(kinematics.inverse(goal + d, STIFF.arm), STIFF.servo)
+            robot.arm.move_to(u, 1.0)
+            robot.clock.sleep_until(robot.clock.now() + 1.0)
+            heights.append((robot.world.block_centre()[2], p @ u + q))
+    (h0, m0), *others = heights
+    for h, m in others:
+        assert h - h0 == pytest.approx(m - m0, abs=0.002)
+
+
 def test_the_rest_pose_does_not_scatter_a_tall_tower_before_the_first_trial():
     """At the rest pose the held block overlaps a tower of three or more; until the tower is
     first rebuilt (at the start pose) the arm passes through it, after that it is solid."""
