@@ -95,8 +95,9 @@ def control_coordinates(task: Task, settings: RigSettings, episode: EpisodeSetti
     """The cost's control coordinates ``y = P u + q`` (m, target 0), or None (the paper):
 
     - tilt: ``tilt_scale * tilt(u)``, the pitch the pulses give the hand;
-    - aim: ``aim_scale * (h(u) - h*)``, the height the pulses would hold the block at (the
-      kinematics linearized at the target's pulses) above the target's height h*. The tower
+    - aim: ``aim_scale * (h(u) - h* - aim_clearance)``, the height the pulses would hold the
+      block at (the kinematics linearized at the target's pulses) above the target's height h*
+      and the clearance. The tower
       stops a block commanded below the target at the target's height, so without it the
       learner sees no cost in aiming into the tower, and a block that lands on the top face
       short of the target drags the top block along (docs/experiments.md).
@@ -112,7 +113,7 @@ def control_coordinates(task: Task, settings: RigSettings, episode: EpisodeSetti
         u_goal = kinematics.degrees_to_pulses(pose, settings.servo)
         p, q = kinematics.height_map(u_goal, settings.servo, settings.arm)
         rows.append(episode.aim_scale * p)
-        offsets.append(episode.aim_scale * (q - goal[2]))
+        offsets.append(episode.aim_scale * (q - goal[2] - episode.aim_clearance))
     return (np.array(rows), offsets) if rows else None
 
 

@@ -186,6 +186,12 @@ class EpisodeSettings(_Settings):
         "kinematics, linearized at the target); it keeps the policy from pressing the block "
         "into the tower; 0: the paper's cost (docs/experiments.md, the aim sweep)",
     )
+    aim_clearance: float = Field(
+        0.0,
+        ge=0,
+        description="the aim coordinate's goal above the target's height (m): a block "
+        "commanded there hovers and is dropped instead of pressed onto the top block",
+    )
     tower_penalties: bool | None = Field(
         None,
         description="headless runs (run, sweep): the tower's Gaussian penalties in the cost "
