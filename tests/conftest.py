@@ -1,11 +1,24 @@
-"""Shared by every test: single-threaded BLAS, EGL rendering, and recorded camera frames."""
+"""Shared by every test: single-threaded BLAS, EGL rendering, one jax compile cache for the
+whole suite, and recorded camera frames."""
 
 import os
+from pathlib import Path
 
 import pytest
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
+# Every process of the suite (the pytest workers, the services' workers, the sweeps' and the
+# reproductions' jobs) compiles the same few shapes: each compiles it once for all of them.
+# Tests of the cache itself (tests/server/test_warmup.py) give their processes their own.
+JAX_CACHE = Path(__file__).resolve().parents[1] / "data" / "jax-cache"
+os.environ.setdefault("PILCO_JAX_CACHE", str(JAX_CACHE))
+
+
+def pytest_configure(config):
+    from learner import enable_compilation_cache
+
+    enable_compilation_cache(os.environ["PILCO_JAX_CACHE"])
 
 
 @pytest.fixture(scope="module")

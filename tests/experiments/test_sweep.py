@@ -24,8 +24,8 @@ PLAN = make_plan([2], [1], [0, 1], 1, 1, SETS)
 
 
 @pytest.fixture(scope="module")
-def jax_cache(tmp_path_factory):
-    return {"PILCO_JAX_CACHE": str(tmp_path_factory.mktemp("jax-cache"))}
+def jax_cache():
+    return {"PILCO_JAX_CACHE": os.environ["PILCO_JAX_CACHE"]}  # the suite's (tests/conftest.py)
 
 
 @pytest.fixture(scope="module")

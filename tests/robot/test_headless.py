@@ -20,6 +20,13 @@ pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
 SEEDS = (0, 1, 2)
 
 
+def _compile_cache() -> None:
+    """The suite's jax compile cache (tests/conftest.py) in a fresh process."""
+    from learner import enable_compilation_cache
+
+    enable_compilation_cache(os.environ["PILCO_JAX_CACHE"])
+
+
 def _b2_session(seed: int) -> dict:
     """One fixed-seed learning run on B2 (setup 1), reduced to what the tests look at."""
     run = run_session(Task(2, 1), iterations=10, seed=seed)
@@ -41,7 +48,9 @@ def b2_runs():
     """Three seeds, two at a time in fresh processes. One seed is not enough: the learning
     run is chaotic in floating-point rounding (L-BFGS over 150 iterations, ten times), so a
     numerically equivalent change to the learner moves a single run's curve by centimetres."""
-    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+    with ProcessPoolExecutor(
+        2, mp_context=multiprocessing.get_context("spawn"), initializer=_compile_cache
+    ) as pool:
         return list(pool.map(_b2_session, SEEDS))
 
 

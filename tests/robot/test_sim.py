@@ -261,6 +261,24 @@ def test_the_height_map_of_the_pulses_is_the_held_blocks_height_near_the_target(
         assert h - h0 == pytest.approx(m - m0, abs=0.002)
 
 
+def test_the_aim_coordinate_is_the_commanded_height_above_the_target_and_its_clearance():
+    """pilco_rig.control_coordinates: y = aim_scale * (h(u) - h* - clearance), checked against
+    the inverse kinematics of points around B5's target (to the linearization's 1.2 mm)."""
+    from server.pilco_rig import control_coordinates
+    from server.robot.config import EpisodeSettings
+
+    task, settings = Task(5, 1), RigSettings()
+    episode = EpisodeSettings(tilt_scale=0.0, aim_scale=2.0, aim_clearance=0.01)
+    P, q = control_coordinates(task, settings, episode)
+    assert P.shape == (1, 4)
+    goal = task.target_position(settings)
+    for dz in (0.0, -0.02, 0.015):
+        pose = kinematics.inverse(goal + [0.005, -0.005, dz], settings.arm)
+        u = kinematics.degrees_to_pulses(pose, settings.servo)
+        assert (P @ u + q)[0] == pytest.approx(2.0 * (dz - 0.01), abs=2 * 0.0012)
+    assert control_coordinates(task, settings, EpisodeSettings(tilt_scale=0.0)) is None
+
+
 def test_the_rest_pose_does_not_scatter_a_tall_tower_before_the_first_trial():
     """At the rest pose the held block overlaps a tower of three or more; until the tower is
     first rebuilt (at the start pose) the arm passes through it, after that it is solid."""
