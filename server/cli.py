@@ -16,6 +16,8 @@
   ``data/reports/rss2011/``.
 - ``pilco-lab sweep --blocks B2 --setups 1 --seeds 0-7 --set sim.servo.jerk=0,0.9,1.8 --out DIR
   [--ray [ADDRESS]]``: headless sessions over a grid of settings and seeds (server/sweep/).
+- ``pilco-lab compare BASE OTHER... [--out FILE]``: sweeps run for run, paired by block, setup
+  and seed, with bootstrap intervals against the first (server/sweep/compare.py).
 - ``pilco-lab bench learner|robot|service|safety|sweep``: benchmark tables
   (``data/bench/<what>.json``).
 """
@@ -247,6 +249,18 @@ def sweep(args, parser: argparse.ArgumentParser) -> int:
     return _failed(outcome)
 
 
+def compare(args, parser: argparse.ArgumentParser) -> int:
+    from server.sweep.compare import main as run_compare
+
+    try:
+        print(run_compare(args.folders, args.out), end="")
+    except ValueError as e:
+        parser.error(str(e))
+    if args.out is not None:
+        print(f"written to {args.out}")
+    return 0
+
+
 def calibrate(args, parser: argparse.ArgumentParser) -> int:
     from server.calibrate import main as run_calibrate
     from server.sweep import SettingError
@@ -404,6 +418,16 @@ def _sweep_args(sw: argparse.ArgumentParser) -> None:
     _add_backend(sw)
 
 
+def _compare_args(c: argparse.ArgumentParser) -> None:
+    c.add_argument(
+        "folders",
+        type=Path,
+        nargs="+",
+        help="sweep folders; the first's first setting is the baseline",
+    )
+    c.add_argument("--out", type=Path, default=None, help="also write the tables here (markdown)")
+
+
 def _calibrate_args(c: argparse.ArgumentParser) -> None:
     c.add_argument(
         "--set",
@@ -455,6 +479,7 @@ COMMANDS = {
         reproduce,
     ),
     "sweep": ("headless sessions over a grid of settings and seeds", _sweep_args, sweep),
+    "compare": ("sweeps side by side, paired by seed", _compare_args, compare),
     "calibrate": (
         "the simulated arm's noise against the paper's figures",
         _calibrate_args,

@@ -25,9 +25,6 @@ PAPER_CM = 1.0  # the paper's final distance, about 1 cm (RSS 2011, Sec. V)
 #: Fewer seeds than this give no verdict: a percentile bootstrap of 2 or 3 values is only their
 #: range, far too narrow an interval.
 MIN_SEEDS = 4
-#: Fewer seeds than this give no verdict: a percentile bootstrap of 2 or 3 values is only their
-#: range, far too narrow an interval.
-MIN_SEEDS = 4
 
 
 def final_cm(run: dict[str, Any]) -> float:
