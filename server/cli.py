@@ -208,16 +208,30 @@ def run(args) -> int:
 def reproduce(args, parser: argparse.ArgumentParser) -> int:
     from server.reproduce import Plan
     from server.reproduce import main as run_reproduction
+    from server.sweep import SettingError
+    from server.sweep.grid import parse_set
 
+    try:
+        parsed = [parse_set(text) for text in args.set]
+    except SettingError as e:
+        parser.error(str(e))
+    if any(len(values) != 1 for _, values in parsed):
+        parser.error("reproduce runs one protocol: give each --set one value")
+    if len({path for path, _ in parsed}) != len(parsed):
+        parser.error("a setting is given twice")
     plan = Plan(
         blocks=tuple(args.blocks),
         seeds=tuple(_seeds(parser, args.seeds)),
         iterations=args.iterations,
         test_runs=args.test_runs,
         collision_trials=args.collision_trials,
+        changes=tuple((path, values[0]) for path, values in parsed),
     )
     out = args.out or DATA / "reports" / "rss2011"
-    report, outcome = run_reproduction(args.what, out, plan, _backend(args))
+    try:
+        report, outcome = run_reproduction(args.what, out, plan, _backend(args))
+    except ValueError as e:  # runs stored under other settings
+        parser.error(str(e))
     print(f"report: {report} (raw results: {out / 'results.json'})")
     return _failed(outcome)
 
@@ -397,6 +411,14 @@ def _reproduce_args(rp: argparse.ArgumentParser) -> None:
     rp.add_argument("--iterations", type=int, default=9)
     rp.add_argument("--test-runs", type=int, default=10)
     rp.add_argument("--collision-trials", type=int, default=10)
+    rp.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="PATH=VALUE",
+        help="a setting changed in every run, as sweep's --set names it, e.g. "
+        "episode.aim_scale=0 (repeat for more; the report says which)",
+    )
     _add_backend(rp)
 
 

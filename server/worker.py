@@ -82,7 +82,7 @@ class Worker:
         self.task = Task(row.block, row.setup)
         cfg = row.config
         self.settings = RigSettings.model_validate(cfg.get("sim", {}))
-        self.episode = EpisodeSettings.model_validate(cfg.get("episode", {}))
+        self.episode = EpisodeSettings.from_snapshot(cfg.get("episode", {}))
         hardware = HardwareSettings.model_validate(cfg["hardware"]) if "hardware" in cfg else None
         if not row.hardware_confirmed:
             raise RuntimeError("the session's serial port and camera are not confirmed")

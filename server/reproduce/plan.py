@@ -25,14 +25,17 @@ class Plan:
     experiments: tuple[str, ...] = EXPERIMENTS
     criterion_cm: float = 1.5
     criterion_deposit: float = 0.8
+    #: settings changed from their defaults in every run, as ``pilco-lab sweep --set`` names
+    #: them (``(("episode.aim_scale", 0.0), ...)``): the protocol the report is about
+    changes: tuple[tuple[str, Any], ...] = ()
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Plan:
         """From a stored plan.json (keys of older plans that are gone are ignored)."""
         names = {f.name for f in fields(cls)}
-        return cls(
-            **{k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in names}
-        )
+        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in names}
+        kw["changes"] = tuple((p, v) for p, v in kw.get("changes", ()))
+        return cls(**kw)
 
     def meets(self, tests: list[dict[str, Any]]) -> bool:
         """Whether test runs meet the criterion (Table I)."""

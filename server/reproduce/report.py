@@ -363,6 +363,10 @@ def write_report(out: Path) -> Path:
         + (f", {len(res['missing'])} planned runs missing" if res["missing"] else "")
         + ". Rebuilt from the stored runs by `pilco-lab reproduce report`.",
         "",
+        "Settings changed from the defaults: "
+        + (", ".join(f"`{p}={json.dumps(v)}`" for p, v in res["plan"].get("changes", ())) or "none")
+        + ".",
+        "",
         "## Distance at T after the last learning iteration (setup 1, independent)",
         "",
         *_distance_lines(res),

@@ -29,12 +29,22 @@ def _outcome(record, true_target) -> dict:
     }
 
 
-def _shared_random(seed: int, setup: int):
+def _start(task, seed: int, changes, obstacles: bool | None = None):
+    """A headless session with the plan's changed settings (``sweep.grid.apply``)."""
     from ..headless import start_run
+    from ..pilco_rig import default_learner_config
+    from ..sweep.grid import apply
+
+    rig, episode, learner = apply(dict(changes))
+    config = default_learner_config(episode, seed, **learner)
+    return start_run(task, seed, rig, config, episode, obstacles=obstacles)
+
+
+def _shared_random(seed: int, setup: int, changes=()):
     from ..pilco_rig import trial
     from ..robot.tasks import Task
 
-    run = start_run(Task(2, setup), seed)
+    run = _start(Task(2, setup), seed, changes)
     rec = trial(run.robot, run.tracker, run.task, run.episode, None, rng=run.rng)
     run.robot.__exit__(None, None, None)
     return rec
@@ -44,12 +54,17 @@ class _Session:
     """A learner on one task's simulated world (tracker seeded, start and target captured)."""
 
     def __init__(
-        self, block: int, setup: int, seed: int, obstacles: bool | None = None, learner=None
+        self,
+        block: int,
+        setup: int,
+        seed: int,
+        obstacles: bool | None = None,
+        learner=None,
+        changes=(),
     ):
-        from ..headless import start_run
         from ..robot.tasks import Task
 
-        self.run = start_run(Task(block, setup), seed, obstacles=obstacles)
+        self.run = _start(Task(block, setup), seed, changes, obstacles)
         self.up = None  # the table's normal in the camera frame (pilco_rig.table_up)
         if learner is not None:  # transfer: this task's cost and p(x0), the old data and model
             new = self.run.learner
@@ -119,8 +134,8 @@ def run_one(spec: tuple, plan: Plan) -> dict:
     kind = spec[0]
     if kind == "independent":
         _, block, seed = spec
-        shared = _shared_random(seed, 1)
-        s = _Session(block, 1, seed)
+        shared = _shared_random(seed, 1, plan.changes)
+        s = _Session(block, 1, seed, changes=plan.changes)
         s.run.learner.add_trial(shared.states, shared.controls)
         iterations = []
         for _ in range(plan.iterations):
@@ -137,10 +152,10 @@ def run_one(spec: tuple, plan: Plan) -> dict:
         }
     elif kind == "sequential":
         _, seed = spec
-        shared = _shared_random(seed, 1)
+        shared = _shared_random(seed, 1, plan.changes)
         blocks, learner, trials = [], None, 1
         for block in plan.blocks:
-            s = _Session(block, 1, seed, learner=learner)
+            s = _Session(block, 1, seed, learner=learner, changes=plan.changes)
             if learner is None:
                 s.run.learner.add_trial(shared.states, shared.controls)
             its = []
@@ -164,8 +179,8 @@ def run_one(spec: tuple, plan: Plan) -> dict:
         out = {"seed": seed, "blocks": blocks, "trials": trials}
     else:
         _, block, seed, with_obstacles = spec
-        shared = _shared_random(seed, 2)
-        s = _Session(block, 2, seed, obstacles=with_obstacles)
+        shared = _shared_random(seed, 2, plan.changes)
+        s = _Session(block, 2, seed, obstacles=with_obstacles, changes=plan.changes)
         s.run.learner.add_trial(shared.states, shared.controls)
         training = [s.learn() for _ in range(plan.collision_trials)]
         out = {
@@ -200,8 +215,16 @@ def execute(
 def execute_plan(
     plan: Plan, out: Path, backend: Backend, env: dict[str, str] | None = None
 ) -> Outcome:
+    stored = out / "plan.json"
+    if stored.exists() and any((out / "runs").glob("*.json")):
+        before = Plan.from_dict(json.loads(stored.read_text())).changes
+        if before != plan.changes:
+            raise ValueError(
+                f"{out} holds runs made with the changes {list(before)}, not "
+                f"{list(plan.changes)}: give another --out"
+            )
     (out / "runs").mkdir(parents=True, exist_ok=True)
-    (out / "plan.json").write_text(json.dumps(asdict(plan)))
+    stored.write_text(json.dumps(asdict(plan)))
     jobs = [
         Job(
             run_name(s),

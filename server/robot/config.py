@@ -7,7 +7,7 @@ in front of it and a Kinect-like camera about 1.2 m away.
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -156,6 +156,15 @@ class RigSettings(_Settings):
 class EpisodeSettings(_Settings):
     """One trial: the paper's 2 Hz control for T = 5 s, then the gripper opens."""
 
+    #: Fields added after sessions were first stored, with the value such a session ran with:
+    #: its snapshot lacks them, and resuming it must not change its cost.
+    ADDED_LATER: ClassVar[dict[str, float]] = {"aim_scale": 0.0, "aim_clearance": 0.0}
+
+    @classmethod
+    def from_snapshot(cls, stored: dict[str, object]) -> EpisodeSettings:
+        """The settings of a stored session (its config's ``episode``)."""
+        return cls.model_validate({**cls.ADDED_LATER, **stored})
+
     rate: float = Field(2.0, gt=0, description="control rate (Hz)")
     horizon: int = Field(10, ge=1, description="control steps per trial (T = horizon / rate)")
     command_duration: float = Field(
@@ -179,18 +188,20 @@ class EpisodeSettings(_Settings):
         "as much as 2.8 cm off the target); 0: the paper's cost on the block's position alone",
     )
     aim_scale: float = Field(
-        0.0,
+        1.0,
         ge=0,
         description="the cost's aim coordinate: metres of distance per metre that the "
-        "commanded pulses would hold the block above or below the target's height (the arm's "
-        "kinematics, linearized at the target); it keeps the policy from pressing the block "
-        "into the tower; 0: the paper's cost (docs/experiments.md, the aim sweep)",
+        "commanded pulses would hold the block above or below the target's height plus "
+        "aim_clearance (the arm's kinematics, linearized at the target); it keeps the policy "
+        "from pressing the block into the tower and landing it on the top face short of the "
+        "target; 0: the paper's cost on the block's position (docs/experiments.md, the aim "
+        "sweep)",
     )
     aim_clearance: float = Field(
-        0.0,
+        0.01,
         ge=0,
-        description="the aim coordinate's goal above the target's height (m): a block "
-        "commanded there hovers and is dropped instead of pressed onto the top block",
+        description="the aim coordinate's goal above the target's height (m): the block "
+        "hovers about half of it above the top face and drops when released",
     )
     tower_penalties: bool | None = Field(
         None,

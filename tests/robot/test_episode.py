@@ -110,3 +110,19 @@ def test_the_random_walk_goes_on_while_the_block_is_hidden():
     assert hidden and len(hidden) <= 3  # a random walk that stopped there stays hidden
     moves = np.linalg.norm(np.diff(rec.controls[hidden[0] :], axis=0), axis=1)
     assert np.all(moves > 0)  # every command after the block was lost is a new one
+
+
+def test_a_session_stored_before_the_aim_coordinate_resumes_with_the_cost_it_had():
+    """The worker reads a stored session's episode with ``EpisodeSettings.from_snapshot``: a
+    snapshot without the aim settings (stored before they existed) keeps the cost of the
+    block's position and tilt alone; a snapshot made now keeps the aim coordinate."""
+    from server.pilco_rig import control_coordinates
+    from server.robot.config import RigSettings
+
+    now = EpisodeSettings().model_dump()
+    before = {k: v for k, v in now.items() if k not in ("aim_scale", "aim_clearance")}
+    task, rig = Task(3, 1), RigSettings()
+    old = EpisodeSettings.from_snapshot(before)
+    assert old.aim_scale == 0.0 and control_coordinates(task, rig, old)[0].shape == (1, 4)
+    new = EpisodeSettings.from_snapshot(now)
+    assert new == EpisodeSettings() and control_coordinates(task, rig, new)[0].shape == (2, 4)

@@ -276,7 +276,8 @@ def test_the_aim_coordinate_is_the_commanded_height_above_the_target_and_its_cle
         pose = kinematics.inverse(goal + [0.005, -0.005, dz], settings.arm)
         u = kinematics.degrees_to_pulses(pose, settings.servo)
         assert (P @ u + q)[0] == pytest.approx(2.0 * (dz - 0.01), abs=2 * 0.0012)
-    assert control_coordinates(task, settings, EpisodeSettings(tilt_scale=0.0)) is None
+    paper = EpisodeSettings(tilt_scale=0.0, aim_scale=0.0)
+    assert control_coordinates(task, settings, paper) is None
 
 
 def test_the_rest_pose_does_not_scatter_a_tall_tower_before_the_first_trial():
