@@ -49,7 +49,11 @@ def test_results_hold_every_run_with_its_settings(local):
         assert len(r["distance_cm"]) == 2 and all(d > 0 for d in r["distance_cm"])
         assert len(r["test_distance_cm"]) == 1 and len(r["deposits"]) == 1
         assert r["trials"][0]["coverage"] is None  # the random trial has no prediction
-        assert 0 <= r["trials"][1]["coverage"] <= 1
+        policy = r["trials"][1]
+        if policy["lost_steps"] == 10:  # no tracked state to cover (5 of 360 policy trials
+            assert policy["coverage"] is None  # in the robustness sweep lost every step)
+        else:
+            assert 0 <= policy["coverage"] <= 1
         assert r["trials"][1]["search_iterations"] >= 0
         assert r["wall_seconds"] > 0 and r["host"]
 
