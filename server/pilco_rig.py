@@ -95,12 +95,13 @@ def control_coordinates(task: Task, settings: RigSettings, episode: EpisodeSetti
     """The cost's control coordinates ``y = P u + q`` (m, target 0), or None (the paper):
 
     - tilt: ``tilt_scale * tilt(u)``, the pitch the pulses give the hand;
-    - aim: ``aim_scale * (h(u) - h* - aim_clearance)``, the height the pulses would hold the
-      block at (the kinematics linearized at the target's pulses) above the target's height h*
-      and the clearance. The tower
-      stops a block commanded below the target at the target's height, so without it the
-      learner sees no cost in aiming into the tower, and a block that lands on the top face
-      short of the target drags the top block along (docs/experiments.md).
+    - aim: ``aim_scale * (h(u) - h* - aim_clearance)``, the height h(u) the pulses would hold
+      the block at (the kinematics linearized at the target's pulses) above the target's
+      height h* and the clearance. The tower stops a block commanded below the target at the
+      target's height, so without it the learner sees no cost in aiming into the tower, and a
+      block that reaches the top face's height short of the target drags the top block along
+      (docs/experiments.md). h* is (n + 1/2) block edges over the table for a tower of n,
+      which the real arm knows as well as the simulation does.
     """
     rows, offsets = [], []
     if episode.tilt_scale:
