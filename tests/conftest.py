@@ -35,13 +35,3 @@ def frames(tmp_path_factory):
         pixel = sim.block_pixel()
         path = record(sim.camera, sim.clock, 15, tmp_path_factory.mktemp("rec") / "frames.npz")
     return path, [int(round(p)) for p in pixel]
-
-
-@pytest.hookimpl(trylast=True)
-def pytest_collection_modifyitems(items):
-    """The files with slow or browser tests first (a stable sort keeps each file together): on
-    pytest-xdist's workers (``make test``) the long files start early instead of ending last."""
-    long = {
-        it.path for it in items if it.get_closest_marker("slow") or it.get_closest_marker("browser")
-    }
-    items.sort(key=lambda it: it.path not in long)
