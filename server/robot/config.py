@@ -201,7 +201,8 @@ class EpisodeSettings(_Settings):
         0.01,
         ge=0,
         description="the aim coordinate's goal above the target's height (m): the block "
-        "hovers about half of it above the top face and drops when released",
+        "should hover about half of it above the top face (the cost's two terms share it) and "
+        "drops when released",
     )
     tower_penalties: bool | None = Field(
         None,

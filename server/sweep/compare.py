@@ -26,7 +26,9 @@ from typing import Any
 import numpy as np
 
 from ..experiments.stats import bootstrap_diff
+from .grid import _describe
 from .summary import DIVERGED_CM
+from .summary import final_median_cm as _final_median
 
 Key = tuple[int, int, int]  # block, setup, seed
 ROBUST_CM = 2.0  # the robustness sweep's criterion: a final median at most this
@@ -43,7 +45,7 @@ def load(folder: Path) -> list[Variant]:
     groups: dict[str, dict[Key, dict[str, Any]]] = {}
     for path in sorted((Path(folder) / "runs").glob("*.json")):
         run = json.loads(path.read_text())
-        changes = ", ".join(f"{k}={json.dumps(v)}" for k, v in run.get("changes", {}).items())
+        changes = _describe(run["changes"]) if run.get("changes") else ""
         key = (int(run["block"]), int(run["setup"]), int(run["seed"]))
         groups.setdefault(changes, {})[key] = run
     if not groups:
@@ -52,11 +54,6 @@ def load(folder: Path) -> list[Variant]:
         Variant(f"{Path(folder).name}" + (f" ({c})" if c else ""), runs)
         for c, runs in groups.items()
     ]
-
-
-def _final_median(run: dict[str, Any]) -> float:
-    tests = [d for d in run["test_distance_cm"] if d is not None]
-    return float(np.median(tests if tests else [run["distance_cm"][-1]]))
 
 
 def _share(values: Sequence[bool]) -> float:

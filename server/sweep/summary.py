@@ -35,9 +35,14 @@ def final_cm(run: dict[str, Any]) -> float:
     return float("nan") if last is None else float(last)
 
 
-def converged(run: dict[str, Any]) -> bool:
+def final_median_cm(run: dict[str, Any]) -> float:
+    """The median of the final policy's test distances at T (the last trial's without tests)."""
     tests = [d for d in run["test_distance_cm"] if d is not None] or [run["distance_cm"][-1]]
-    return bool(tests[0] is not None and np.median(tests) <= DIVERGED_CM)
+    return float("nan") if tests[0] is None else float(np.median(tests))
+
+
+def converged(run: dict[str, Any]) -> bool:
+    return bool(final_median_cm(run) <= DIVERGED_CM)
 
 
 def collect(plan: SweepPlan, store: ResultStore) -> list[dict[str, Any]]:

@@ -117,23 +117,23 @@ def test_ray_gives_the_local_pools_numbers(report, tmp_path):
 
 
 def test_a_plans_changed_settings_reach_every_run_and_a_folder_keeps_one_protocol(report):
-    """``reproduce --set``: the changes reach the session (the aim coordinate is a second
-    costed control coordinate beside the tilt), the report says them, and a folder whose runs
-    were made with other settings is refused before anything runs."""
+    """``reproduce --set``: the changes reach the session (without the aim coordinate, on by
+    default, the tilt is the cost's only control coordinate), the report says them, and a
+    folder whose runs were made with other settings is refused before anything runs."""
     from dataclasses import replace
 
     from server.cli import main
     from server.reproduce.runs import _start
     from server.robot.tasks import Task
 
-    run = _start(Task(2, 1), 0, (("episode.aim_scale", 1.0),))
+    run = _start(Task(2, 1), 0, (("episode.aim_scale", 0.0),))
     try:
-        assert run.learner.cost.ctrl_map.shape == (2, 4) and run.episode.aim_scale == 1.0
+        assert run.learner.cost.ctrl_map.shape == (1, 4) and run.episode.aim_scale == 0.0
     finally:
         run.robot.__exit__(None, None, None)
     assert "Settings changed from the defaults: none." in (report / "report.md").read_text()
     stored = sorted(p.name for p in (report / "runs").iterdir())
-    other = replace(PLAN, changes=(("episode.aim_scale", 1.0),))
+    other = replace(PLAN, changes=(("episode.aim_scale", 0.0),))
     with pytest.raises(ValueError, match="holds runs made with the changes"):
         execute(other, report, processes=1)
     assert sorted(p.name for p in (report / "runs").iterdir()) == stored
