@@ -4,9 +4,13 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
-# pytest-xdist workers for `make test` (a test file stays on one worker, so a module's fixture
-# runs once): one per core; TEST_WORKERS=0 runs the suite in this process.
+# `make test` runs in two parts. First the tests that only compute, on TEST_WORKERS pytest-xdist
+# workers (one per core; a test file stays on one worker, so a module's fixture runs once;
+# TEST_WORKERS=0: in this process). Then, in one process with the machine to itself, the
+# browser tests and the tests that measure latencies or answer within timeouts: beside the
+# learning runs, on CI's 2 cores, Chromium missed its timeouts and the SSC-32 double its replies.
 TEST_WORKERS ?= auto
+ALONE := browser or realtime
 
 # Small Cholesky solves get a hundred times slower with oversubscribed BLAS threads.
 export OPENBLAS_NUM_THREADS := 1
@@ -51,14 +55,15 @@ test: $(STAMP) test-deps
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
-	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile -m "not ($(ALONE))"
+	$(BIN)/python -m pytest -m "$(ALONE)"
 
 # Everything but the slow and the browser tests (CI runs everything).
 test-fast: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
-	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile -m "not slow and not browser"
+	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile -m "not slow and not ($(ALONE))"
 
 bench: $(STAMP)
 	taskset -c 0 $(BIN)/pilco-lab bench learner

@@ -6,14 +6,40 @@ from __future__ import annotations
 import ipaddress
 from pathlib import Path
 
-from pydantic import Field
+from pydantic import BaseModel, ConfigDict, Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 from .robot.config import Baud, Driver
 
 
+class LearnerBudget(BaseModel):
+    """The policy search's and the model fit's budgets of a session; unset fields take the
+    learner's defaults (``learner.LearnerConfig``, which every saved model snapshot records
+    in full). Smaller budgets are for a quick look at the plumbing, not for the paper's
+    numbers (docs/experiments.md measured the defaults)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    policy_maxiter: int | None = Field(
+        None, ge=1, le=2000, description="L-BFGS-B iterations per policy search"
+    )
+    restarts: int | None = Field(None, ge=0, le=20, description="searches from perturbed starts")
+    gp_maxiter: int | None = Field(
+        None, ge=1, le=5000, description="L-BFGS-B iterations of the GP fit"
+    )
+    stall_restarts: int | None = Field(
+        None, ge=0, le=20, description="searches from the initial policy when one stalls"
+    )
+
+    def changes(self) -> dict[str, int]:
+        """The fields set, as ``pilco_rig.default_learner_config``'s changes."""
+        return self.model_dump(exclude_none=True)
+
+
 class ServiceSettings(BaseSettings):
-    model_config = SettingsConfigDict(env_prefix="PILCO_", extra="ignore")
+    model_config = SettingsConfigDict(
+        env_prefix="PILCO_", env_nested_delimiter="__", extra="ignore"
+    )
 
     host: str = Field("127.0.0.1", description="address the API binds to")
     port: int = Field(8000, description="API and dashboard port")
@@ -53,6 +79,10 @@ class ServiceSettings(BaseSettings):
     )
     max_body_bytes: int = Field(
         1 << 20, ge=1024, description="largest request body (413); imports take up to 256 MiB"
+    )
+    learner: LearnerBudget = Field(
+        LearnerBudget(),
+        description="budgets of new sessions that set none (PILCO_LEARNER__POLICY_MAXITER=30)",
     )
     web: Path = Field(
         Path(__file__).resolve().parent.parent / "web", description="the dashboard's static files"

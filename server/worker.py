@@ -132,6 +132,9 @@ class Worker:
             row.obstacles or [],
             row.seed,
             self.episode,
+            pilco_rig.default_learner_config(
+                self.episode, row.seed, **row.config.get("learner", {})
+            ),
         )
         self._pending = None  # a refused policy is for the data it was searched on
         trials, policy = self.store.lineage_data(row)

@@ -8,6 +8,7 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, WithJsonSchema
 
 from ..robot.config import Baud, Driver
+from ..settings import LearnerBudget
 
 
 class _In(BaseModel):
@@ -83,6 +84,9 @@ class SessionCreate(_In):
     seed: int = Field(0, ge=0, le=2**31 - 1)
     name: str = Field("", max_length=200)
     episode: EpisodeIn = EpisodeIn()
+    learner: LearnerBudget = Field(
+        LearnerBudget(), description="unset fields: the service's defaults, then the learner's"
+    )
     realtime: bool = Field(
         False,
         description="simulation: pace it to the wall clock, as the "

@@ -16,10 +16,13 @@ from server.experiments.executor import Backend, ResultStore
 from server.sweep import main, make_plan
 from server.sweep.summary import converged, final_cm
 from tests.experiments.results import numbers
+from tests.server.conftest import QUICK
 
 pytestmark = pytest.mark.slow  # learning runs
 
-SETS = ["sim.servo.jerk=0,1.8"]
+QUICK_CHANGES = {f"learner.{k}": v for k, v in QUICK.items()}  # the suite's quick search
+SETS = ["sim.servo.jerk=0,1.8", *(f"{p}={v}" for p, v in QUICK_CHANGES.items())]
+QUICK_LABEL = " ".join(f"{p}={v}" for p, v in QUICK_CHANGES.items())
 PLAN = make_plan([2], [1], [0, 1], 1, 1, SETS)
 
 
@@ -39,10 +42,10 @@ def local(tmp_path_factory, jax_cache):
 def test_results_hold_every_run_with_its_settings(local):
     results = json.loads((local / "results.json").read_text())
     assert [(r["seed"], r["changes"]) for r in results] == [
-        (0, {"sim.servo.jerk": 0.0}),
-        (1, {"sim.servo.jerk": 0.0}),
-        (0, {"sim.servo.jerk": 1.8}),
-        (1, {"sim.servo.jerk": 1.8}),
+        (0, {"sim.servo.jerk": 0.0, **QUICK_CHANGES}),
+        (1, {"sim.servo.jerk": 0.0, **QUICK_CHANGES}),
+        (0, {"sim.servo.jerk": 1.8, **QUICK_CHANGES}),
+        (1, {"sim.servo.jerk": 1.8, **QUICK_CHANGES}),
     ]
     for r in results:
         assert len(r["trials"]) == 2 and [t["kind"] for t in r["trials"]] == ["random", "policy"]
@@ -62,15 +65,19 @@ def test_summary_recomputes_from_the_stored_runs(local):
     results = json.loads((local / "results.json").read_text())
     text = (local / "summary.md").read_text()
     base = [final_cm(r) for r in results if r["changes"]["sim.servo.jerk"] == 0.0]
-    row = next(line for line in text.splitlines() if line.startswith("| sim.servo.jerk=0.0 |"))
+    row = next(
+        line
+        for line in text.splitlines()
+        if line.startswith(f"| sim.servo.jerk=0.0 {QUICK_LABEL} |")
+    )
     cells = [c.strip() for c in row.split("|")[1:-1]]
     assert cells[1] == "2" and cells[2] == f"{np.mean(base):.2f}"
     assert cells[3] == f"{np.median(base):.2f}"
     assert cells[5] == f"0: {base[0]:.2f}, 1: {base[1]:.2f}"
     bad = [r["seed"] for r in results if r["changes"]["sim.servo.jerk"] == 0.0 and not converged(r)]
     assert cells[6].startswith(f"{len(bad)} (")
-    assert "Against the baseline (sim.servo.jerk=0.0)" in text
-    assert "| sim.servo.jerk=1.8 |" in text.split("Against the baseline")[1]
+    assert f"Against the baseline (sim.servo.jerk=0.0 {QUICK_LABEL})" in text
+    assert f"| sim.servo.jerk=1.8 {QUICK_LABEL} |" in text.split("Against the baseline")[1]
     assert (local / "summary.png").read_bytes()[:4] == b"\x89PNG"
 
 

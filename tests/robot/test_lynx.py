@@ -12,6 +12,10 @@ from tests.robot.ssc32_double import SimulatedSSC32
 
 from .contract import ArmContract, Rig
 
+# the SSC-32 double answers on a pseudo-terminal within the driver's reply timeout: run
+# alone (`make test`'s second part), not beside the suite's learning runs
+pytestmark = pytest.mark.realtime
+
 
 @pytest.fixture
 def board():

@@ -1,5 +1,9 @@
 """A real service: ``pilco-lab serve`` in its own process on a free port, with a real SQLite
-file in a temporary directory, driven over HTTP."""
+file in a temporary directory, driven over HTTP.
+
+Its sessions search with the suite's quick budget (``QUICK``, as ``PILCO_LEARNER__*``): these
+tests are of the service's plumbing, and learning quality is tested headless (tests/robot,
+tests/learner) with the learner's defaults. ``Service(..., quick=False)`` keeps the defaults."""
 
 from __future__ import annotations
 
@@ -15,6 +19,11 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 
+#: The policy search's budget in the suite's services, reproductions and sweeps
+#: (server.settings.LearnerBudget): 20 L-BFGS iterations and no rescue searches instead of 150
+#: and 4, for tests of what is stored, shown and resumed rather than of what is learned.
+QUICK = {"policy_maxiter": 20, "stall_restarts": 0}
+
 
 def free_port() -> int:
     with socket.socket() as s:
@@ -23,7 +32,7 @@ def free_port() -> int:
 
 
 class Service:
-    def __init__(self, root: Path, extra_args=(), env=None):
+    def __init__(self, root: Path, extra_args=(), env=None, quick: bool = True):
         self.root = root
         self.port = free_port()
         self.viser_port = free_port()
@@ -33,6 +42,7 @@ class Service:
             **os.environ,
             "PILCO_DATA": str(root),
             "PILCO_JAX_CACHE": str(REPO / "data" / "jax-cache"),
+            **({f"PILCO_LEARNER__{k.upper()}": str(v) for k, v in QUICK.items()} if quick else {}),
             **(env or {}),
         }
         self.log = open(root / "service.log", "w")  # noqa: SIM115
@@ -95,13 +105,12 @@ class Service:
             time.sleep(0.02)
         raise TimeoutError(job)
 
-    def ready_session(self, block="B2", setup=1, seed=0) -> int:
-        """A session with the tracker seeded and start and target captured."""
+    def ready_session(self, block="B2", setup=1, seed=0, learner=None) -> int:
+        """A session with the tracker seeded and start and target captured (``learner``: its
+        budgets, instead of the service's)."""
         c = self.client
-        sid = c.post(
-            "/api/sessions",
-            json={"driver": "sim", "task": {"block": block, "setup": setup}, "seed": seed},
-        ).json()["id"]
+        body = {"driver": "sim", "task": {"block": block, "setup": setup}, "seed": seed}
+        sid = c.post("/api/sessions", json=body | {"learner": learner or {}}).json()["id"]
         pixel = c.get(f"/api/sessions/{sid}/tracker/suggest").json()
         assert c.post(f"/api/sessions/{sid}/tracker/seed", json=pixel).status_code == 200
         assert c.post(f"/api/sessions/{sid}/capture", json={}).status_code == 200

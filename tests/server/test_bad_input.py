@@ -41,6 +41,8 @@ CASES = [
     ("post", "/api/sessions", {"task": {"setup": 3}}, 422, "setup"),
     ("post", "/api/sessions", {"episode": {"horizon": 0}}, 422, "horizon"),
     ("post", "/api/sessions", '{"seed": NaN}', 422, "seed"),
+    ("post", "/api/sessions", {"learner": {"policy_maxiter": 0}}, 422, "policy_maxiter"),
+    ("post", "/api/sessions", {"learner": {"momentum": 0.9}}, 422, "momentum"),
     ("post", "/api/sessions/{sid}/tracker/seed", {"u": 640, "v": 10}, 409, "outside"),
     ("post", "/api/sessions/{sid}/tracker/seed", {"u": -3, "v": 10}, 409, "outside"),
     ("post", "/api/sessions/{sid}/tracker/seed", {"u": 5, "v": 5}, 409, "not on a block"),

@@ -23,7 +23,8 @@ def test_stop_ends_the_trial_and_keeps_it(service):
 
 def test_cancel_during_policy_search(service):
     c = service.client
-    sid = service.ready_session(seed=7)
+    # the learner's default search (150 L-BFGS iterations), long enough to be cancelled in
+    sid = service.ready_session(seed=7, learner={"policy_maxiter": 150})
     first = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "random_trial"}).json()
     assert service.wait_job(first["id"])["status"] == "done"
     job = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "learn", "iterations": 3}).json()

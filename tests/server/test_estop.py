@@ -9,7 +9,8 @@ import httpx
 import numpy as np
 import pytest
 
-pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
+# a service; the hold's latency is measured: run alone (`make test`'s second part)
+pytestmark = [pytest.mark.slow, pytest.mark.realtime]
 
 GOAL = [1.2, 1.8, 1.2, 1.6]
 HOLD_WITHIN = 0.15  # s: one poll of the watchdog plus the command in flight, with margin

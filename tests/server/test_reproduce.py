@@ -1,5 +1,6 @@
-"""A reduced reproduction (one block, two seeds, two iterations): the report's structure, its
-numbers recomputed from the stored runs, and resuming without re-running."""
+"""A reduced reproduction (one block, two seeds, two iterations, the suite's quick policy
+search): the report's structure, its numbers recomputed from the stored runs, and resuming
+without re-running."""
 
 import json
 
@@ -8,10 +9,14 @@ import pytest
 
 from server.reproduce import Plan, aggregate, execute, run_name, write_report
 from tests.experiments.results import numbers
+from tests.server.conftest import QUICK
 
 pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
 
-PLAN = Plan(blocks=(2,), seeds=(0, 1), iterations=2, test_runs=2, collision_trials=2)
+QUICK_CHANGES = tuple((f"learner.{k}", v) for k, v in QUICK.items())
+PLAN = Plan(
+    blocks=(2,), seeds=(0, 1), iterations=2, test_runs=2, collision_trials=2, changes=QUICK_CHANGES
+)
 
 
 @pytest.fixture(scope="module")
@@ -131,9 +136,10 @@ def test_a_plans_changed_settings_reach_every_run_and_a_folder_keeps_one_protoco
         assert run.learner.cost.ctrl_map.shape == (1, 4) and run.episode.aim_scale == 0.0
     finally:
         run.robot.__exit__(None, None, None)
-    assert "Settings changed from the defaults: none." in (report / "report.md").read_text()
+    said = ", ".join(f"`{p}={v}`" for p, v in QUICK_CHANGES)
+    assert f"Settings changed from the defaults: {said}." in (report / "report.md").read_text()
     stored = sorted(p.name for p in (report / "runs").iterdir())
-    other = replace(PLAN, changes=(("episode.aim_scale", 0.0),))
+    other = replace(PLAN, changes=(*QUICK_CHANGES, ("episode.aim_scale", 0.0)))
     with pytest.raises(ValueError, match="holds runs made with the changes"):
         execute(other, report, processes=1)
     assert sorted(p.name for p in (report / "runs").iterdir()) == stored

@@ -35,6 +35,7 @@ def shot(page, name: str) -> Path:
     return path
 
 
+@pytest.hookimpl(tryfirst=True)  # before `-m` selects
 def pytest_collection_modifyitems(items):
     for item in items:
         if "tests/web/" in str(item.path):

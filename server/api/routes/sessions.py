@@ -47,6 +47,7 @@ def create_session(body: schemas.SessionCreate, ctx: Ctx, d: DB):
         "sim": RigSettings().model_dump(mode="json"),
         "episode": episode.model_dump(mode="json"),
         "tracker": TrackerSettings().model_dump(mode="json"),
+        "learner": ctx.settings.learner.changes() | body.learner.changes(),
     }
     driver = body.driver or ctx.settings.driver
     if driver == "sim":
