@@ -52,29 +52,44 @@ def marker(cache: Path) -> Path:
     return Path(cache) / f"warmup-{_fingerprint()}.json"
 
 
-def _learner(penalties: int, points: int, seed: int = 0):
-    """A learner of a default session's structure with ``penalties`` obstacle penalties and
-    ``points`` synthetic transitions near its start."""
+def quick(config):
+    """The learner ``config`` cut to a warm-up's budget: one short model fit and a
+    two-iteration policy search trace and compile every function a full one calls."""
+    return replace(config, gp_maxiter=3, policy_maxiter=2, restarts=0, stall_restarts=0)
+
+
+def rehearse(learner, task, settings, points: int, seed: int = 0) -> None:
+    """One learning iteration's calls (fit, search, predict) on ``points`` synthetic
+    transitions near ``learner``'s start, for a fresh ``learner`` of a session's structure:
+    its functions are compiled, or loaded from jax's cache, and traced in this process. The
+    learner's data and policy are thrown away with it."""
+    rng = np.random.default_rng(seed)
+    x0, T = learner.m0, learner.config.horizon
+    for _ in range(-(-points // T)):
+        u = task.start_pulses(settings) + 0.05 * rng.standard_normal((T, 4))
+        x = x0 + np.cumsum(0.005 * rng.standard_normal((T + 1, 3)), 0)
+        learner.add_trial(x, u)
+    learner.fit_model()
+    learner.improve_policy()
+    learner.predict()
+    learner.predict(observed=True)
+
+
+def _learner(penalties: int, seed: int = 0):
+    """A fresh learner of a default session's structure with ``penalties`` obstacle
+    penalties, and its task and rig settings."""
     from .pilco_rig import default_learner_config, make_learner
     from .robot.config import EpisodeSettings, RigSettings
     from .robot.tasks import Task
 
     episode, settings = EpisodeSettings(), RigSettings()
     task = Task(max(2, penalties + 1), 2 if penalties else 1)
-    rng = np.random.default_rng(seed)
     x0 = np.array([0.0, 0.05, 1.1])
     target = x0 + [0.03, -0.02, 0.05]
     centres = [target - [0, -0.04 * (j + 1), 0] for j in range(penalties)]
-    config = replace(
-        default_learner_config(episode, seed), gp_maxiter=3, policy_maxiter=2, stall_restarts=0
-    )
+    config = quick(default_learner_config(episode, seed))
     learner = make_learner(task, settings, x0, target, centres, seed, episode, config)
-    T = episode.horizon
-    for _ in range(-(-points // T)):
-        u = task.start_pulses(settings) + 0.05 * rng.standard_normal((T, 4))
-        x = x0 + np.cumsum(0.005 * rng.standard_normal((T + 1, 3)), 0)
-        learner.add_trial(x, u)
-    return learner
+    return learner, task, settings
 
 
 CASES = [(p, b) for b in BUCKETS for p in PENALTIES]  # the first iterations' bucket first
@@ -87,11 +102,7 @@ def compile_ahead(cases=CASES, progress: bool = True) -> list[dict]:
     done = []
     for penalties, bucket in tqdm(cases, desc="warmup", unit="case", disable=not progress):
         t0 = time.perf_counter()
-        learner = _learner(penalties, bucket - 4)  # in the bucket, not at its edge
-        learner.fit_model()
-        learner.improve_policy()
-        learner.predict()
-        learner.predict(observed=True)
+        rehearse(*_learner(penalties), bucket - 4)  # in the bucket, not at its edge
         done.append({"penalties": penalties, "bucket": bucket, "seconds": time.perf_counter() - t0})
     return done
 

@@ -20,6 +20,7 @@ atomically), so slow viewers never hold anything up.
 from __future__ import annotations
 
 import os
+import threading
 import time
 import traceback
 from contextlib import suppress
@@ -70,6 +71,7 @@ class Worker:
             line, lambda: self.robot.arm if self.robot else None, self._leave, self._give_up
         )
         self.watchdog.start()
+        self._warming: threading.Thread | None = None
         self._open(self.store.session())
 
     # -- set-up ------------------------------------------------------------------------------
@@ -110,6 +112,7 @@ class Worker:
                 self.tracker.seed(self.robot.camera.latest(), *pixel)
         if row.start_state is not None and row.target is not None:
             self.learner = self._rebuild_learner(row)
+            self._warm()
         self._write_jpeg(self.robot.camera.latest())
 
     def _approach(self) -> list[float]:
@@ -124,18 +127,10 @@ class Worker:
         (transfer) and its own, and the latest policy snapshot of the lineage."""
         from learner.policies import policy_from_dict
 
-        learner = pilco_rig.make_learner(
-            self.task,
-            self.settings,
-            row.start_state,
-            row.target,
-            row.obstacles or [],
-            row.seed,
-            self.episode,
-            pilco_rig.default_learner_config(
-                self.episode, row.seed, **row.config.get("learner", {})
-            ),
+        config = pilco_rig.default_learner_config(
+            self.episode, row.seed, **row.config.get("learner", {})
         )
+        learner = self._fresh_learner(row, config)
         self._pending = None  # a refused policy is for the data it was searched on
         trials, policy = self.store.lineage_data(row)
         for states, controls, excluded in trials:
@@ -145,6 +140,53 @@ class Worker:
                 {k: (np.asarray(v) if isinstance(v, list) else v) for k, v in policy.items()}
             )
         return learner
+
+    def _fresh_learner(self, row, config):
+        """A learner of the captured session ``row``, with no data."""
+        return pilco_rig.make_learner(
+            self.task,
+            self.settings,
+            row.start_state,
+            row.target,
+            row.obstacles or [],
+            row.seed,
+            self.episode,
+            config,
+        )
+
+    def _warm(self) -> None:
+        """Trace the learner's functions for this session's shapes in a background thread,
+        while the operator runs the random trial, so that a learn job starts its search at
+        once: a throwaway learner of the same structure rehearses one learning iteration on
+        synthetic data (``warmup.rehearse``; the service's warm-up only fills jax's cache,
+        and every process traces again). Jobs and forecasts wait for it (``_warmed``)."""
+        from . import warmup
+
+        if self._warming is not None and self._warming.is_alive():
+            return
+        row, config = self.store.session(), self.learner.config
+        points = max(len(self.learner.training_data()[0]), self.episode.horizon)
+        if points >= config.sparse_threshold:  # FITC's functions: not rehearsed
+            return
+        spare = self._fresh_learner(row, warmup.quick(config))
+
+        def rehearse() -> None:
+            try:
+                warmup.rehearse(spare, self.task, self.settings, points)
+            except Exception:  # the job then compiles what it needs itself
+                traceback.print_exc()
+
+        self._warming = threading.Thread(target=rehearse, name="warm-up", daemon=True)
+        self._warming.start()
+
+    def _warmed(self, job=None) -> None:
+        """Wait for the background warm-up (``_warm``), answering requests, e-stop and cancel
+        while a ``job`` waits."""
+        while self._warming is not None and self._warming.is_alive():
+            self._warming.join(0.05)
+            if job is not None:
+                self._check(job)
+        self._warming = None
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self) -> None:
@@ -372,6 +414,7 @@ class Worker:
             )
         self.store.update(start_state=x0.tolist(), target=target.tolist(), obstacles=centres)
         self.learner = self._rebuild_learner(self.store.session())
+        self._warm()
         self.store.event("capture", start_state=x0.tolist(), target=target.tolist())
         return Reply(
             True, {"start_state": x0.tolist(), "target": target.tolist(), "obstacles": centres}
@@ -390,8 +433,10 @@ class Worker:
             elif job.kind == "learn":
                 for i in range(int(job.params.get("iterations", 1))):
                     self.store.progress(job.id, iteration=i, phase="model")
+                    self._warmed(job)
                     self._learn_iteration(job)
             elif job.kind == "test":
+                self._warmed(job)
                 self._gate(self._forecast(job), accepted=bool(job.params.get("accept_risk")))
                 for _ in range(int(job.params.get("runs", 1))):
                     self._trial(job, self.learner.policy, "test")
@@ -464,6 +509,7 @@ class Worker:
         """The forecast of the current policy's next trial (stored in the job's progress)."""
         if self.learner is None:
             raise RuntimeError("capture the start state and target first")
+        self._warmed()
         if prediction is None and self.learner.model is None:
             self.learner.fit_model()
         row = self.store.session()
