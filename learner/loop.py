@@ -208,8 +208,11 @@ class Learner:
         m0: ArrayLike | None = None,
         S0: ArrayLike | None = None,
         config: LearnerConfig | None = None,
+        initial_policy: Policy | None = None,
     ) -> Learner:
-        """A learner for a related task that starts from this one's data, model and policy."""
+        """A learner for a related task that starts from this one's data, model and policy;
+        ``initial_policy``: where its stalled searches start again (default: this learner's
+        policy), e.g. the new task's holding policy, as a transferred session has it."""
         new = Learner(
             self.policy,
             cost or self.cost,
@@ -217,6 +220,8 @@ class Learner:
             self.S0 if S0 is None else S0,
             config or self.config,
         )
+        if initial_policy is not None:
+            new.initial_policy = initial_policy
         new.trials = [Trial(t.states.copy(), t.controls.copy(), t.excluded) for t in self.trials]
         new.model = self.model
         return new

@@ -66,10 +66,11 @@ class _Session:
 
         self.run = _start(Task(block, setup), seed, changes, obstacles)
         self.up = None  # the table's normal in the camera frame (pilco_rig.table_up)
-        if learner is not None:  # transfer: this task's cost and p(x0), the old data and model
-            new = self.run.learner
-            self.run.learner = learner.transfer(cost=new.cost, m0=new.m0, S0=new.S0)
-            self.run.learner.policy = learner.policy
+        if learner is not None:  # transfer: this task's cost and p(x0), the old data, model and
+            new = self.run.learner  # policy; stalled searches start again from this task's
+            self.run.learner = learner.transfer(  # holding policy, as in a transferred session
+                cost=new.cost, m0=new.m0, S0=new.S0, initial_policy=new.initial_policy
+            )
 
     def trial(self, policy, kind: str):
         from ..pilco_rig import trial

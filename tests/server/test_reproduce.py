@@ -145,3 +145,31 @@ def test_a_plans_changed_settings_reach_every_run_and_a_folder_keeps_one_protoco
     assert sorted(p.name for p in (report / "runs").iterdir()) == stored
     with pytest.raises(SystemExit):  # one value per setting: a reproduction is one protocol
         main(["reproduce", "all", "--out", str(report), "--set", "episode.aim_scale=0,1"])
+
+
+def test_a_sequential_transfer_keeps_the_old_policy_and_rescues_from_the_new_holding_one():
+    """The sequential experiment's transfer does what a transferred session's worker does
+    (``Worker._rebuild_learner``): the next block's learner starts from the previous block's
+    data, model and policy, and its stalled searches start again from the next block's
+    holding policy, not from the previous block's policy."""
+    from server.reproduce.runs import _Session
+
+    first = _Session(2, 1, 0)
+    try:
+        learned = first.run.learner.policy.perturbed(np.random.default_rng(0), 0.5)
+        first.run.learner.policy = learned
+        first.run.learner.add_trial(np.zeros((11, 3)), np.full((10, 4), 1.5))
+        second, fresh = _Session(3, 1, 0, learner=first.run.learner), _Session(3, 1, 0)
+    finally:
+        first.close()
+    try:
+        new = second.run.learner
+        assert new.policy is learned and len(new.trials) == 1
+        want = fresh.run.learner.initial_policy.to_dict()
+        got = new.initial_policy.to_dict()
+        assert set(got) == set(want)
+        for k, v in want.items():
+            assert np.array_equal(np.asarray(got[k]), np.asarray(v)), k
+    finally:
+        second.close()
+        fresh.close()
