@@ -226,6 +226,7 @@ def reproduce(args, parser: argparse.ArgumentParser) -> int:
         test_runs=args.test_runs,
         collision_trials=args.collision_trials,
         changes=tuple((path, values[0]) for path, values in parsed),
+        transfer_rescue=args.transfer_rescue,
     )
     out = args.out or DATA / "reports" / "rss2011"
     try:
@@ -418,6 +419,13 @@ def _reproduce_args(rp: argparse.ArgumentParser) -> None:
         metavar="PATH=VALUE",
         help="a setting changed in every run, as sweep's --set names it, e.g. "
         "episode.aim_scale=0 (repeat for more; the report says which)",
+    )
+    rp.add_argument(
+        "--transfer-rescue",
+        choices=["holding", "previous"],  # reproduce.plan.TRANSFER_RESCUES (a light import)
+        default="holding",
+        help="sequential: where a transferred block's stalled searches start again, the new "
+        "block's holding policy (as a transferred session) or the previous block's policy",
     )
     _add_backend(rp)
 

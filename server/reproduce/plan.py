@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 EXPERIMENTS = ("independent", "sequential", "collision")
+TRANSFER_RESCUES = ("holding", "previous")
 
 
 @dataclass(frozen=True)
@@ -15,7 +16,10 @@ class Plan:
     """``iterations``: learning iterations of an independent controller, and the most a block
     gets in the sequential experiment, which moves on to the next block as soon as the tests
     after an iteration meet the criterion (Table I): the median distance at T of the
-    ``test_runs`` at most ``criterion_cm`` and at least ``criterion_deposit`` deposited."""
+    ``test_runs`` at most ``criterion_cm`` and at least ``criterion_deposit`` deposited.
+    ``transfer_rescue``: where a transferred block's stalled searches start again (the
+    sequential experiment): ``holding``, the new block's holding policy, as a transferred
+    session's worker does; ``previous``, the previous block's final policy."""
 
     blocks: tuple[int, ...] = (2, 3, 4, 5, 6)
     seeds: tuple[int, ...] = (0, 1, 2, 3)
@@ -28,6 +32,15 @@ class Plan:
     #: settings changed from their defaults in every run, as ``pilco-lab sweep --set`` names
     #: them (``(("episode.aim_scale", 0.0), ...)``): the protocol the report is about
     changes: tuple[tuple[str, Any], ...] = ()
+    transfer_rescue: str = "holding"
+
+    def __post_init__(self) -> None:
+        if self.transfer_rescue not in TRANSFER_RESCUES:
+            raise ValueError(f"transfer_rescue: one of {TRANSFER_RESCUES}")
+
+    def protocol(self) -> dict[str, Any]:
+        """What must agree between a folder's stored runs and more runs made into it."""
+        return {"changes": list(self.changes), "transfer_rescue": self.transfer_rescue}
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Plan:

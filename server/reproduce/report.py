@@ -365,7 +365,12 @@ def write_report(out: Path) -> Path:
         "",
         "Settings changed from the defaults: "
         + (", ".join(f"`{p}={json.dumps(v)}`" for p, v in res["plan"].get("changes", ())) or "none")
-        + ".",
+        + ". A transferred block's stalled searches start again from "
+        + (
+            "the previous block's policy."
+            if res["plan"].get("transfer_rescue") == "previous"
+            else "the new block's holding policy."
+        ),
         "",
         "## Distance at T after the last learning iteration (setup 1, independent)",
         "",

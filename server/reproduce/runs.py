@@ -61,6 +61,7 @@ class _Session:
         obstacles: bool | None = None,
         learner=None,
         changes=(),
+        rescue: str = "holding",
     ):
         from ..robot.tasks import Task
 
@@ -69,7 +70,10 @@ class _Session:
         if learner is not None:  # transfer: this task's cost and p(x0), the old data, model and
             new = self.run.learner  # policy; stalled searches start again from this task's
             self.run.learner = learner.transfer(  # holding policy, as in a transferred session
-                cost=new.cost, m0=new.m0, S0=new.S0, initial_policy=new.initial_policy
+                cost=new.cost,  # (``rescue="holding"``), or from the old policy ("previous")
+                m0=new.m0,
+                S0=new.S0,
+                initial_policy=new.initial_policy if rescue == "holding" else None,
             )
 
     def trial(self, policy, kind: str):
@@ -156,7 +160,9 @@ def run_one(spec: tuple, plan: Plan) -> dict:
         shared = _shared_random(seed, 1, plan.changes)
         blocks, learner, trials = [], None, 1
         for block in plan.blocks:
-            s = _Session(block, 1, seed, learner=learner, changes=plan.changes)
+            s = _Session(
+                block, 1, seed, learner=learner, changes=plan.changes, rescue=plan.transfer_rescue
+            )
             if learner is None:
                 s.run.learner.add_trial(shared.states, shared.controls)
             its = []
@@ -218,11 +224,10 @@ def execute_plan(
 ) -> Outcome:
     stored = out / "plan.json"
     if stored.exists() and any((out / "runs").glob("*.json")):
-        before = Plan.from_dict(json.loads(stored.read_text())).changes
-        if before != plan.changes:
+        before = Plan.from_dict(json.loads(stored.read_text())).protocol()
+        if before != plan.protocol():
             raise ValueError(
-                f"{out} holds runs made with the changes {list(before)}, not "
-                f"{list(plan.changes)}: give another --out"
+                f"{out} holds runs made with {before}, not {plan.protocol()}: give another --out"
             )
     (out / "runs").mkdir(parents=True, exist_ok=True)
     stored.write_text(json.dumps(asdict(plan)))

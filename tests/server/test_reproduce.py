@@ -140,8 +140,10 @@ def test_a_plans_changed_settings_reach_every_run_and_a_folder_keeps_one_protoco
     assert f"Settings changed from the defaults: {said}." in (report / "report.md").read_text()
     stored = sorted(p.name for p in (report / "runs").iterdir())
     other = replace(PLAN, changes=(*QUICK_CHANGES, ("episode.aim_scale", 0.0)))
-    with pytest.raises(ValueError, match="holds runs made with the changes"):
+    with pytest.raises(ValueError, match="holds runs made with"):
         execute(other, report, processes=1)
+    with pytest.raises(ValueError, match="'transfer_rescue': 'holding'"):
+        execute(replace(PLAN, transfer_rescue="previous"), report, processes=1)
     assert sorted(p.name for p in (report / "runs").iterdir()) == stored
     with pytest.raises(SystemExit):  # one value per setting: a reproduction is one protocol
         main(["reproduce", "all", "--out", str(report), "--set", "episode.aim_scale=0,1"])
@@ -173,3 +175,24 @@ def test_a_sequential_transfer_keeps_the_old_policy_and_rescues_from_the_new_hol
     finally:
         second.close()
         fresh.close()
+
+
+def test_the_transfer_can_rescue_from_the_previous_blocks_policy():
+    """``--transfer-rescue previous``: a transferred block's stalled searches start again from
+    the previous block's final policy (the reproduction before 79fb072), for the controlled
+    comparison."""
+    from server.reproduce.runs import _Session
+
+    first = _Session(2, 1, 0)
+    try:
+        learned = first.run.learner.policy.perturbed(np.random.default_rng(0), 0.5)
+        first.run.learner.policy = learned
+        second = _Session(3, 1, 0, learner=first.run.learner, rescue="previous")
+    finally:
+        first.close()
+    try:
+        assert second.run.learner.initial_policy is learned
+    finally:
+        second.close()
+    with pytest.raises(ValueError):
+        Plan(transfer_rescue="elsewhere")
