@@ -104,9 +104,16 @@ class _Session:
         noise = learner.model.noise_std**2
         observed = outcome(rec, learner).cost
         learner.add_trial(rec.states, rec.controls)
+        search = learner.last_search
         return {
             **_outcome(rec, self.run.true_target),
             "learn_seconds": seconds,
+            "search": {  # the policy search: stalled (why), rescued (learner.improve_policy)
+                "J": search.J,
+                "initial_J": search.initial_J,
+                "stall": search.stall,
+                "rescued": search.rescued,
+            },
             "predicted_cost": float(np.sum(costs)),
             "observed_cost": observed,
             "predicted_observed_cost": predicted_observed,

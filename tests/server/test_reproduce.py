@@ -62,6 +62,10 @@ def test_numbers_come_from_the_stored_runs(report):
         np.mean([t["collisions"] > 0 for t in train])
     )
     train += [t for s in (0, 1) for t in runs[f"collision-B2-seed{s}-without"]["training"]]
+    for t in train:  # each iteration's policy search: the best J found, stalled, rescued
+        search = t["search"]
+        assert search["J"] <= search["initial_J"] and isinstance(search["rescued"], bool)
+        assert search["stall"] is None or "iterations" in search["stall"]
     rel = res["forecast_reliability"]  # every setup-2 training trial has its forecast
     p = [t["forecast"]["collision_probability"] for t in train]
     assert rel["trials"] == len(train) == sum(b["trials"] for b in rel["bins"])
