@@ -12,6 +12,13 @@ y is the held block's tilt, a linear function of the servo pulses (the pitch of 
 sum of the shoulder, elbow and wrist angles), so the cost can ask for a level block without a
 new state. Under the joint Gaussian of (x_t, u_{t-1}) that the rollout predicts, ``(x, y)`` is
 Gaussian too and the expectation stays closed-form (``expected_cost``).
+
+Optionally the obstacle penalties are also charged along the move between two states, at
+fractions ``lambda`` of it (``path``): ``x(lambda) = (1 - lambda) x_{t-1} + lambda x_t``. At 2 Hz a
+move of the arm is one straight line in the pulses (the SSC-32's group move), so the states
+alone can jump over a tower corner that the move clips. Under the rollout's joint Gaussian of
+(x_{t-1}, x_t), x(lambda) is Gaussian too (``expected_path_penalty``). Without ``path`` the
+penalties are the paper's, at the states only.
 """
 
 from __future__ import annotations
@@ -39,6 +46,7 @@ class CostArrays(NamedTuple):
     obs_weights: Array  # (J,)
     ctrl_map: Array  # (K, U): costed coordinates y = P u + q of the control (K = 0: none)
     ctrl_offset: Array  # (K,)
+    path: Array  # (L,) fractions of each move where the penalties are charged too (L = 0: none)
 
 
 def block_widths(edge: float) -> np.ndarray:
@@ -94,6 +102,46 @@ def expected_cost(
     return 1.0 - target + jnp.sum(c.obs_weights * obstacles)
 
 
+def _interpolate(
+    lam: Array, m0: Array, s0: Array, m1: Array, s1: Array, c01: Array
+) -> tuple[Array, Array]:
+    """Mean and covariance of (1 - lam) x0 + lam x1 for jointly Gaussian x0, x1 with
+    cov[x0, x1] = c01."""
+    a, b = 1.0 - lam, lam
+    S = a * a * s0 + b * b * s1 + a * b * (c01 + c01.T)
+    return a * m0 + b * m1, (S + S.T) / 2
+
+
+def expected_path_penalty(
+    c: CostArrays, m0: Array, s0: Array, m1: Array, s1: Array, c01: Array
+) -> Array:
+    """Sum over the fractions ``c.path`` of the move x0 -> x1 of E[obstacle penalties] at
+    (1 - lambda) x0 + lambda x1, for jointly Gaussian x0 ~ N(m0, s0), x1 ~ N(m1, s1) with
+    cov[x0, x1] = c01 (pure jax). Zero without path points or obstacles."""
+    if c.path.shape[0] == 0 or c.obs_centres.shape[0] == 0:
+        return jnp.zeros(())
+    per_obstacle = jax.vmap(gaussian_bump_expectation, in_axes=(None, None, 0, 0))
+
+    def at(lam: Array) -> Array:
+        m, s = _interpolate(lam, m0, s0, m1, s1, c01)
+        return jnp.sum(c.obs_weights * per_obstacle(m, s, c.obs_centres, c.obs_covs))
+
+    return jnp.sum(jax.vmap(at)(c.path))
+
+
+def _penalties_at(c: CostArrays, x: Array) -> Array:
+    do = x - c.obs_centres
+    q = jnp.einsum("jd,jd->j", do, jnp.linalg.solve(c.obs_covs, do[..., None])[..., 0])
+    return jnp.sum(c.obs_weights * jnp.exp(-0.5 * q))
+
+
+def point_path_penalty(c: CostArrays, x0: Array, x1: Array) -> Array:
+    """The obstacle penalties at the fractions ``c.path`` of the straight move x0 -> x1."""
+    if c.path.shape[0] == 0 or c.obs_centres.shape[0] == 0:
+        return jnp.zeros(())
+    return jnp.sum(jax.vmap(lambda lam: _penalties_at(c, (1 - lam) * x0 + lam * x1))(c.path))
+
+
 def point_cost(c: CostArrays, x: Array, u: Array) -> Array:
     """c(x, u) at one state and the control that led to it (pure jax)."""
     d = x - c.target
@@ -101,18 +149,19 @@ def point_cost(c: CostArrays, x: Array, u: Array) -> Array:
     target = jnp.mean(jnp.exp(-0.5 * (d @ d + y @ y) / c.widths**2))
     if c.obs_centres.shape[0] == 0:
         return 1.0 - target
-    do = x - c.obs_centres
-    q = jnp.einsum("jd,jd->j", do, jnp.linalg.solve(c.obs_covs, do[..., None])[..., 0])
-    return 1.0 - target + jnp.sum(c.obs_weights * jnp.exp(-0.5 * q))
+    return 1.0 - target + _penalties_at(c, x)
 
 
 _expected_jit = _jax.jit(expected_cost)
 _point_jit = _jax.jit(jax.vmap(point_cost, in_axes=(None, 0, 0)))
+_path_jit = _jax.jit(jax.vmap(point_path_penalty, in_axes=(None, 0, 0)))
 
 
 class Cost:
-    """``Cost(target, widths, obstacles=[(centre, cov, weight), ...], controls=(P, q))``;
-    ``controls``: the costed coordinates ``y = P u + q`` of the control (target 0)."""
+    """``Cost(target, widths, obstacles=[(centre, cov, weight), ...], controls=(P, q),
+    path=(1/3, 2/3))``; ``controls``: the costed coordinates ``y = P u + q`` of the control
+    (target 0); ``path``: the fractions of each move where the obstacle penalties are charged
+    too (``expected_path_penalty``; empty: at the states only, as the paper)."""
 
     def __init__(
         self,
@@ -120,6 +169,7 @@ class Cost:
         widths: ArrayLike,
         obstacles: Iterable[Obstacle] = (),
         controls: tuple[ArrayLike, ArrayLike] | None = None,
+        path: ArrayLike = (),
     ):
         self.target = np.asarray(target, float).reshape(-1)
         self.widths = np.atleast_1d(np.asarray(widths, float))
@@ -133,6 +183,9 @@ class Cost:
         P, q = controls if controls is not None else (np.zeros((0, 0)), np.zeros(0))
         self.ctrl_map = np.atleast_2d(np.asarray(P, float))
         self.ctrl_offset = np.asarray(q, float).reshape(len(self.ctrl_map))
+        self.path = np.asarray(path, float).reshape(-1)
+        if np.any((self.path <= 0) | (self.path >= 1)):
+            raise ValueError("path fractions must lie strictly between 0 and 1")
         self.arrays = CostArrays(
             jnp.asarray(self.target),
             jnp.asarray(self.widths),
@@ -141,6 +194,7 @@ class Cost:
             jnp.asarray(np.array([o[2] for o in self.obstacles], dtype=float)),
             jnp.asarray(self.ctrl_map),
             jnp.asarray(self.ctrl_offset),
+            jnp.asarray(self.path),
         )
 
     @property
@@ -182,8 +236,18 @@ class Cost:
         out = np.asarray(_point_jit(self.arrays, xs, us))
         return float(out[0]) if x.ndim == 1 else out
 
+    def path_penalties(self, states: ArrayLike) -> np.ndarray:
+        """The penalties along each observed move x_{t-1} -> x_t of ``states`` (T+1, D),
+        straight between the states: (T,), 0 where either end is not finite."""
+        x = np.asarray(states, float)
+        if len(x) < 2 or not len(self.path) or not self.obstacles:
+            return np.zeros(max(len(x) - 1, 0))
+        ok = np.all(np.isfinite(x[:-1]), 1) & np.all(np.isfinite(x[1:]), 1)
+        a, b = np.where(ok[:, None], x[:-1], 0.0), np.where(ok[:, None], x[1:], 0.0)
+        return np.where(ok, np.asarray(_path_jit(self.arrays, a, b)), 0.0)
+
     def with_target(self, target: ArrayLike) -> Cost:
-        return Cost(target, self.widths, self.obstacles, self.controls)
+        return Cost(target, self.widths, self.obstacles, self.controls, self.path)
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -193,15 +257,19 @@ class Cost:
         }
         if self.controls is not None:
             out["controls"] = [self.ctrl_map.tolist(), self.ctrl_offset.tolist()]
+        if len(self.path):
+            out["path"] = self.path.tolist()
         return out
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Cost:
-        return cls(d["target"], d["widths"], d.get("obstacles", ()), d.get("controls"))
+        return cls(
+            d["target"], d["widths"], d.get("obstacles", ()), d.get("controls"), d.get("path", ())
+        )
 
     def __repr__(self) -> str:
         return (
             f"Cost(target={np.round(self.target, 4).tolist()}, "
             f"widths={self.widths.tolist()}, obstacles={len(self.obstacles)}, "
-            f"control coordinates={len(self.ctrl_map)})"
+            f"control coordinates={len(self.ctrl_map)}, path={self.path.tolist()})"
         )

@@ -5,7 +5,9 @@ matching through the GP gives f = x_t - x_{t-1}; then ``m_t = m + M_f`` and
 ``S_t = s + S_f + cov[x, f] + cov[x, f]^T``, where ``cov[x, f]`` is the first D rows of
 ``cov[(x, u), f]`` and so includes the path through u. ``J = sum_{t=1..T} E[c(x_t, u_{t-1})]``:
 the control that led to x_t enters only a cost with costed control coordinates (``cost.py``),
-through ``cov[x_t, u_{t-1}] = cov[x, u] + cov[u, f]^T``.
+through ``cov[x_t, u_{t-1}] = cov[x, u] + cov[u, f]^T``. A cost with path points also charges
+its obstacle penalties along the move x_{t-1} -> x_t, through ``cov[x_{t-1}, x_t] = s +
+cov[x, f]`` (``cost.expected_path_penalty``), in the cost of step t.
 
 The compiled functions are module-level and take the model, policy parameters and cost as
 arguments, so jax compiles once per (policy kind, data-size bucket, horizon) and reuses it.
@@ -24,7 +26,7 @@ import numpy as np
 
 from . import _jax  # float64, and the compiler options of every jit
 from .arrays import Array, ArrayLike, Params
-from .cost import Cost, CostArrays, expected_cost
+from .cost import Cost, CostArrays, expected_cost, expected_path_penalty
 from .gp import GP
 from .moments import MMArrays, gp_moments
 from .policies import Bounds, Moments, Policy, RawMoments, policy_moments
@@ -32,7 +34,8 @@ from .policies import Bounds, Moments, Policy, RawMoments, policy_moments
 Spec: TypeAlias = tuple[tuple[str, tuple[int, ...]], ...]  # ((name, shape), ...) of a policy
 
 
-Step: TypeAlias = tuple[Array, Array, Array, Array, Array]  # m_t, S_t, mu, Su, cov[x_t, u]
+#: m_t, S_t, mu, Su, cov[x_t, u_{t-1}], cov[x_{t-1}, x_t]
+Step: TypeAlias = tuple[Array, Array, Array, Array, Array, Array]
 
 
 def propagate(
@@ -44,8 +47,8 @@ def propagate(
     m: Array,
     s: Array,
 ) -> Step:
-    """One step ``p(x_{t-1}) -> p(x_t)`` (pure jax), with the moments of the control u_{t-1}
-    and ``cov[x_t, u_{t-1}]``."""
+    """One step ``p(x_{t-1}) -> p(x_t)`` (pure jax), with the moments of the control u_{t-1},
+    ``cov[x_t, u_{t-1}]`` and ``cov[x_{t-1}, x_t]``."""
     D = m.shape[0]
     Mu, Su, Cxu = policy_moments(raw_moments, squash, params, bounds, m, s)
     mj = jnp.concatenate([m, Mu])
@@ -53,7 +56,7 @@ def propagate(
     Mf, Sf, Cjf = gp_moments(model, mj, Sj)
     Cxf = Cjf[:D]
     S1 = s + Sf + Cxf + Cxf.T
-    return m + Mf, (S1 + S1.T) / 2, Mu, Su, Cxu + Cjf[D:].T
+    return m + Mf, (S1 + S1.T) / 2, Mu, Su, Cxu + Cjf[D:].T, s + Cxf
 
 
 def rollout(
@@ -67,7 +70,7 @@ def rollout(
     horizon: int,
 ) -> Step:
     """Means (T, D) and covariances (T, D, D) of x_1..x_T, and per step the moments of the
-    control u_{t-1} and ``cov[x_t, u_{t-1}]`` (pure jax)."""
+    control u_{t-1}, ``cov[x_t, u_{t-1}]`` and ``cov[x_{t-1}, x_t]`` (pure jax)."""
 
     def step(carry: tuple[Array, Array], _: None) -> tuple[tuple[Array, Array], Step]:
         nxt = propagate(raw_moments, squash, params, bounds, model, *carry)
@@ -77,7 +80,24 @@ def rollout(
     return out
 
 
-_costs = jax.vmap(expected_cost, in_axes=(None, 0, 0, 0, 0, 0))
+_state_costs = jax.vmap(expected_cost, in_axes=(None, 0, 0, 0, 0, 0))
+_path_costs = jax.vmap(expected_path_penalty, in_axes=(None, 0, 0, 0, 0, 0))
+
+
+def _costs(
+    cost: CostArrays, m0: Array, S0: Array, steps: Step, noise: Array | None = None
+) -> Array:
+    """E[c] of each step t = 1..T: the state's cost and, with path points, the penalties along
+    the move from x_{t-1}; with ``noise`` (D,) those of the observed states (pure jax)."""
+    ms, Ss, mu, su, cxu, cprev = steps
+    if noise is not None:
+        Ss = Ss + jnp.diag(noise)
+    out = _state_costs(cost, ms, Ss, mu, su, cxu)
+    if cost.path.shape[0] == 0 or cost.obs_centres.shape[0] == 0:
+        return out
+    m_prev = jnp.concatenate([m0[None], ms[:-1]])
+    S_prev = jnp.concatenate([(S0 if noise is None else S0 + jnp.diag(noise))[None], Ss[:-1]])
+    return out + _path_costs(cost, m_prev, S_prev, ms, Ss, cprev)
 
 
 def unflatten(flat: Array, spec: Spec) -> Params:
@@ -112,7 +132,7 @@ def _objective(
     S0: Array,
 ) -> Array:
     steps = rollout(raw_moments, squash, unflatten(flat, spec), bounds, model, m0, S0, horizon)
-    return jnp.sum(_costs(cost, *steps))
+    return jnp.sum(_costs(cost, m0, S0, steps))
 
 
 _rollout_jit = _jax.jit(rollout, static_argnums=(0, 1, 7))
@@ -134,8 +154,8 @@ def _rollout_costs(
     cost: CostArrays,
     noise: Array,
 ) -> Moments:
-    ms, Ss, mu, su, cxu = rollout(raw_moments, squash, params, bounds, model, m0, S0, horizon)
-    return ms, Ss, _costs(cost, ms, Ss + jnp.diag(noise), mu, su, cxu)
+    steps = rollout(raw_moments, squash, params, bounds, model, m0, S0, horizon)
+    return steps[0], steps[1], _costs(cost, m0, S0, steps, noise)
 
 
 def _check(gp: GP, policy: Policy, m0: ArrayLike) -> tuple[np.ndarray, int]:

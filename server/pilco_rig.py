@@ -78,7 +78,8 @@ def make_learner(
     config: LearnerConfig | None = None,
 ) -> Learner:
     """The learner of a task: the holding policy, the saturating cost around ``target`` with
-    the tower's penalty per obstacle centre (``cost_field.penalties``) and, with
+    the tower's penalty per obstacle centre (``cost_field.penalties``), charged also at
+    ``episode.path_points`` evenly spaced points of each move, and, with
     ``episode.tilt_scale`` > 0, the held block's tilt as a costed coordinate of the controls,
     p(x_0) = N(x0, (edge/4)^2 I)."""
     edge = settings.block.edge
@@ -87,7 +88,8 @@ def make_learner(
     policy = holding_policy(task.start_pulses(settings), 3, [lim.u_min] * 4, [lim.u_max] * 4)
     config = config or default_learner_config(episode, seed)
     controls = control_coordinates(task, settings, episode)
-    cost = Cost(target, block_widths(edge), obstacles, controls)
+    path = np.arange(1, episode.path_points + 1) / (episode.path_points + 1)
+    cost = Cost(target, block_widths(edge), obstacles, controls, path)
     return Learner(policy, cost, x0, start_covariance(edge), config)
 
 
@@ -227,7 +229,11 @@ def outcome(record: TrialRecord, learner: Learner | None, true_target=None) -> O
     deposited and whether the tower was displaced."""
     ok = np.all(np.isfinite(record.states[1:]), 1)
     seen, led = record.states[1:][ok], record.controls[: len(ok)][ok]  # x_t and u_{t-1}
-    cost = float(np.sum(learner.cost(seen, led))) if learner is not None and len(seen) else None
+    cost = None
+    if learner is not None and len(seen):  # the states' costs and the penalties along the moves
+        cost = float(
+            np.sum(learner.cost(seen, led)) + np.sum(learner.cost.path_penalties(record.states))
+        )
     distance = None
     if true_target is not None and record.true_states is not None and len(record.true_states):
         distance = 100 * float(np.linalg.norm(record.true_states[-1] - true_target))

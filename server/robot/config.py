@@ -158,7 +158,11 @@ class EpisodeSettings(_Settings):
 
     #: Fields added after sessions were first stored, with the value such a session ran with:
     #: its snapshot lacks them, and resuming it must not change its cost.
-    ADDED_LATER: ClassVar[dict[str, float]] = {"aim_scale": 0.0, "aim_clearance": 0.0}
+    ADDED_LATER: ClassVar[dict[str, float]] = {
+        "aim_scale": 0.0,
+        "aim_clearance": 0.0,
+        "path_points": 0,
+    }
 
     @classmethod
     def from_snapshot(cls, stored: dict[str, object]) -> EpisodeSettings:
@@ -203,6 +207,15 @@ class EpisodeSettings(_Settings):
         description="the aim coordinate's goal above the target's height (m): the block "
         "should hover about half of it above the top face (the cost's two terms share it) and "
         "drops when released",
+    )
+    path_points: int = Field(
+        0,
+        ge=0,
+        le=8,
+        description="the tower's penalties are also charged at this many evenly spaced points "
+        "of each move between two states (the arm moves straight between them; at 2 Hz the "
+        "states alone can jump over a tower corner that the move clips); 0: at the states "
+        "only, as the paper",
     )
     tower_penalties: bool | None = Field(
         None,

@@ -30,7 +30,7 @@ def _arm_like_model(rng, n=40):
     return GP.fit(X, Y, maxiter=100)
 
 
-@pytest.mark.parametrize("kind", ["linear", "rbf", "linear-tilt"])
+@pytest.mark.parametrize("kind", ["linear", "rbf", "linear-tilt", "linear-path"])
 def test_policy_gradient_matches_finite_differences(kind):
     rng = np.random.default_rng(0)
     gp = _arm_like_model(rng)
@@ -46,6 +46,7 @@ def test_policy_gradient_matches_finite_differences(kind):
         block_widths(b),
         [([0.03, -0.02, -0.02], (0.75 * b) ** 2 * np.eye(3), 1.0)],
         controls=([[0.0, 0.1, 0.1, 0.1]], [-0.45]) if kind == "linear-tilt" else None,
+        path=(1 / 3, 2 / 3) if kind == "linear-path" else (),
     )
     spec = param_spec(policy)
     args = (type(policy).raw_moments, True, spec, 10)

@@ -140,9 +140,10 @@ def test_trajectory_and_J_equal_the_propagate_transcription():
     assert np.all(cs > predict_costs(gp, policy, cost, m0, S0, 10)[2])  # blurred near the target
 
 
-def test_rollout_gives_the_covariance_of_the_next_state_with_the_control():
-    """cov[x_1, u_0] of the rollout against Monte Carlo: x_0 ~ N(m, s), u_0 = pi(x_0),
-    x_1 = x_0 + E[f | x_0, u_0] (the GP's posterior variance adds noise independent of u)."""
+def test_rollout_gives_the_covariance_of_the_next_state_with_the_control_and_the_last_state():
+    """cov[x_1, u_0] and cov[x_0, x_1] of the rollout against Monte Carlo: x_0 ~ N(m, s),
+    u_0 = pi(x_0), x_1 = x_0 + E[f | x_0, u_0] (the GP's posterior variance adds noise
+    independent of u and of x_0)."""
     import jax.numpy as jnp
 
     from learner import LinearPolicy
@@ -167,7 +168,7 @@ def test_rollout_gives_the_covariance_of_the_next_state_with_the_control():
         jnp.asarray(S0),
         1,
     )
-    mu, su, cxu = (np.asarray(a)[0] for a in out[2:])
+    mu, su, cxu, cxx = (np.asarray(a)[0] for a in out[2:])
     xs = rng.multivariate_normal(m0, S0, 200_000)
     us = policy(xs)
     x1 = xs + gp.predict(np.hstack([xs, us]))[0]
@@ -175,3 +176,5 @@ def test_rollout_gives_the_covariance_of_the_next_state_with_the_control():
     np.testing.assert_allclose(su, np.cov(us.T), atol=2e-3)
     mc = (x1 - x1.mean(0)).T @ (us - us.mean(0)) / len(us)
     np.testing.assert_allclose(cxu, mc, atol=2e-4 + 0.02 * np.abs(mc).max())
+    mc = (xs - xs.mean(0)).T @ (x1 - x1.mean(0)) / len(xs)
+    np.testing.assert_allclose(cxx, mc, atol=2e-6 + 0.02 * np.abs(mc).max())

@@ -166,3 +166,47 @@ def test_a_cost_without_control_coordinates_ignores_the_controls():
     cost = Cost(np.zeros(3), block_widths(0.04))
     xs = np.full((10, 3), 0.01)
     np.testing.assert_array_equal(cost(xs, np.full((10, 4), 1.5)), cost(xs))
+
+
+def test_the_penalties_along_a_move_match_monte_carlo_and_the_observed_moves():
+    """``path``: the obstacle penalties at fractions of the straight move x0 -> x1, for jointly
+    Gaussian (x0, x1), against sampling the pair; and ``Cost.path_penalties`` of observed
+    states, against the penalties evaluated at the interpolated points by hand."""
+    import jax.numpy as jnp
+
+    from learner.cost import expected_path_penalty
+
+    rng = np.random.default_rng(41)
+    b = 0.04
+    target = np.array([0.3, 0.1, 0.2])
+    top, cov = target + [0.0, 0.0, -b], (0.75 * b) ** 2 * np.eye(3)
+    path = (0.25, 0.5, 0.75)
+    cost = Cost(target, block_widths(b), [(top, cov, 1.0)], path=path)
+    m = np.r_[top + [-0.06, -0.04, -0.03], target]  # from beside the tower to above it
+    S, F = random_cov(rng, 6, scale=0.02)
+    pairs = sample(rng, m, F, N_MC)
+
+    def by_hand(x0, x1):
+        out = 0.0
+        for lam in path:
+            d = (1 - lam) * x0 + lam * x1 - top
+            out = out + np.exp(-0.5 * np.einsum("nd,nd->n", d, d) / cov[0, 0])
+        return out
+
+    mc = by_hand(pairs[:, :3], pairs[:, 3:])
+    got = float(
+        expected_path_penalty(
+            cost.arrays, *(jnp.asarray(a) for a in (m[:3], S[:3, :3], m[3:], S[3:, 3:], S[:3, 3:]))
+        )
+    )
+    assert got == pytest.approx(mc.mean(), abs=4 * mc.std() / np.sqrt(N_MC))
+    assert got > 0.3  # the move passes the tower: not a vacuous comparison
+    states = np.vstack([m[:3], target, target + 0.01, [np.nan] * 3, target])
+    want = by_hand(states[:-1], states[1:])
+    want[2:] = 0.0  # the moves to and from the lost state are not seen
+    np.testing.assert_allclose(cost.path_penalties(states), want, rtol=1e-12)
+    again = Cost.from_dict(cost.to_dict())
+    np.testing.assert_array_equal(again.path, path)
+    assert not Cost(target, block_widths(b), [(top, cov, 1.0)]).path_penalties(states).any()
+    with pytest.raises(ValueError):
+        Cost(target, block_widths(b), path=(0.0, 0.5))
