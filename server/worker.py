@@ -559,6 +559,7 @@ class Worker:
         t_start = time.time()
 
         self._thumbs: list[bytes] = []
+        self.store.progress(job.id, phase="ramp", step=0, steps=self.episode.horizon)
 
         def on_step(k, frame, obs):
             self._write_jpeg(frame)

@@ -344,6 +344,9 @@ function renderProgress() {
     const k = p.optimisation_iteration || 0;
     frac = (it + 0.5 * Math.min(k / 150, 1)) / iters;
     text += ` iteration ${it + 1}: policy search, L-BFGS iteration ${k}, J = ${p.J !== undefined ? p.J.toFixed(3) : "-"}`;
+  } else if (p.phase === "ramp") {
+    frac = (it + 0.5) / iters;
+    text += ` iteration ${it + 1}: ramping to the start pose`;
   } else if (p.phase === "trial") {
     frac = (it + 0.5 + 0.5 * (p.step || 0) / (p.steps || 10)) / iters;
     text += ` iteration ${it + 1}: trial step ${p.step}/${p.steps || 10}`;

@@ -102,9 +102,7 @@ def test_estop_in_the_start_ramp_keeps_the_trial_as_incomplete(service):
     sid = realtime_session(service)
     c = service.client
     job = c.post(f"/api/sessions/{sid}/jobs", json={"kind": "random_trial"}).json()
-    service.wait_progress(job["id"], lambda p: True)  # claimed
-    while c.get(f"/api/jobs/{job['id']}").json()["status"] != "running":
-        time.sleep(0.01)
+    service.wait_progress(job["id"], lambda p: p.get("phase") == "ramp")  # the 1.5 s ramp
     time.sleep(0.3)
     body, _ = estop(service, sid)
     assert body["held"] and body["held_after_s"] <= HOLD_WITHIN, body
