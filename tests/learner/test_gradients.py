@@ -65,6 +65,12 @@ def test_policy_gradient_matches_finite_differences(kind):
     fd = central_differences(J, x, h=1e-4)  # J is a sum of ~1e-12-accurate terms: not 1e-6
     np.testing.assert_allclose(np.asarray(g), fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
     assert np.abs(fd).max() > 1e-4  # the test point is not flat
+    if kind == "linear-path":  # the objective charges the penalties along the moves
+        states_only = Cost(cost.target, cost.widths, cost.obstacles).arrays
+        J0 = objective_and_grad(
+            *args, jnp.asarray(x), policy.bounds, gp.mm_arrays(), states_only, m0, S0
+        )[0]
+        assert J(x) > float(J0) + 1e-3
 
 
 def test_evidence_gradient_matches_finite_differences():
