@@ -145,6 +145,13 @@ class RigSettings(_Settings):
     block: BlockSettings = BlockSettings()
     tower: TowerSettings = TowerSettings()
     camera: CameraSettings = CameraSettings()
+    shared_start: tuple[Literal[1, 2], ...] = Field(
+        (),
+        description="setups whose blocks all start at one pose, as the paper's (\"all "
+        "controllers shared the same single random trial\"): setup 1 at B6's start, above the "
+        "whole tower, setup 2 at B2's, below every tower's top (robot/tasks.py); the other "
+        "setups start each block at the setup's offset from its own target",
+    )
     timestep: float = Field(0.002, gt=0, description="physics time step (s)")
     realtime: bool = Field(
         False,

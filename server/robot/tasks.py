@@ -16,6 +16,10 @@ from .config import RigSettings
 
 #: Start position relative to the target (arm frame, m) per setup.
 START_OFFSETS = {1: (-0.03, -0.06, 0.06), 2: (-0.06, -0.06, -0.05)}
+#: The block whose start every block of a setup shares when the rig's ``shared_start`` names
+#: the setup: from B6's start the block is above the whole tower (setup 1), from B2's below the
+#: top of every tower (setup 2; the table lifts it to B1's top).
+SHARED_FROM = {1: 6, 2: 2}
 
 
 @dataclass(frozen=True)
@@ -43,7 +47,10 @@ class Task:
         return np.array([tx, ty, (self.n_tower + 0.5) * settings.block.edge])
 
     def start_position(self, settings: RigSettings) -> np.ndarray:
-        p = self.target_position(settings) + START_OFFSETS[self.setup]
+        """The block centre at the start pose: the setup's offset from the target, or from the
+        target of the setup's ``SHARED_FROM`` block when the rig shares the setup's start."""
+        block = SHARED_FROM[self.setup] if self.setup in settings.shared_start else self.block
+        p = Task(block, self.setup).target_position(settings) + START_OFFSETS[self.setup]
         p[2] = max(p[2], settings.block.edge / 2 + 0.012)  # clear of the table
         return p
 
