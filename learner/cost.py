@@ -246,6 +246,10 @@ class Cost:
         a, b = np.where(ok[:, None], x[:-1], 0.0), np.where(ok[:, None], x[1:], 0.0)
         return np.where(ok, np.asarray(_path_jit(self.arrays, a, b)), 0.0)
 
+    def at_states_only(self) -> Cost:
+        """This cost without the penalties along the moves: the paper's, at the states."""
+        return Cost(self.target, self.widths, self.obstacles, self.controls)
+
     def with_target(self, target: ArrayLike) -> Cost:
         return Cost(target, self.widths, self.obstacles, self.controls, self.path)
 

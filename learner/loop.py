@@ -45,6 +45,11 @@ class LearnerConfig:
     # current policy stalls (search.stalled); the lowest predicted J wins; 0: no rescue.
     # 4 rescued every stalled run of docs/experiments.md's stall sweep and changed no other.
     stall_restarts: int = 4
+    # with penalties along the moves (Cost.path): also search on the cost at the states only
+    # from the current policy, then on the whole cost from where that ended (a continuation:
+    # the states' cost lets a move jump over an obstacle that the path's cost walls off); the
+    # lower J of the whole cost wins. No effect without path penalties.
+    path_continuation: bool = False
 
     def __post_init__(self) -> None:
         at_least = {
@@ -147,7 +152,8 @@ class Learner:
     def improve_policy(self, progress: Progress | None = None) -> PolicySearchResult:
         """Lines 5-10: policy search on the current model, from the current policy. If that
         search stalls (``search.stalled``) and ``stall_restarts`` > 0, searches from the
-        initial policy and perturbations of it follow; the lowest predicted J wins."""
+        initial policy and perturbations of it follow; the lowest predicted J wins. With
+        ``path_continuation``, ``_continue`` runs after them."""
         if self.model is None:
             raise RuntimeError("fit the model before improving the policy")
         c = self.config
@@ -168,19 +174,49 @@ class Learner:
                 result = again
             else:
                 result.runs += again.runs
+        with_path = self.cost.path.size and self.cost.obstacles
+        if c.path_continuation and with_path and not result.stopped:
+            result = self._continue(result, progress)
         self.last_search = result
         self.policy = result.policy
         return result
 
+    def _continue(
+        self, result: PolicySearchResult, progress: Progress | None
+    ) -> PolicySearchResult:
+        """``path_continuation``: from the current policy, a search on the cost at the states
+        only, then one on the whole cost from its end; the lower whole-cost J wins."""
+        seed = self.config.seed + len(self.trials)
+        offset = len(result.runs)
+
+        def shifted(k: int) -> Progress | None:
+            return None if progress is None else lambda r, i, J: progress(offset + k + r, i, J)
+
+        states = self._search(self.policy, 0, seed, shifted(0), self.cost.at_states_only())
+        whole = self._search(states.policy, 0, seed, shifted(1))
+        runs = result.runs + states.runs + whole.runs
+        if whole.J < result.J and not states.stopped:
+            whole.runs, whole.best_run = runs, len(runs) - 1
+            whole.initial_J, whole.stall, whole.rescued = result.initial_J, result.stall, False
+            whole.continued = True
+            return whole
+        result.runs = runs
+        return result
+
     def _search(
-        self, start: Policy, restarts: int, seed: int, progress: Progress | None
+        self,
+        start: Policy,
+        restarts: int,
+        seed: int,
+        progress: Progress | None,
+        cost: Cost | None = None,
     ) -> PolicySearchResult:
         assert self.model is not None
         c = self.config
         return optimize_policy(
             self.model,
             start,
-            self.cost,
+            cost or self.cost,
             self.m0,
             self.S0,
             c.horizon,

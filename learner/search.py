@@ -46,6 +46,7 @@ class PolicySearchResult:
     best_run: int = 0
     stall: str | None = None  # why the search from the current policy looked stuck (if it did)
     rescued: bool = False  # a search from the initial policy found a lower J
+    continued: bool = False  # the path continuation found it (Learner's path_continuation)
 
     @property
     def stopped(self) -> bool:

@@ -58,6 +58,7 @@ class TrialReport:
     search_message: str | None = None
     search_stall: str | None = None  # why the search from the current policy looked stuck
     search_rescued: bool | None = None  # a search from the initial policy did better
+    search_continued: bool | None = None  # the path continuation did better (path_continuation)
     tower_displaced: bool | None = None  # a tower block moved > 3 mm or 3 deg
     # J of the observed states (the model's noise added): what observed_cost estimates
     predicted_observed_cost: float | None = None
@@ -139,6 +140,7 @@ def next_trial(run: HeadlessRun) -> TrialReport:
             "search_message": search.runs[search.best_run].message,
             "search_stall": search.stall,
             "search_rescued": search.rescued,
+            "search_continued": search.continued,
             "predicted_observed_cost": float(np.sum(learner.predict(observed=True)[2])),
             "model_noise_cm": [float(v) for v in 100 * learner.model.noise_std],
             "model_snr": [float(v) for v in learner.model.snr],

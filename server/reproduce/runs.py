@@ -113,6 +113,7 @@ class _Session:
                 "initial_J": search.initial_J,
                 "stall": search.stall,
                 "rescued": search.rescued,
+                "continued": search.continued,  # learner.path_continuation won
             },
             "predicted_cost": float(np.sum(costs)),
             "observed_cost": observed,

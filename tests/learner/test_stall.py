@@ -53,3 +53,41 @@ def test_a_stalled_search_is_rescued_from_the_initial_policy():
     assert rescued.rescued and rescued.J < plain.J - 0.5
     assert len(rescued.runs) == 1 + 3 and rescued.best_run >= 1
     assert rescued_learner.policy is rescued.policy
+
+
+def _obstacle_learner(path_continuation: bool, path=(1 / 3, 2 / 3)) -> Learner:
+    """The toy arm after one random trial, its target 6 cm from the start with a Gaussian
+    penalty half-way between them: the states can jump over it, the moves cross it."""
+    learner = _toy_learner(0, LinearPolicy.zeros(3, 4, U_MIN * np.ones(4), U_MAX * np.ones(4)))
+    target = learner.cost.target
+    middle = (learner.m0 + target) / 2
+    penalty = [(middle, 0.015**2 * np.eye(3), 1.0)]
+    learner.cost = Cost(target, learner.cost.widths, penalty, None, path)
+    learner.config = LearnerConfig(
+        noise_floor=0.003, policy_maxiter=60, stall_restarts=0, path_continuation=path_continuation
+    )
+    return learner
+
+
+def test_the_path_continuation_keeps_the_lowest_J_of_the_whole_cost():
+    """The continuation adds a search on the states' cost and one on the whole cost from its
+    end; what it returns is priced on the whole cost (the predicted costs, path included), and
+    is never worse than the direct search."""
+    plain = _obstacle_learner(False).improve_policy()
+    learner = _obstacle_learner(True)
+    result = learner.improve_policy()
+    assert len(result.runs) == len(plain.runs) + 2
+    assert result.J <= plain.J + 1e-12
+    assert np.isclose(result.J, np.sum(learner.predict()[2]), rtol=1e-6)
+    states_only = learner.cost.at_states_only()
+    assert not states_only.path.size and len(states_only.obstacles) == 1
+    # here the direct search ends at J 9.18 and the continuation at 8.88
+    assert result.continued and result.J < plain.J - 0.1
+    assert result.best_run == len(result.runs) - 1 and learner.policy is result.policy
+
+
+def test_without_path_penalties_the_continuation_changes_nothing():
+    a = _obstacle_learner(False, path=()).improve_policy()
+    b = _obstacle_learner(True, path=()).improve_policy()
+    assert len(b.runs) == len(a.runs) and not b.continued
+    assert all(np.array_equal(a.policy.params[k], b.policy.params[k]) for k in a.policy.params)

@@ -212,9 +212,13 @@ def test_realtime_pacing():
         assert time.monotonic() - w0 >= 0.27
 
 
+@pytest.mark.parametrize("shared", [(), (1, 2)])
 @pytest.mark.parametrize("block", range(2, 7))
-def test_start_poses_of_both_setups(block):
-    settings = RigSettings()
+def test_start_poses_of_both_setups(block, shared):
+    """Setup 1 starts the held block above the tower's top, setup 2 below it, whether each
+    block starts at its own offset or all blocks of the setup at one pose (``shared_start``),
+    which is then the same pose for every block, beside the tower."""
+    settings = RigSettings(shared_start=shared)
     for setup, above in ((1, True), (2, False)):
         task = Task(block, setup)
         u = task.start_pulses(settings)  # reachable within the servo limits
@@ -222,6 +226,12 @@ def test_start_poses_of_both_setups(block):
         p = kinematics.forward(q, settings.arm)
         top = task.n_tower * settings.block.edge
         assert (p[2] - settings.block.edge / 2 > top) == above
+        assert np.linalg.norm(p[:2] - settings.tower.position) > 1.5 * settings.block.edge
+        if setup in shared:
+            assert np.allclose(u, Task(2, setup).start_pulses(settings))
+            assert np.allclose(u, Task(6, setup).start_pulses(settings))
+        elif block > 2:
+            assert not np.allclose(u, Task(block - 1, setup).start_pulses(settings))
 
 
 def test_the_tilt_map_of_the_pulses_is_the_held_blocks_tilt():
