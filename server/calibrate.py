@@ -37,11 +37,11 @@ PAPER = {
 def landing_errors(
     settings: RigSettings, targets: int = 8, visits: int = 10, seed: int = 0
 ) -> dict[str, Any]:
-    """Send the held block to ``targets`` poses around B2's start, each ``visits`` times in
-    shuffled order, 0.5 s per move (the control period), and compare where it lands with
-    where the same arm without servo errors, play or sway lands."""
+    """Send the held block to ``targets`` poses around B2's own setup-1 start, each
+    ``visits`` times in shuffled order, 0.5 s per move (the control period), and compare where
+    it lands with where the same arm without servo errors, play or sway lands."""
     rng = np.random.default_rng(seed)
-    start = Task(2, 1).start_pulses(settings)
+    start = Task(2, 1).start_pulses(settings.model_copy(update={"shared_start": ()}))  # B2's own
     poses = start + rng.normal(0.0, 0.08, (targets, 4))
     ideal_servo = settings.servo.model_copy(
         update={"jerk": 0.0, "repeatable": 0.0, "sway": 0.0, "backlash": 0.0}

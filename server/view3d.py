@@ -268,7 +268,7 @@ class SceneView:
         from .robot.config import RigSettings
         from .robot.tasks import Task
 
-        settings = RigSettings.model_validate(row.config.get("sim", {}))
+        settings = RigSettings.from_snapshot(row.config.get("sim", {}))
         R, c = camera_pose(settings.camera.model_dump())
         task = Task(row.block, row.setup)
         show = {k: v.value for k, v in self.layers.items()}

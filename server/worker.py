@@ -83,7 +83,7 @@ class Worker:
 
         self.task = Task(row.block, row.setup)
         cfg = row.config
-        self.settings = RigSettings.model_validate(cfg.get("sim", {}))
+        self.settings = RigSettings.from_snapshot(cfg.get("sim", {}))
         self.episode = EpisodeSettings.from_snapshot(cfg.get("episode", {}))
         hardware = HardwareSettings.model_validate(cfg["hardware"]) if "hardware" in cfg else None
         if not row.hardware_confirmed:

@@ -82,7 +82,7 @@ class ArchivedSession(_Row):
     @classmethod
     def _config(cls, v: dict) -> dict:
         """The settings a worker will be built from, checked now rather than at its start."""
-        RigSettings.model_validate(v.get("sim", {}))
+        RigSettings.from_snapshot(v.get("sim", {}))
         EpisodeSettings.model_validate(v.get("episode", {}))
         TrackerSettings.model_validate(v.get("tracker", {}))
         if "hardware" in v:

@@ -88,6 +88,9 @@ def calibration(ind: list[dict], col: list[dict], after: int = 5) -> dict:
 
 
 RELIABILITY_BINS = (0.0, 0.02, 0.1, 0.3, 0.6, 1.0)
+#: The reliability is also given for the training trials before and from this one on (1-based):
+#: a model of 1-3 trials is over-confident (its ellipsoids cover too little), and so its forecast.
+RELIABILITY_STAGE = 4
 
 
 def reliability(col: list[dict]) -> dict:
@@ -97,8 +100,7 @@ def reliability(col: list[dict]) -> dict:
     true distance at T fell inside the predicted 95% interval."""
     its = [it for r in col for it in r["training"] if it.get("forecast")]
     told = [it for it in its if it["forecast"]["collision_probability"] is not None]
-    p = np.array([it["forecast"]["collision_probability"] for it in told])
-    hit = np.array([it["collisions"] > 0 for it in told], float)
+    p, hit = _told(told)
     rows = []
     edges = RELIABILITY_BINS
     for i, (lo, hi) in enumerate(zip(edges[:-1], edges[1:])):
@@ -126,7 +128,48 @@ def reliability(col: list[dict]) -> dict:
         "brier": float(np.mean((p - hit) ** 2)) if len(p) else None,
         "brier_of_base_rate": float(np.mean((hit.mean() - hit) ** 2)) if len(p) else None,
         "distance_interval_coverage": _rate(inside),
+        "stages": _stages(col),
     }
+
+
+def _told(told: list[dict]) -> tuple[np.ndarray, np.ndarray]:
+    """The predicted collision probabilities and whether each trial collided (0/1)."""
+    p = np.array([it["forecast"]["collision_probability"] for it in told], float)
+    return p, np.array([it["collisions"] > 0 for it in told], float)
+
+
+def _stages(col: list[dict]) -> list[dict]:
+    """The forecast's Brier score (and the base rate's) and the coverage of the predicted 95%
+    ellipsoids in the training trials before ``RELIABILITY_STAGE`` and from it on."""
+    out = []
+    for name, early in (
+        (f"trials 1-{RELIABILITY_STAGE - 1}", True),
+        (f"trials {RELIABILITY_STAGE}+", False),
+    ):
+        told = [
+            it
+            for r in col
+            for k, it in enumerate(r["training"], 1)
+            if (k < RELIABILITY_STAGE) == early
+            and it.get("forecast")
+            and it["forecast"]["collision_probability"] is not None
+        ]
+        if not told:
+            continue
+        p, hit = _told(told)
+        cov = [it["coverage"] for it in told if it.get("coverage") is not None]
+        out.append(
+            {
+                "trials": name,
+                "n": len(told),
+                "predicted": float(p.mean()),
+                "observed": float(hit.mean()),
+                "brier": float(np.mean((p - hit) ** 2)),
+                "brier_of_base_rate": float(np.mean((hit.mean() - hit) ** 2)),
+                "coverage": float(np.mean(cov)) if cov else None,
+            }
+        )
+    return out
 
 
 def _observed_path_split(told: list[dict]) -> dict | None:
@@ -176,6 +219,22 @@ def _reliability_lines(res: dict) -> list[str]:
         f"was inside the forecast's 95% interval in {_fmt(r['distance_interval_coverage'], True)}"
         " of the trials.",
     ]
+    if r.get("stages"):
+        lines += [
+            "",
+            "By learning trial: a model of few trials is over-confident (its predicted 95% "
+            "ellipsoids cover too few of the tracked states), and so is the forecast:",
+            "",
+            "| training trials | trials | mean predicted | observed | Brier score | base rate's "
+            "| coverage of the 95% ellipsoids |",
+            "|---|---|---|---|---|---|---|",
+            *(
+                f"| {g['trials']} | {g['n']} | {_fmt(g['predicted'], True)} | "
+                f"{_fmt(g['observed'], True)} | {_fmt(g['brier'], digits=3)} | "
+                f"{_fmt(g['brier_of_base_rate'], digits=3)} | {_fmt(g['coverage'], True)} |"
+                for g in r["stages"]
+            ),
+        ]
     o = r.get("observed_path")
     if o:
         lines += [

@@ -3,6 +3,7 @@ by the command's process the moment it comes back."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import time
 from dataclasses import asdict
@@ -227,18 +228,54 @@ def execute(
     return execute_plan(plan, out, backend or Backend(processes=processes), env).done
 
 
+def resolved_settings(plan: Plan) -> dict:
+    """Every setting the plan's runs use (the defaults with its changes; the learner's but
+    the seed): a folder's runs must agree in these too, so that a changed default cannot mix
+    two protocols in one folder."""
+    from ..pilco_rig import default_learner_config
+    from ..sweep.grid import apply
+
+    rig, episode, learner = apply(dict(plan.changes))
+    config = dataclasses.asdict(default_learner_config(episode, 0, **learner))
+    config.pop("seed")
+    return {
+        "sim": rig.model_dump(mode="json"),
+        "episode": episode.model_dump(mode="json"),
+        "learner": config,
+    }
+
+
+def _differences(a: dict, b: dict, prefix: str = "") -> list[str]:
+    out = []
+    for k in sorted(set(a) | set(b)):
+        x, y = a.get(k), b.get(k)
+        if isinstance(x, dict) and isinstance(y, dict):
+            out += _differences(x, y, f"{prefix}{k}.")
+        elif x != y:
+            out.append(f"{prefix}{k}: {x!r} there, {y!r} now")
+    return out
+
+
 def execute_plan(
     plan: Plan, out: Path, backend: Backend, env: dict[str, str] | None = None
 ) -> Outcome:
     stored = out / "plan.json"
+    settings = json.loads(json.dumps(resolved_settings(plan)))  # as stored: lists, not tuples
     if stored.exists() and any((out / "runs").glob("*.json")):
-        before = Plan.from_dict(json.loads(stored.read_text())).protocol()
+        d = json.loads(stored.read_text())
+        before = Plan.from_dict(d).protocol()
         if before != plan.protocol():
             raise ValueError(
                 f"{out} holds runs made with {before}, not {plan.protocol()}: give another --out"
             )
+        changed = _differences(d.get("settings", settings), settings)  # older folders: none
+        if changed:
+            raise ValueError(
+                f"{out} holds runs made with other settings ({'; '.join(changed)}): a default "
+                "changed since; give another --out, or --set the old values"
+            )
     (out / "runs").mkdir(parents=True, exist_ok=True)
-    stored.write_text(json.dumps(asdict(plan)))
+    stored.write_text(json.dumps({**asdict(plan), "settings": settings}))
     jobs = [
         Job(
             run_name(s),

@@ -146,13 +146,23 @@ class RigSettings(_Settings):
     tower: TowerSettings = TowerSettings()
     camera: CameraSettings = CameraSettings()
     shared_start: tuple[Literal[1, 2], ...] = Field(
-        (),
+        (1, 2),
         description="setups whose blocks all start at one pose, as the paper's (\"all "
         "controllers shared the same single random trial\"): setup 1 at B6's start, above the "
         "whole tower, setup 2 at B2's, below every tower's top (robot/tasks.py); the other "
         "setups start each block at the setup's offset from its own target",
     )
     timestep: float = Field(0.002, gt=0, description="physics time step (s)")
+
+    #: Settings added after sessions were stored, with the value that keeps such a session as
+    #: it was: before ``shared_start`` every block started at its own offset.
+    ADDED_LATER: ClassVar[dict[str, object]] = {"shared_start": ()}
+
+    @classmethod
+    def from_snapshot(cls, stored: dict[str, object]) -> RigSettings:
+        """The rig of a stored session (its config's ``sim``)."""
+        return cls.model_validate({**cls.ADDED_LATER, **stored})
+
     realtime: bool = Field(
         False,
         description="pace the simulation to the wall clock "

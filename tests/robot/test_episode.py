@@ -7,7 +7,7 @@ import pytest
 
 from server.robot.config import EpisodeSettings
 from server.robot.episode import run_trial
-from server.robot.tasks import Task
+from server.robot.tasks import SHARED_FROM, START_OFFSETS, Task
 from server.robot.tracker import Tracker
 
 
@@ -126,3 +126,22 @@ def test_a_session_stored_before_the_aim_coordinate_resumes_with_the_cost_it_had
     assert old.aim_scale == 0.0 and control_coordinates(task, rig, old)[0].shape == (1, 4)
     new = EpisodeSettings.from_snapshot(now)
     assert new == EpisodeSettings() and control_coordinates(task, rig, new)[0].shape == (2, 4)
+
+
+def test_a_session_stored_before_the_shared_start_resumes_from_its_own_start():
+    """``RigSettings.from_snapshot`` (the worker, the 3-D view, the limits route, the import):
+    a rig stored before ``shared_start`` existed starts each block at its own offset, as it
+    did; a rig stored now starts every block of a setup at one pose."""
+    from server.robot.config import RigSettings
+
+    now = RigSettings().model_dump(mode="json")
+    before = {k: v for k, v in now.items() if k != "shared_start"}
+    old, new = RigSettings.from_snapshot(before), RigSettings.from_snapshot(now)
+    assert new == RigSettings() and old.shared_start == ()
+    for setup in (1, 2):
+        task = Task(4, setup)
+        own = task.target_position(old) + np.array(START_OFFSETS[setup])
+        assert np.allclose(task.start_position(old), own)
+        assert np.allclose(
+            task.start_position(new), Task(SHARED_FROM[setup], setup).start_position(old)
+        )

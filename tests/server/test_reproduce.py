@@ -65,6 +65,7 @@ def test_numbers_come_from_the_stored_runs(report):
     for t in train:  # each iteration's policy search: the best J found, stalled, rescued
         search = t["search"]
         assert search["J"] <= search["initial_J"] and isinstance(search["rescued"], bool)
+        assert search["continued"] is False  # no path penalties: no continuation
         assert search["stall"] is None or "iterations" in search["stall"]
     rel = res["forecast_reliability"]  # every setup-2 training trial has its forecast
     p = [t["forecast"]["collision_probability"] for t in train]
@@ -73,6 +74,9 @@ def test_numbers_come_from_the_stored_runs(report):
     assert rel["brier"] == pytest.approx(
         np.mean((np.array(p) - [t["collisions"] > 0 for t in train]) ** 2)
     )
+    (stage,) = rel["stages"]  # two training trials each: all before RELIABILITY_STAGE
+    assert stage["n"] == len(train) and stage["brier"] == pytest.approx(rel["brier"])
+    assert stage["coverage"] == pytest.approx(np.mean([t["coverage"] for t in train]))
     split = rel["observed_path"]  # each trial's tracked path against its stored tower
     assert sum(split.values()) == len(train)
     assert split["collided_inside"] + split["collided_outside"] == sum(
@@ -148,6 +152,20 @@ def test_a_plans_changed_settings_reach_every_run_and_a_folder_keeps_one_protoco
         execute(other, report, processes=1)
     with pytest.raises(ValueError, match="'transfer_rescue': 'holding'"):
         execute(replace(PLAN, transfer_rescue="previous"), report, processes=1)
+    assert sorted(p.name for p in (report / "runs").iterdir()) == stored
+    # a default that changed since the runs were made (here: the plan as if the runs had
+    # started every block at its own offset) is refused too, and named
+    plan_file = report / "plan.json"
+    kept = plan_file.read_text()
+    d = json.loads(kept)
+    assert d["settings"]["sim"]["shared_start"] == [1, 2]  # every setting is stored
+    d["settings"]["sim"]["shared_start"] = []
+    plan_file.write_text(json.dumps(d))
+    try:
+        with pytest.raises(ValueError, match=r"sim\.shared_start: \[\] there, \[1, 2\] now"):
+            execute(PLAN, report, processes=1)
+    finally:
+        plan_file.write_text(kept)
     assert sorted(p.name for p in (report / "runs").iterdir()) == stored
     with pytest.raises(SystemExit):  # one value per setting: a reproduction is one protocol
         main(["reproduce", "all", "--out", str(report), "--set", "episode.aim_scale=0,1"])

@@ -25,7 +25,7 @@ def get_limits(row: Row):
     from ...robot.config import RigSettings
     from ...robot.tasks import Task
 
-    sim = RigSettings.model_validate(row.config.get("sim", {}))
+    sim = RigSettings.from_snapshot(row.config.get("sim", {}))
     hw = row.config.get("hardware")
     rest = hw["calibration"]["rest_ms"] if hw else [1.5] * 4
     return schemas.LimitsPublic(
