@@ -345,7 +345,11 @@ class Worker:
             plane = table_plane(frame)
         except ValueError as e:
             return _error(409, str(e))
-        blocks = detect_tower(frame, self.settings.block.edge, plane)
+        held = None  # the held block, where the tracker sees it from its seed
+        if self.tracker.seeded:
+            self.tracker.forget()
+            held = self.tracker.track(frame).position
+        blocks = detect_tower(frame, self.settings.block.edge, plane, held)
         return Reply(
             True,
             {
@@ -354,6 +358,7 @@ class Worker:
                     for b in blocks
                 ],
                 "table": {"normal": plane.normal.tolist(), "offset": plane.offset},
+                "held": None if held is None else held.tolist(),  # left out: not the tower's
                 "frame": frame.index,
             },
         )

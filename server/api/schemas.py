@@ -204,6 +204,11 @@ class TablePlane(BaseModel):
 class DetectedPublic(BaseModel):
     obstacles: list[DetectedObstacle]
     table: TablePlane
+    held: tuple[float, float, float] | None = Field(
+        None,
+        description="the held block's centre as the tracker saw it (camera frame, m): its "
+        "points were left out (null: the tracker is not seeded or lost it)",
+    )
     frame: int = Field(description="the frame the detection used")
 
 

@@ -108,12 +108,19 @@ def _basis(up: np.ndarray) -> np.ndarray:
     return np.stack([a, np.cross(up, a)])
 
 
-def detect_tower(frame: Frame, edge: float, plane: Plane | None = None) -> list[Block]:
-    """The blocks standing on the table in ``frame``, bottom to top per stack."""
+def detect_tower(
+    frame: Frame, edge: float, plane: Plane | None = None, held: np.ndarray | None = None
+) -> list[Block]:
+    """The blocks standing on the table in ``frame``, bottom to top per stack. ``held``: the
+    held block's centre (camera frame, the tracker's), whose points within one edge of it are
+    left out: in setup 2 the block starts just above the table, where it would pass for a
+    block standing on it."""
     plane = plane or table_plane(frame)
     p = points(frame, 1)
     h = plane.height(p)
     keep = (h > MIN_HEIGHT) & (h < 7 * edge)
+    if held is not None:
+        keep &= np.linalg.norm(p - np.asarray(held, float), axis=1) > edge
     p, h = p[keep], h[keep]
     if not len(p):
         return []

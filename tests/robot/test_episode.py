@@ -95,12 +95,14 @@ def test_stop_ends_the_trial_within_one_control_period(seeded):
 
 def test_the_random_walk_goes_on_while_the_block_is_hidden():
     """A random trial needs no state: when the arm hides the block (here at step 2, seen from
-    the camera behind the hand) the walk goes on, and the block comes back into view."""
+    the camera behind the hand, from B2's own setup-1 start) the walk goes on, and the block
+    comes back into view."""
     from server.headless import start_run
     from server.pilco_rig import trial
     from server.robot.config import RigSettings, ServoModel
 
-    settings = RigSettings(servo=ServoModel(jerk=0.6, repeatable=1.5))  # the defaults
+    servo = ServoModel(jerk=0.6, repeatable=1.5)  # the defaults
+    settings = RigSettings(servo=servo, shared_start=())
     run = start_run(Task(2, 1), 0, settings=settings)
     try:
         rec = trial(run.robot, run.tracker, run.task, run.episode, None, rng=run.rng)

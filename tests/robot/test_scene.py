@@ -37,7 +37,8 @@ def test_each_tower_block_is_found_within_a_centimetre(block, setup):
         up = robot.to_camera([0, 0, 1]) - robot.to_camera([0, 0, 0])
         assert np.degrees(np.arccos(plane.normal @ up)) < 0.5
         assert abs(plane.height(robot.to_camera([0.3, 0.2, 0.0]))) < 0.002  # the table's top
-        found = detect_tower(frame, SETTINGS.block.edge, plane)
+        held = robot.to_camera(robot.world.block_centre())  # as the worker gives the tracker's
+        found = detect_tower(frame, SETTINGS.block.edge, plane, held)
         truth = _true_centres(robot, task.n_tower)
     assert len(found) == task.n_tower  # not the held block, the arm or its base
     for c in truth:
