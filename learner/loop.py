@@ -193,9 +193,12 @@ class Learner:
             return None if progress is None else lambda r, i, J: progress(offset + k + r, i, J)
 
         states = self._search(self.policy, 0, seed, shifted(0), self.cost.at_states_only())
+        if states.stopped:  # the caller asked to stop: no second search
+            result.runs += states.runs
+            return result
         whole = self._search(states.policy, 0, seed, shifted(1))
         runs = result.runs + states.runs + whole.runs
-        if whole.J < result.J and not states.stopped:
+        if whole.J < result.J:
             whole.runs, whole.best_run = runs, len(runs) - 1
             whole.initial_J, whole.stall, whole.rescued = result.initial_J, result.stall, False
             whole.continued = True

@@ -18,7 +18,7 @@ from .config import RigSettings
 START_OFFSETS = {1: (-0.03, -0.06, 0.06), 2: (-0.06, -0.06, -0.05)}
 #: The block whose start every block of a setup shares when the rig's ``shared_start`` names
 #: the setup: from B6's start the block is above the whole tower (setup 1), from B2's below the
-#: top of every tower (setup 2; the table lifts it to B1's top).
+#: top of every tower (setup 2, beside B1, kept above the table by ``start_position``).
 SHARED_FROM = {1: 6, 2: 2}
 
 

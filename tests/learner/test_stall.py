@@ -91,3 +91,13 @@ def test_without_path_penalties_the_continuation_changes_nothing():
     b = _obstacle_learner(True, path=()).improve_policy()
     assert len(b.runs) == len(a.runs) and not b.continued
     assert all(np.array_equal(a.policy.params[k], b.policy.params[k]) for k in a.policy.params)
+
+
+def test_a_stop_in_the_continuation_runs_no_second_search():
+    """A caller that stops the search (a cancelled job) during the continuation's first search
+    gets no search on the whole cost after it."""
+    learner = _obstacle_learner(True)
+    direct = len(learner.improve_policy().runs) - 2  # the searches before the continuation
+    learner = _obstacle_learner(True)
+    result = learner.improve_policy(progress=lambda r, i, J: r >= direct)
+    assert len(result.runs) == direct + 1 and result.stopped and not result.continued
