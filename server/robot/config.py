@@ -152,11 +152,20 @@ class RigSettings(_Settings):
         "whole tower, setup 2 at B2's, below every tower's top (robot/tasks.py); the other "
         "setups start each block at the setup's offset from its own target",
     )
+    start_clearance: float = Field(
+        0.032,
+        ge=0,
+        description="the lowest start pose's block centre above that of a block at rest on "
+        "the table, in the kinematics (m): the servos sag and land 1-2 cm below a low pose "
+        "(setup 2's), so it is commanded this high to start with the block in the air",
+    )
     timestep: float = Field(0.002, gt=0, description="physics time step (s)")
 
     #: Settings added after sessions were stored, with the value that keeps such a session as
-    #: it was: before ``shared_start`` every block started at its own offset.
-    ADDED_LATER: ClassVar[dict[str, object]] = {"shared_start": ()}
+    #: it was: before ``shared_start`` every block started at its own offset; before
+    #: ``start_clearance`` the lowest start was commanded 1.2 cm up, and the block sat on the
+    #: table there.
+    ADDED_LATER: ClassVar[dict[str, object]] = {"shared_start": (), "start_clearance": 0.012}
 
     @classmethod
     def from_snapshot(cls, stored: dict[str, object]) -> RigSettings:

@@ -18,7 +18,8 @@ from .config import RigSettings
 START_OFFSETS = {1: (-0.03, -0.06, 0.06), 2: (-0.06, -0.06, -0.05)}
 #: The block whose start every block of a setup shares when the rig's ``shared_start`` names
 #: the setup: from B6's start the block is above the whole tower (setup 1), from B2's below the
-#: top of every tower (setup 2, beside B1, kept above the table by ``start_position``).
+#: top of every tower (setup 2, beside B1, kept off the table by
+#: ``RigSettings.start_clearance``).
 SHARED_FROM = {1: 6, 2: 2}
 
 
@@ -51,7 +52,7 @@ class Task:
         target of the setup's ``SHARED_FROM`` block when the rig shares the setup's start."""
         block = SHARED_FROM[self.setup] if self.setup in settings.shared_start else self.block
         p = Task(block, self.setup).target_position(settings) + START_OFFSETS[self.setup]
-        p[2] = max(p[2], settings.block.edge / 2 + 0.012)  # clear of the table
+        p[2] = max(p[2], settings.block.edge / 2 + settings.start_clearance)  # off the table
         return p
 
     def start_pulses(self, settings: RigSettings) -> np.ndarray:

@@ -133,13 +133,16 @@ def test_a_session_stored_before_the_aim_coordinate_resumes_with_the_cost_it_had
 def test_a_session_stored_before_the_shared_start_resumes_from_its_own_start():
     """``RigSettings.from_snapshot`` (the worker, the 3-D view, the limits route, the import):
     a rig stored before ``shared_start`` existed starts each block at its own offset, as it
-    did; a rig stored now starts every block of a setup at one pose."""
+    did, and one stored before ``start_clearance`` its lowest start as low as it was; a rig
+    stored now starts every block of a setup at one pose."""
     from server.robot.config import RigSettings
 
     now = RigSettings().model_dump(mode="json")
-    before = {k: v for k, v in now.items() if k != "shared_start"}
+    before = {k: v for k, v in now.items() if k not in ("shared_start", "start_clearance")}
     old, new = RigSettings.from_snapshot(before), RigSettings.from_snapshot(now)
     assert new == RigSettings() and old.shared_start == ()
+    assert Task(2, 2).start_position(old)[2] == pytest.approx(old.block.edge / 2 + 0.012)
+    old = old.model_copy(update={"start_clearance": new.start_clearance})
     for setup in (1, 2):
         task = Task(4, setup)
         own = task.target_position(old) + np.array(START_OFFSETS[setup])

@@ -230,7 +230,7 @@ def test_start_poses_of_both_setups(block, shared):
         if setup in shared:
             assert np.allclose(u, Task(2, setup).start_pulses(settings))
             assert np.allclose(u, Task(6, setup).start_pulses(settings))
-        elif block > 2:
+        elif block > 2 + (setup == 2):  # B2's and B3's own setup-2 starts: both the lowest
             assert not np.allclose(u, Task(block - 1, setup).start_pulses(settings))
 
 
@@ -355,3 +355,24 @@ def test_a_block_that_lands_on_the_top_while_moving_sideways_drags_it_along(besi
             robot.arm.open_gripper()
             robot.clock.sleep_until(robot.clock.now() + 1.5)
             assert shift < 0.003 and robot.deposit_success()
+
+
+def test_setup_two_starts_with_the_block_in_the_air():
+    """Setup 2's start is the lowest pose: the servos sag and land up to 2 cm below it, so it
+    is commanded ``start_clearance`` above a block at rest on the table. Against the
+    simulation's ground truth over seeds, the held block is then clear of the table; at the
+    old 1.2 cm the table held it up (its centre where a block at rest on the table is)."""
+
+    def heights(settings: RigSettings) -> np.ndarray:
+        u = Task(2, 2).start_pulses(settings)
+        out = []
+        for seed in range(6):
+            with SimRobot(settings, seed=seed) as robot:
+                robot.arm.move_to(u, 1.0)
+                robot.clock.sleep_until(robot.clock.now() + 1.0)
+                assert robot.world.held
+                out.append(robot.world.block_centre()[2] - settings.block.edge / 2)
+        return np.array(out)
+
+    assert heights(RigSettings()).min() > 0.004  # the block's bottom above the table's top
+    assert np.median(heights(RigSettings(start_clearance=0.012))) < 0.001  # on the table
