@@ -67,6 +67,15 @@ class WorkerHandle:
                 raise WorkerGone(str(e)) from e
             return self._wait(rid, timeout)
 
+    def wake(self) -> None:
+        """Tell the worker a job is queued (no answer): it claims it at once, and otherwise
+        looks for queued jobs only every ``worker.CLAIM_EVERY`` seconds."""
+        try:
+            with self._lock:
+                self.conn.send((0, "wake", {}))
+        except (BrokenPipeError, OSError):
+            pass
+
     def quit(self) -> None:
         """Ask the worker to finish: it ends a running trial (kept as incomplete), marks its
         job interrupted and exits."""

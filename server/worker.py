@@ -35,6 +35,8 @@ from .safety import SafetyLine, Watchdog
 from .transport import Reply
 from .transport import error as _error
 
+#: Seconds between an idle worker's looks for queued jobs the service did not wake it for.
+CLAIM_EVERY = 1.0
 MOVES = {"move": Action.move, "approach": Action.confirm_limits, "capture": Action.capture}
 
 
@@ -72,6 +74,7 @@ class Worker:
         )
         self.watchdog.start()
         self._warming: threading.Thread | None = None
+        self._woken = True  # look for queued jobs at once (a resumed or restarted worker)
         self._open(self.store.session())
 
     # -- set-up ------------------------------------------------------------------------------
@@ -190,12 +193,21 @@ class Worker:
 
     # -- the loop ----------------------------------------------------------------------------
     def run(self) -> None:
+        """Answer requests; claim a queued job when the service says one is queued (``wake``),
+        after a job, and otherwise every ``CLAIM_EVERY`` s; in between it waits on the pipe (an
+        idle worker's SQLite query at every 50 ms poll cost a tenth of a core). The watchdog's
+        ``_leave`` is seen at the next wake-up: an idle worker has no trial at stake."""
+        next_claim = 0.0
         while self.leaving is None:
-            if self.conn.poll(0.05):
+            if self.conn.poll(0.0 if self._woken else max(0.0, next_claim - time.monotonic())):
                 self.service()
-            job = None if self.leaving else self.store.claim()
+            if self.leaving is not None or (not self._woken and time.monotonic() < next_claim):
+                continue
+            self._woken, next_claim = False, time.monotonic() + CLAIM_EVERY
+            job = self.store.claim()
             if job is not None:
                 self._run_job(job)
+                self._woken = True  # another may be queued behind it
         self.robot.__exit__(None, None, None)
 
     def service(self) -> None:
@@ -211,6 +223,9 @@ class Worker:
             if kind == "quit":
                 self._leave("the service stopped while it ran")
                 return
+            if kind == "wake":  # a job is queued: claimed when the loop is free (no answer)
+                self._woken = True
+                continue
             with suppress(BrokenPipeError, OSError):
                 self.conn.send((rid, self.handle(kind, args)))
 

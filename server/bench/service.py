@@ -1,6 +1,7 @@
 """``pilco-lab bench service``: API read latency (median, p99) while a policy optimisation runs
 in a worker, the time from a job's start to its first committed trial, and from a learn job's
-start to its first L-BFGS iteration, on a fresh service twice: cold (``--no-warmup``: the
+start to its first L-BFGS iteration, and what an idle session's worker costs, on a fresh
+service twice: cold (``--no-warmup``: the
 worker compiles every shape), and compiled ahead (the service's background warm-up,
 ``server/warmup.py``, done before the session starts). The service runs as ``pilco-lab serve``
 in its own process on a free port with a fresh SQLite file and a fresh jax cache.
@@ -106,6 +107,24 @@ def _wait_for_warmup(data: Path, timeout: float = 1800) -> float:
     return time.monotonic() - t0
 
 
+def _idle_cpu(service_pid: int, seconds: float = 5.0) -> float:
+    """The share of one core the service's worker processes use while their sessions have no
+    job (Linux: ``/proc``)."""
+
+    def ticks() -> int:
+        kids = Path(f"/proc/{service_pid}/task/{service_pid}/children").read_text().split()
+        total = 0
+        for pid in kids:
+            if "spawn_main" in Path(f"/proc/{pid}/cmdline").read_text():
+                fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+                total += int(fields[11]) + int(fields[12])  # utime, stime
+        return total
+
+    before = ticks()
+    time.sleep(seconds)
+    return (ticks() - before) / os.sysconf("SC_CLK_TCK") / seconds
+
+
 def measure(data: Path, readers: int = 3, iterations: int = 2, ahead: bool = True) -> dict:
     import httpx
 
@@ -158,6 +177,8 @@ def measure(data: Path, readers: int = 3, iterations: int = 2, ahead: bool = Tru
             t.join()
         learn_first = _first_trial_seconds(c, sid, job)
         first_search = job["progress"].get("first_search_s")
+        time.sleep(2.0)  # the job's last writes
+        idle = _idle_cpu(proc.pid)
     finally:
         c.close()
         proc.terminate()
@@ -173,6 +194,7 @@ def measure(data: Path, readers: int = 3, iterations: int = 2, ahead: bool = Tru
         "learn_job_to_first_trial_s": learn_first,
         "learn_job_to_first_search_iteration_s": first_search,
         "warmup_s": warmup_s,
+        "idle_worker_cpu": idle,
         "learn_iterations": iterations,
         "learn_job_status": job["status"],
     }
@@ -215,6 +237,7 @@ def run(out: Path, cpu: int | None = None) -> dict:
             "-",
         ),
         ("the service's background warm-up (server/warmup.py)", f"{ahead['warmup_s']:.0f} s", "-"),
+        ("an idle session's worker, share of one core", f"{ahead['idle_worker_cpu']:.1%}", "-"),
     ]
     text = "\n".join(
         ["| what | value | goal |", "|---|---|---|", *[f"| {a} | {b} | {g} |" for a, b, g in rows]]

@@ -15,14 +15,15 @@ router = APIRouter(prefix="/api", tags=["jobs"], dependencies=[Depends(auth)])
 
 
 def queue_job(ctx, d: Session, session_id: int, kind: JobKind, params: dict, **event) -> JobRow:
-    """Start the session's worker (503 stores nothing), then queue the job: the worker claims
-    it itself."""
-    start_worker(ctx, session_id)
+    """Start the session's worker (503 stores nothing), then queue the job and wake the
+    worker: it claims the job itself."""
+    worker = start_worker(ctx, session_id)
     job = JobRow(session_id=session_id, kind=kind, params=params)
     d.add(job)
     add_event(d, session_id, "job", status="queued", job=kind, **event)
     d.commit()
     d.refresh(job)
+    worker.wake()
     return job
 
 
