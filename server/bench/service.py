@@ -112,7 +112,8 @@ def _idle_cpu(service_pid: int, seconds: float = 5.0) -> float:
     job (Linux: ``/proc``)."""
 
     def ticks() -> int:
-        kids = Path(f"/proc/{service_pid}/task/{service_pid}/children").read_text().split()
+        tasks = Path(f"/proc/{service_pid}/task").iterdir()  # a child is its thread's
+        kids = [pid for t in tasks for pid in (t / "children").read_text().split()]
         total = 0
         for pid in kids:
             if "spawn_main" in Path(f"/proc/{pid}/cmdline").read_text():
