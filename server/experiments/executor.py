@@ -119,6 +119,28 @@ class ResultStore:
         return dict(json.loads(path.read_text())) if path.exists() else {}
 
 
+def _use_compilation_cache(path: str) -> None:
+    """jax's compile cache in ``path`` for this process, without importing jax: its flags take
+    their defaults from the environment when it is first imported, so a job that never
+    imports jax pays nothing (an import costs ~4 s of CPU). The values are those of
+    ``learner.enable_compilation_cache``, which a process that has jax already uses."""
+    import sys
+
+    with contextlib.suppress(OSError):  # a node that cannot make it compiles every time
+        if "jax" in sys.modules:
+            from learner import enable_compilation_cache
+
+            enable_compilation_cache(path)
+            return
+        os.makedirs(path, exist_ok=True)
+        for flag, value in {
+            "jax_compilation_cache_dir": path,
+            "jax_persistent_cache_min_compile_time_secs": "0.5",
+            "jax_persistent_cache_min_entry_size_bytes": "0",
+        }.items():
+            os.environ.setdefault(flag.upper(), value)
+
+
 def run_job(fn: str, kwargs: dict[str, Any], env: dict[str, str]) -> dict[str, Any]:
     """What runs in the job's process: the environment, the jax compile cache, the call; the
     result gets where and how long it ran."""
@@ -126,10 +148,7 @@ def run_job(fn: str, kwargs: dict[str, Any], env: dict[str, str]) -> dict[str, A
         os.environ.setdefault(k, v)
     t0 = time.perf_counter()
     if os.environ.get("PILCO_JAX_CACHE"):
-        from learner import enable_compilation_cache
-
-        with contextlib.suppress(OSError):  # a node that cannot make it compiles every time
-            enable_compilation_cache(os.environ["PILCO_JAX_CACHE"])
+        _use_compilation_cache(os.environ["PILCO_JAX_CACHE"])
     module, _, name = fn.partition(":")
     result = getattr(importlib.import_module(module), name)(**kwargs)
     return {**result, "wall_seconds": time.perf_counter() - t0, "host": socket.gethostname()}

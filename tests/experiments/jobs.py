@@ -6,7 +6,9 @@ from pathlib import Path
 
 
 def echo(x: int) -> dict:
-    return {"x": x, "pid": os.getpid()}
+    import sys
+
+    return {"x": x, "pid": os.getpid(), "jax": "jax" in sys.modules}
 
 
 def die_once(marker: str) -> dict:
@@ -34,3 +36,18 @@ def linger(marker: str) -> dict:
     Path(marker).write_text(str(os.getpid()))
     time.sleep(60)
     return {}
+
+
+def jax_flags() -> dict:
+    """Whether jax was imported before the job's code, and its compile cache flags after."""
+    import sys
+
+    before = "jax" in sys.modules
+    import jax
+
+    return {
+        "jax_before": before,
+        "cache_dir": jax.config.jax_compilation_cache_dir,
+        "min_compile_s": float(jax.config.jax_persistent_cache_min_compile_time_secs),
+        "min_bytes": int(jax.config.jax_persistent_cache_min_entry_size_bytes),
+    }

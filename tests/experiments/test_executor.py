@@ -39,6 +39,22 @@ def test_local_pool(tmp_path):
     assert sorted(again.skipped) == ["dies-once", "echo-1", "echo-2"] and not again.done
 
 
+def test_jobs_get_the_compile_cache_without_importing_jax(tmp_path, monkeypatch):
+    """A job's process has jax's compile cache (the values of
+    ``learner.enable_compilation_cache``) once it imports jax, and a job that never does is not
+    made to import it."""
+    monkeypatch.delenv("PILCO_JAX_CACHE", raising=False)  # the suite's: inherited otherwise
+    cache = tmp_path / "jax-cache"
+    store = ResultStore(tmp_path / "runs")
+    jobs = [Job("echo", JOBS + "echo", {"x": 1}), Job("flags", JOBS + "jax_flags")]
+    out = execute(jobs, store, Backend(processes=2), env={"PILCO_JAX_CACHE": str(cache)})
+    assert sorted(out.done) == ["echo", "flags"]
+    flags = store.load("flags")
+    assert not flags["jax_before"] and flags["cache_dir"] == str(cache) and cache.is_dir()
+    assert (flags["min_compile_s"], flags["min_bytes"]) == (0.5, 0)
+    assert not store.load("echo")["jax"]
+
+
 @pytest.mark.slow
 def test_ray(tmp_path):
     import ray  # noqa: F401  (the dev extra has it: a missing Ray fails, never skips)
