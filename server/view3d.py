@@ -135,6 +135,13 @@ class SceneView:
         self.engine = engine
         self.server = viser.ViserServer(host=host, port=port, verbose=False)
         self.server.scene.set_up_direction("+z")
+        # Plain lights: no shadows (a 95% ellipsoid's shadow on the table means nothing) and no
+        # image-based lighting. Without a GPU (software WebGL, as in the browser tests) the two
+        # made every frame cost most of a core: the dashboard's first 20 s took 21 CPU-s with
+        # them and 7-9 without (docs/benchmarks.md).
+        self.server.scene.configure_default_lights(True, cast_shadow=False)
+        self.server.scene.configure_environment_map(None)
+        self.server.scene.add_light_hemisphere("/light", intensity=1.5)
         # the workspace in frame (table, arm, tower, target), from beside the real camera; also
         # where "reset view" goes
         self.server.initial_camera.position = (0.44, -0.36, 0.3)
