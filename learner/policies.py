@@ -258,6 +258,42 @@ class RBFPolicy(Policy):
             centres, 0.1 * rng.standard_normal((n_basis, control_dim)), log_ell, u_min, u_max
         )
 
+    @classmethod
+    def holding(
+        cls,
+        v: ArrayLike,
+        centres: ArrayLike,
+        ell: ArrayLike,
+        u_min: ArrayLike | None = None,
+        u_max: ArrayLike | None = None,
+    ) -> RBFPolicy:
+        """Every basis function's target is ``v`` (U,), the unsquashed output to hold, with
+        length-scales ``ell`` (D,) for every control: among the ``centres`` (N, D) the GP mean
+        interpolates the constant ``v``, not exactly (the noise std 0.01 and the gaps between
+        centres: about 1% of the range where they are spread less than a length-scale), and
+        farther than a few length-scales from them it falls back to 0."""
+        centres = np.atleast_2d(np.asarray(centres, float))
+        v = np.asarray(v, float).reshape(-1)
+        log_ell = np.repeat(np.log(np.asarray(ell, float).reshape(-1, 1)), len(v), 1)
+        return cls(centres, np.tile(v, (len(centres), 1)), log_ell, u_min, u_max)
+
+    def perturbed(self, rng: np.random.Generator, scale: float = 0.5) -> Policy:
+        """A copy for a restart: N(0, scale^2) added to the targets (unsquashed outputs, as a
+        linear policy's b), the centres moved by N(0, (scale ell)^2) in their own
+        length-scales (the geometric mean over the controls), the length-scales kept. Adding
+        N(0, scale^2) metres to a centre, as to a linear policy's A, would throw it out of
+        the workspace."""
+        ell = np.exp(self.params["log_ell"].mean(1))
+        centres = self.params["centres"]
+        targets = self.params["targets"]
+        return self.with_params(
+            {
+                "centres": centres + scale * ell * rng.standard_normal(centres.shape),
+                "targets": targets + scale * rng.standard_normal(targets.shape),
+                "log_ell": self.params["log_ell"],
+            }
+        )
+
     @staticmethod
     def _mm_arrays(params: Params) -> MMArrays:
         X, Y, lell = params["centres"], params["targets"], params["log_ell"]

@@ -18,7 +18,16 @@ import numpy as np
 from scipy.optimize import brentq
 from scipy.stats import chi2
 
-from learner import Cost, Learner, LearnerConfig, LinearPolicy, block_widths, start_covariance
+from learner import (
+    Cost,
+    Learner,
+    LearnerConfig,
+    LinearPolicy,
+    Policy,
+    RBFPolicy,
+    block_widths,
+    start_covariance,
+)
 
 from .cost_field import penalties
 from .forecast import Forecast, Tower, forecast
@@ -62,6 +71,28 @@ def holding_policy(pulses, state_dim: int, u_min, u_max) -> LinearPolicy:
     return LinearPolicy(np.zeros((len(b), state_dim)), b, u_min, u_max)
 
 
+def initial_policy(
+    task: Task, settings: RigSettings, episode: EpisodeSettings, x0, target, seed: int
+) -> Policy:
+    """The policy of the first search, holding the start pose: ``holding_policy`` (the
+    paper's linear form, ``episode.policy = "linear"``) or the RBF policy of
+    ``episode.rbf_basis`` basis functions with the same held output (``RBFPolicy.holding``).
+    Its centres lie on the straight line from x_0 to the target, each moved by N(0, b^2) in
+    every coordinate (the seed's draws), with length-scales b + |target - x_0| / 2 per
+    coordinate: wide enough to hold among the centres, short enough to bend on the way."""
+    lim = settings.limits
+    linear = holding_policy(task.start_pulses(settings), 3, [lim.u_min] * 4, [lim.u_max] * 4)
+    if episode.policy == "linear":
+        return linear
+    x0, target = np.asarray(x0, float), np.asarray(target, float)
+    edge = settings.block.edge
+    rng = np.random.default_rng(seed)
+    lam = rng.uniform(0, 1, (episode.rbf_basis, 1))
+    centres = x0 + lam * (target - x0) + edge * rng.standard_normal((episode.rbf_basis, 3))
+    ell = edge + np.abs(target - x0) / 2
+    return RBFPolicy.holding(linear.b, centres, ell, linear.u_min, linear.u_max)
+
+
 def _observe(robot: SimRobot, seconds: float):
     robot.clock.sleep_until(robot.clock.now() + seconds)
     return robot.camera.latest()
@@ -77,15 +108,14 @@ def make_learner(
     episode: EpisodeSettings,
     config: LearnerConfig | None = None,
 ) -> Learner:
-    """The learner of a task: the holding policy, the saturating cost around ``target`` with
-    the tower's penalty per obstacle centre (``cost_field.penalties``), charged also at
-    ``episode.path_points`` evenly spaced points of each move, and, with
+    """The learner of a task: the holding policy (``initial_policy``), the saturating cost
+    around ``target`` with the tower's penalty per obstacle centre (``cost_field.penalties``),
+    charged also at ``episode.path_points`` evenly spaced points of each move, and, with
     ``episode.tilt_scale`` > 0, the held block's tilt as a costed coordinate of the controls,
     p(x_0) = N(x0, (edge/4)^2 I)."""
     edge = settings.block.edge
     obstacles = penalties(obstacle_centres, edge)
-    lim = settings.limits
-    policy = holding_policy(task.start_pulses(settings), 3, [lim.u_min] * 4, [lim.u_max] * 4)
+    policy = initial_policy(task, settings, episode, x0, target, seed)
     config = config or default_learner_config(episode, seed)
     controls = control_coordinates(task, settings, episode)
     path = np.arange(1, episode.path_points + 1) / (episode.path_points + 1)

@@ -243,6 +243,13 @@ class EpisodeSettings(_Settings):
         "states alone can jump over a tower corner that the move clips); 0: at the states "
         "only, as the paper",
     )
+    policy: Literal["linear", "rbf"] = Field(
+        "linear",
+        description="the policy's form: linear u = A x + b (the paper's, Sec. V) or the RBF "
+        "policy (a GP mean over rbf_basis learnable basis functions, the original code's "
+        "congp), both squashed into the servo limits and holding the start pose at first",
+    )
+    rbf_basis: int = Field(10, ge=1, le=100, description="the RBF policy's basis functions")
     tower_penalties: bool | None = Field(
         None,
         description="headless runs (run, sweep): the tower's Gaussian penalties in the cost "

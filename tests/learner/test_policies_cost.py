@@ -210,3 +210,29 @@ def test_the_penalties_along_a_move_match_monte_carlo_and_the_observed_moves():
     assert not Cost(target, block_widths(b), [(top, cov, 1.0)]).path_penalties(states).any()
     with pytest.raises(ValueError):
         Cost(target, block_widths(b), path=(0.0, 0.5))
+
+
+def test_holding_rbf_policy_holds_among_its_centres_and_lets_go_far_away():
+    """``RBFPolicy.holding``: the squashed output of v among centres spread less than a
+    length-scale (the GP mean of a constant: here off by up to 1.5% of the range), the
+    range's centre (v = 0) far from them."""
+    rng = np.random.default_rng(4)
+    lo, hi = np.full(4, 0.5), np.full(4, 2.5)
+    v = np.array([0.3, -0.6, 1.0, 0.0])
+    centres = 0.05 * rng.standard_normal((10, 3))
+    policy = RBFPolicy.holding(v, centres, np.full(3, 0.1), lo, hi)
+    held = 1.5 + (9 * np.sin(v) + np.sin(3 * v)) / 8
+    inside = centres[:5] + 0.01 * rng.standard_normal((5, 3))
+    np.testing.assert_allclose(policy(inside), np.tile(held, (5, 1)), atol=0.03)
+    np.testing.assert_allclose(policy(np.array([1.0, 1.0, 1.0])), np.full(4, 1.5), atol=1e-9)
+
+
+def test_rbf_restarts_move_centres_in_their_length_scales():
+    """A restart perturbs the targets by N(0, scale^2) and each centre by N(0, (scale ell)^2):
+    the sample std of 4000 displacements per coordinate is within 5% of that."""
+    ell = np.array([0.02, 0.05, 0.1])
+    policy = RBFPolicy.holding(np.zeros(2), np.zeros((4000, 3)), ell)
+    moved = policy.perturbed(np.random.default_rng(5), 0.5)
+    np.testing.assert_allclose(moved.params["centres"].std(0), 0.5 * ell, rtol=0.05)
+    np.testing.assert_allclose(moved.params["targets"].std(0), [0.5, 0.5], rtol=0.05)
+    np.testing.assert_array_equal(moved.params["log_ell"], policy.params["log_ell"])
