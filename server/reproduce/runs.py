@@ -245,6 +245,19 @@ def resolved_settings(plan: Plan) -> dict:
     }
 
 
+def _as_stored(stored: dict, now: dict) -> dict:
+    """A folder's stored settings read as a stored session's are: a setting added since takes
+    the value such runs ran with (the models' ``ADDED_LATER``) or, where a new setting left
+    the old behaviour as its default, that default; the learner's missing fields, today's."""
+    from ..robot.config import EpisodeSettings, RigSettings
+
+    return {
+        "sim": RigSettings.from_snapshot(stored.get("sim", {})).model_dump(mode="json"),
+        "episode": EpisodeSettings.from_snapshot(stored.get("episode", {})).model_dump(mode="json"),
+        "learner": {**now["learner"], **stored.get("learner", {})},
+    }
+
+
 def _differences(a: dict, b: dict, prefix: str = "") -> list[str]:
     out = []
     for k in sorted(set(a) | set(b)):
@@ -268,7 +281,8 @@ def execute_plan(
             raise ValueError(
                 f"{out} holds runs made with {before}, not {plan.protocol()}: give another --out"
             )
-        changed = _differences(d.get("settings", settings), settings)  # older folders: none
+        before_settings = _as_stored(d["settings"], settings) if "settings" in d else settings
+        changed = _differences(before_settings, settings)  # older folders: none
         if changed:
             raise ValueError(
                 f"{out} holds runs made with other settings ({'; '.join(changed)}): a default "

@@ -164,6 +164,17 @@ def test_a_plans_changed_settings_reach_every_run_and_a_folder_keeps_one_protoco
     try:
         with pytest.raises(ValueError, match=r"sim\.shared_start: \[\] there, \[1, 2\] now"):
             execute(PLAN, report, processes=1)
+        # a folder stored before settings were added is read as a stored session is: one whose
+        # new default is the old behaviour passes, one that changed it is named
+        d = json.loads(kept)
+        for key in ("policy", "rbf_basis"):
+            del d["settings"]["episode"][key]
+        plan_file.write_text(json.dumps(d))
+        assert execute(PLAN, report, processes=1) == []
+        del d["settings"]["sim"]["start_clearance"]
+        plan_file.write_text(json.dumps(d))
+        with pytest.raises(ValueError, match=r"sim\.start_clearance: 0\.012 there, 0\.032 now"):
+            execute(PLAN, report, processes=1)
     finally:
         plan_file.write_text(kept)
     assert sorted(p.name for p in (report / "runs").iterdir()) == stored
