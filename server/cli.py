@@ -18,7 +18,7 @@
   [--ray [ADDRESS]]``: headless sessions over a grid of settings and seeds (server/sweep/).
 - ``pilco-lab compare BASE OTHER... [--out FILE]``: sweeps run for run, paired by block, setup
   and seed, with bootstrap intervals against the first (server/sweep/compare.py).
-- ``pilco-lab bench learner|robot|service|safety|sweep``: benchmark tables
+- ``pilco-lab bench learner|robot|service|safety|sweep|view``: benchmark tables
   (``data/bench/<what>.json``).
 """
 
@@ -310,6 +310,11 @@ def bench(what: str, cpu: int | None, tries: int = 5) -> int:
 
         run_service(DATA / "bench")
         return 0
+    if what == "view":
+        from server.bench.view import run as run_view
+
+        run_view(DATA / "bench")
+        return 0
     if what == "sweep":
         from server.bench.sweep import run as run_sweep_bench
 
@@ -480,7 +485,7 @@ def _demo_args(p: argparse.ArgumentParser) -> None:
 
 
 def _bench_args(b: argparse.ArgumentParser) -> None:
-    b.add_argument("what", choices=["learner", "robot", "service", "safety", "sweep"])
+    b.add_argument("what", choices=["learner", "robot", "service", "safety", "sweep", "view"])
     b.add_argument("--cpu", type=int, default=None, help="pin to this CPU")
     b.add_argument("--tries", type=int, default=5, help="safety: e-stops per state")
 
@@ -516,7 +521,7 @@ COMMANDS = {
         calibrate,
     ),
     "bench": (
-        "benchmarks: learner, robot, service, safety, sweep",
+        "benchmarks: learner, robot, service, safety, sweep, view",
         _bench_args,
         lambda a, p: bench(a.what, a.cpu, a.tries),
     ),
