@@ -107,23 +107,30 @@ def _wait_for_warmup(data: Path, timeout: float = 1800) -> float:
     return time.monotonic() - t0
 
 
+def children(pid: int) -> list[int]:
+    """The child processes of ``pid`` (Linux: ``/proc``; a child is its thread's)."""
+    tasks = Path(f"/proc/{pid}/task").iterdir()
+    return [int(c) for t in tasks for c in (t / "children").read_text().split()]
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of the process ``pid`` so far (Linux: ``/proc``)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+
+
 def _idle_cpu(service_pid: int, seconds: float = 5.0) -> float:
     """The share of one core the service's worker processes use while their sessions have no
-    job (Linux: ``/proc``)."""
+    job."""
 
-    def ticks() -> int:
-        tasks = Path(f"/proc/{service_pid}/task").iterdir()  # a child is its thread's
-        kids = [pid for t in tasks for pid in (t / "children").read_text().split()]
-        total = 0
-        for pid in kids:
-            if "spawn_main" in Path(f"/proc/{pid}/cmdline").read_text():
-                fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-                total += int(fields[11]) + int(fields[12])  # utime, stime
-        return total
+    def used() -> float:
+        kids = children(service_pid)
+        workers = [k for k in kids if "spawn_main" in Path(f"/proc/{k}/cmdline").read_text()]
+        return sum(cpu_seconds(k) for k in workers)
 
-    before = ticks()
+    before = used()
     time.sleep(seconds)
-    return (ticks() - before) / os.sysconf("SC_CLK_TCK") / seconds
+    return (used() - before) / seconds
 
 
 def measure(data: Path, readers: int = 3, iterations: int = 2, ahead: bool = True) -> dict:

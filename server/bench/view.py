@@ -19,7 +19,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from .service import _wait, serve
+from .service import _wait, children, cpu_seconds, serve
 
 #: counts the frames with draw calls in every frame of the page (the 3-D view's iframe too)
 COUNT_DRAWS = """
@@ -38,36 +38,24 @@ const raf = window.requestAnimationFrame.bind(window);
 """
 
 
-def _descendants(root: int) -> list[int]:
-    parent = {}
-    for d in os.listdir("/proc"):
-        if d.isdigit():
-            try:
-                stat = Path(f"/proc/{d}/stat").read_text()
-            except OSError:
-                continue
-            parent[int(d)] = int(stat.rsplit(")", 1)[1].split()[1])
-    out, todo = [], [root]
-    while todo:
-        p = todo.pop()
-        kids = [c for c, pp in parent.items() if pp == p]
-        out += kids
-        todo += kids
-    return out
+def _descendants(pid: int) -> list[int]:
+    try:
+        kids = children(pid)
+    except OSError:  # it has ended
+        return []
+    return kids + [d for k in kids for d in _descendants(k)]
 
 
 def _chromium_cpu() -> float:
     """CPU seconds (user + system) of the Chromium processes below this process."""
-    total = 0
+    total = 0.0
     for pid in _descendants(os.getpid()):
         try:
-            if b"chrom" not in Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0]:
-                continue
-            fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+            if b"chrom" in Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0]:
+                total += cpu_seconds(pid)
         except OSError:
             continue
-        total += int(fields[11]) + int(fields[12])
-    return total / os.sysconf("SC_CLK_TCK")
+    return total
 
 
 def _session(client) -> int:
