@@ -19,6 +19,13 @@ move of the arm is one straight line in the pulses (the SSC-32's group move), so
 alone can jump over a tower corner that the move clips. Under the rollout's joint Gaussian of
 (x_{t-1}, x_t), x(lambda) is Gaussian too (``expected_path_penalty``). Without ``path`` the
 penalties are the paper's, at the states only.
+
+Optionally the policy search is optimistic where the model is unsure (``exploration`` b < 0,
+the original code's ``cost.expl``): each target width's term adds b times its standard
+deviation, ``(1/K) sum_k (E[1 - g_k] + b std[g_k])`` with ``g_k = exp(-|y - z|^2 / (2
+sigma_k^2))`` (``target_spread``; the original's ``loss_cp`` adds ``b sqrt(s2)`` per width).
+``E[g_k^2]`` is the same bump at half the squared width, so the variance stays closed-form.
+Only the search's objective sees it (``trajectory``); predicted costs stay E[c].
 """
 
 from __future__ import annotations
@@ -47,6 +54,7 @@ class CostArrays(NamedTuple):
     ctrl_map: Array  # (K, U): costed coordinates y = P u + q of the control (K = 0: none)
     ctrl_offset: Array  # (K,)
     path: Array  # (L,) fractions of each move where the penalties are charged too (L = 0: none)
+    exploration: Array  # (0,): none; (1,): b, times the target terms' std in the objective
 
 
 def block_widths(edge: float) -> np.ndarray:
@@ -77,6 +85,29 @@ def _joint(
     )
 
 
+_per_width = jax.vmap(gaussian_bump_expectation, in_axes=(None, None, None, 0))
+
+
+def _target_bumps(
+    c: CostArrays,
+    m: Array,
+    s: Array,
+    mu: Array | None,
+    su: Array | None,
+    cxu: Array | None,
+    scale: float = 1.0,
+) -> Array:
+    """E[g_k^(1/scale)] (K,) of the target terms ``g_k = exp(-|y - z|^2 / (2 sigma_k^2))``:
+    each width's bump at ``scale`` times its squared width (0.5: E[g_k^2])."""
+    if c.ctrl_map.shape[0] == 0:
+        mt, st, zt = m, s, c.target
+    else:
+        assert mu is not None and su is not None and cxu is not None
+        mt, st, zt = _joint(c, m, s, mu, su, cxu)
+    eye = jnp.eye(mt.shape[0])
+    return _per_width(mt, st, zt, scale * c.widths[:, None, None] ** 2 * eye)
+
+
 def expected_cost(
     c: CostArrays,
     m: Array,
@@ -87,19 +118,29 @@ def expected_cost(
 ) -> Array:
     """E[c(x, u)] for (x, u) jointly Gaussian: x ~ N(m, s), u ~ N(mu, su), cov[x, u] = cxu
     (pure jax). Without costed control coordinates the control moments are not used."""
-    per_width = jax.vmap(gaussian_bump_expectation, in_axes=(None, None, None, 0))
     per_obstacle = jax.vmap(gaussian_bump_expectation, in_axes=(None, None, 0, 0))
-    if c.ctrl_map.shape[0] == 0:
-        mt, st, zt = m, s, c.target
-    else:
-        assert mu is not None and su is not None and cxu is not None
-        mt, st, zt = _joint(c, m, s, mu, su, cxu)
-    eye = jnp.eye(mt.shape[0])
-    target = jnp.mean(per_width(mt, st, zt, c.widths[:, None, None] ** 2 * eye))
+    target = jnp.mean(_target_bumps(c, m, s, mu, su, cxu))
     if c.obs_centres.shape[0] == 0:
         return 1.0 - target
     obstacles = per_obstacle(m, s, c.obs_centres, c.obs_covs)
     return 1.0 - target + jnp.sum(c.obs_weights * obstacles)
+
+
+def target_spread(
+    c: CostArrays,
+    m: Array,
+    s: Array,
+    mu: Array | None = None,
+    su: Array | None = None,
+    cxu: Array | None = None,
+) -> Array:
+    """``(1/K) sum_k std[g_k]`` of the target terms under the same Gaussian as
+    ``expected_cost`` (pure jax): ``var[g_k] = E[g_k^2] - E[g_k]^2``, 0 below 1e-12 (as the
+    original code skips it there: the square root has no derivative at 0)."""
+    mean = _target_bumps(c, m, s, mu, su, cxu)
+    var = _target_bumps(c, m, s, mu, su, cxu, 0.5) - mean**2
+    ok = var > 1e-12
+    return jnp.mean(jnp.where(ok, jnp.sqrt(jnp.where(ok, var, 1.0)), 0.0))
 
 
 def _interpolate(
@@ -159,9 +200,11 @@ _path_jit = _jax.jit(jax.vmap(point_path_penalty, in_axes=(None, 0, 0)))
 
 class Cost:
     """``Cost(target, widths, obstacles=[(centre, cov, weight), ...], controls=(P, q),
-    path=(1/3, 2/3))``; ``controls``: the costed coordinates ``y = P u + q`` of the control
-    (target 0); ``path``: the fractions of each move where the obstacle penalties are charged
-    too (``expected_path_penalty``; empty: at the states only, as the paper)."""
+    path=(1/3, 2/3), exploration=0.0)``; ``controls``: the costed coordinates ``y = P u + q``
+    of the control (target 0); ``path``: the fractions of each move where the obstacle
+    penalties are charged too (``expected_path_penalty``; empty: at the states only, as the
+    paper); ``exploration``: b of the search's optimism, ``target_spread`` (0: none, as the
+    paper)."""
 
     def __init__(
         self,
@@ -170,6 +213,7 @@ class Cost:
         obstacles: Iterable[Obstacle] = (),
         controls: tuple[ArrayLike, ArrayLike] | None = None,
         path: ArrayLike = (),
+        exploration: float = 0.0,
     ):
         self.target = np.asarray(target, float).reshape(-1)
         self.widths = np.atleast_1d(np.asarray(widths, float))
@@ -186,6 +230,7 @@ class Cost:
         self.path = np.asarray(path, float).reshape(-1)
         if np.any((self.path <= 0) | (self.path >= 1)):
             raise ValueError("path fractions must lie strictly between 0 and 1")
+        self.exploration = float(exploration)
         self.arrays = CostArrays(
             jnp.asarray(self.target),
             jnp.asarray(self.widths),
@@ -195,6 +240,7 @@ class Cost:
             jnp.asarray(self.ctrl_map),
             jnp.asarray(self.ctrl_offset),
             jnp.asarray(self.path),
+            jnp.asarray([self.exploration] if self.exploration else [], dtype=float),
         )
 
     @property
@@ -248,10 +294,12 @@ class Cost:
 
     def at_states_only(self) -> Cost:
         """This cost without the penalties along the moves: the paper's, at the states."""
-        return Cost(self.target, self.widths, self.obstacles, self.controls)
+        return Cost(
+            self.target, self.widths, self.obstacles, self.controls, exploration=self.exploration
+        )
 
     def with_target(self, target: ArrayLike) -> Cost:
-        return Cost(target, self.widths, self.obstacles, self.controls, self.path)
+        return Cost(target, self.widths, self.obstacles, self.controls, self.path, self.exploration)
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -263,17 +311,25 @@ class Cost:
             out["controls"] = [self.ctrl_map.tolist(), self.ctrl_offset.tolist()]
         if len(self.path):
             out["path"] = self.path.tolist()
+        if self.exploration:
+            out["exploration"] = self.exploration
         return out
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Cost:
         return cls(
-            d["target"], d["widths"], d.get("obstacles", ()), d.get("controls"), d.get("path", ())
+            d["target"],
+            d["widths"],
+            d.get("obstacles", ()),
+            d.get("controls"),
+            d.get("path", ()),
+            d.get("exploration", 0.0),
         )
 
     def __repr__(self) -> str:
         return (
             f"Cost(target={np.round(self.target, 4).tolist()}, "
             f"widths={self.widths.tolist()}, obstacles={len(self.obstacles)}, "
-            f"control coordinates={len(self.ctrl_map)}, path={self.path.tolist()})"
+            f"control coordinates={len(self.ctrl_map)}, path={self.path.tolist()}, "
+            f"exploration={self.exploration})"
         )

@@ -7,7 +7,8 @@ matching through the GP gives f = x_t - x_{t-1}; then ``m_t = m + M_f`` and
 the control that led to x_t enters only a cost with costed control coordinates (``cost.py``),
 through ``cov[x_t, u_{t-1}] = cov[x, u] + cov[u, f]^T``. A cost with path points also charges
 its obstacle penalties along the move x_{t-1} -> x_t, through ``cov[x_{t-1}, x_t] = s +
-cov[x, f]`` (``cost.expected_path_penalty``), in the cost of step t.
+cov[x, f]`` (``cost.expected_path_penalty``), in the cost of step t. A cost with
+``exploration`` b adds ``b sum_t target_spread(x_t)`` to the search's objective only.
 
 The compiled functions are module-level and take the model, policy parameters and cost as
 arguments, so jax compiles once per (policy kind, data-size bucket, horizon) and reuses it.
@@ -26,7 +27,7 @@ import numpy as np
 
 from . import _jax  # float64, and the compiler options of every jit
 from .arrays import Array, ArrayLike, Params
-from .cost import Cost, CostArrays, expected_cost, expected_path_penalty
+from .cost import Cost, CostArrays, expected_cost, expected_path_penalty, target_spread
 from .gp import GP
 from .moments import MMArrays, gp_moments
 from .policies import Bounds, Moments, Policy, RawMoments, policy_moments
@@ -82,6 +83,7 @@ def rollout(
 
 _state_costs = jax.vmap(expected_cost, in_axes=(None, 0, 0, 0, 0, 0))
 _path_costs = jax.vmap(expected_path_penalty, in_axes=(None, 0, 0, 0, 0, 0))
+_spreads = jax.vmap(target_spread, in_axes=(None, 0, 0, 0, 0, 0))
 
 
 def _costs(
@@ -131,8 +133,13 @@ def _objective(
     m0: Array,
     S0: Array,
 ) -> Array:
+    """J, plus b times the target terms' spread with an exploring cost (``cost.exploration``)."""
     steps = rollout(raw_moments, squash, unflatten(flat, spec), bounds, model, m0, S0, horizon)
-    return jnp.sum(_costs(cost, m0, S0, steps))
+    J = jnp.sum(_costs(cost, m0, S0, steps))
+    if cost.exploration.shape[0] == 0:
+        return J
+    ms, Ss, mu, su, cxu, _ = steps
+    return J + cost.exploration[0] * jnp.sum(_spreads(cost, ms, Ss, mu, su, cxu))
 
 
 _rollout_jit = _jax.jit(rollout, static_argnums=(0, 1, 7))

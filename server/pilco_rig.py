@@ -112,14 +112,14 @@ def make_learner(
     around ``target`` with the tower's penalty per obstacle centre (``cost_field.penalties``),
     charged also at ``episode.path_points`` evenly spaced points of each move, and, with
     ``episode.tilt_scale`` > 0, the held block's tilt as a costed coordinate of the controls,
-    p(x_0) = N(x0, (edge/4)^2 I)."""
+    and the search's optimism ``episode.exploration``; p(x_0) = N(x0, (edge/4)^2 I)."""
     edge = settings.block.edge
     obstacles = penalties(obstacle_centres, edge)
     policy = initial_policy(task, settings, episode, x0, target, seed)
     config = config or default_learner_config(episode, seed)
     controls = control_coordinates(task, settings, episode)
     path = np.arange(1, episode.path_points + 1) / (episode.path_points + 1)
-    cost = Cost(target, block_widths(edge), obstacles, controls, path)
+    cost = Cost(target, block_widths(edge), obstacles, controls, path, episode.exploration)
     return Learner(policy, cost, x0, start_covariance(edge), config)
 
 

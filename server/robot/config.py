@@ -188,6 +188,7 @@ class EpisodeSettings(_Settings):
         "aim_scale": 0.0,
         "aim_clearance": 0.0,
         "path_points": 0,
+        "exploration": 0.0,
     }
 
     @classmethod
@@ -250,6 +251,14 @@ class EpisodeSettings(_Settings):
         "congp), both squashed into the servo limits and holding the start pose at first",
     )
     rbf_basis: int = Field(10, ge=1, le=100, description="the RBF policy's basis functions")
+    exploration: float = Field(
+        0.0,
+        le=0,
+        description="the policy search's optimism where the model is unsure (the original "
+        "code's cost.expl, b): each target width's term of the objective adds b times its "
+        "standard deviation under the predicted state (learner/cost.py, target_spread); "
+        "predicted costs stay expected costs; 0: none, as the paper",
+    )
     tower_penalties: bool | None = Field(
         None,
         description="headless runs (run, sweep): the tower's Gaussian penalties in the cost "

@@ -30,7 +30,7 @@ def _arm_like_model(rng, n=40):
     return GP.fit(X, Y, maxiter=100)
 
 
-@pytest.mark.parametrize("kind", ["linear", "rbf", "linear-tilt", "linear-path"])
+@pytest.mark.parametrize("kind", ["linear", "rbf", "linear-tilt", "linear-path", "rbf-explore"])
 def test_policy_gradient_matches_finite_differences(kind):
     rng = np.random.default_rng(0)
     gp = _arm_like_model(rng)
@@ -47,6 +47,7 @@ def test_policy_gradient_matches_finite_differences(kind):
         [([0.03, -0.02, -0.02], (0.75 * b) ** 2 * np.eye(3), 1.0)],
         controls=([[0.0, 0.1, 0.1, 0.1]], [-0.45]) if kind == "linear-tilt" else None,
         path=(1 / 3, 2 / 3) if kind == "linear-path" else (),
+        exploration=-0.3 if kind.endswith("explore") else 0.0,
     )
     spec = param_spec(policy)
     args = (type(policy).raw_moments, True, spec, 10)
@@ -71,6 +72,16 @@ def test_policy_gradient_matches_finite_differences(kind):
             *args, jnp.asarray(x), policy.bounds, gp.mm_arrays(), states_only, m0, S0
         )[0]
         assert J(x) > float(J0) + 1e-3
+    if kind.endswith("explore"):  # the objective is J + b sum_t spread_t, J as predicted
+        from learner.cost import target_spread
+        from learner.trajectory import predict_costs, rollout
+
+        _, _, costs = predict_costs(gp, policy, cost, m0, S0, 10)
+        raw = type(policy).raw_moments
+        steps = rollout(raw, True, policy.jax_params(), policy.bounds, gp.mm_arrays(), m0, S0, 10)
+        spreads = [float(target_spread(cost.arrays, *(a[t] for a in steps[:5]))) for t in range(10)]
+        assert J(x) == pytest.approx(costs.sum() - 0.3 * sum(spreads), rel=1e-10)
+        assert sum(spreads) > 0.1
 
 
 def test_evidence_gradient_matches_finite_differences():

@@ -152,6 +152,38 @@ def test_cost_with_control_coordinates_matches_monte_carlo(obstacles):
     )
 
 
+def test_the_exploration_spread_matches_monte_carlo():
+    """``target_spread``: the mean over the widths of each target term's standard deviation,
+    under a joint Gaussian (x, u) with a costed control coordinate, against sampling it; and
+    the exploring cost round-trips and costs the same as the plain one."""
+    import jax.numpy as jnp
+
+    from learner.cost import target_spread
+
+    rng = np.random.default_rng(37)
+    b = 0.04
+    target = np.array([0.3, 0.1, 0.2])
+    P = 0.08 * np.array([[0.0, 1.7, 1.7, 1.7]])
+    cost = Cost(target, block_widths(b), controls=(P, -P @ np.full(4, 1.5)), exploration=-0.3)
+    m = np.r_[target + 0.03 * rng.standard_normal(3), 1.5 + 0.05 * rng.standard_normal(4)]
+    S, F = random_cov(rng, 7, scale=0.03)
+    joint = sample(rng, m, F, N_MC)
+    d2 = ((joint[:, :3] - target) ** 2).sum(1) + (
+        (joint[:, 3:] @ P.T - P @ np.full(4, 1.5)) ** 2
+    ).sum(1)
+    g = np.exp(-0.5 * d2[:, None] / block_widths(b) ** 2)  # (N, K)
+    args = (m[:3], S[:3, :3], m[3:], S[3:, 3:], S[:3, 3:])
+    got = float(target_spread(cost.arrays, *map(jnp.asarray, args)))
+    assert got == pytest.approx(g.std(0).mean(), rel=5e-3)
+    assert 0.05 < got < 0.5  # not a degenerate test point
+    far = (target + 1.0, np.zeros((3, 3)), np.full(4, 1.5), np.zeros((4, 4)), np.zeros((3, 4)))
+    assert float(target_spread(cost.arrays, *map(jnp.asarray, far))) == 0.0
+    again = Cost.from_dict(cost.to_dict())
+    assert again.exploration == -0.3
+    plain = Cost(target, block_widths(b), controls=(P, -P @ np.full(4, 1.5)))
+    assert cost.expected(*args) == plain.expected(*args)  # predicted costs stay E[c]
+
+
 def test_cost_with_control_coordinates_round_trips_and_is_level_without_controls():
     P = np.array([[0.0, 1.0, 1.0, 1.0]])
     cost = Cost(np.zeros(3), block_widths(0.04), controls=(P, [-4.5]))
