@@ -6,11 +6,15 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 # `make test` runs in two parts. First the tests that only compute, on TEST_WORKERS pytest-xdist
 # workers (one per core; a test file stays on one worker, so a module's fixture runs once;
-# TEST_WORKERS=0: in this process). Then, in one process with the machine to itself, the
-# browser tests and the tests that measure latencies or answer within timeouts: beside the
-# learning runs, on CI's 2 cores, Chromium missed its timeouts and the SSC-32 double its replies.
+# TEST_WORKERS=0: in this process). Then, without the learning runs beside them (on CI's 2
+# cores Chromium missed its timeouts there and the SSC-32 double its replies), the browser tests
+# and the tests that answer within timeouts, on ALONE_WORKERS workers: the browser tests one at a
+# time on one, the real-time tests on the other (tests/conftest.py groups them; 0: one after the
+# other in this process). Last, alone, the e-stop's latencies: beside a Chromium and a learning
+# service, a hold measured 0.58 s against its 0.15 s bound.
 TEST_WORKERS ?= auto
-ALONE := browser or realtime
+ALONE_WORKERS ?= 2
+ALONE := browser or realtime or latency
 
 # Small Cholesky solves get a hundred times slower with oversubscribed BLAS threads.
 export OPENBLAS_NUM_THREADS := 1
@@ -56,7 +60,8 @@ test: $(STAMP) test-deps
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -n $(TEST_WORKERS) --dist loadfile -m "not ($(ALONE))"
-	$(BIN)/python -m pytest -m "$(ALONE)"
+	$(BIN)/python -m pytest -n $(ALONE_WORKERS) --dist loadgroup -m "($(ALONE)) and not latency"
+	$(BIN)/python -m pytest -m latency
 
 # Everything but the slow and the browser tests (CI runs everything).
 test-fast: $(STAMP)

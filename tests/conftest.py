@@ -35,3 +35,14 @@ def frames(tmp_path_factory):
         pixel = sim.block_pixel()
         path = record(sim.camera, sim.clock, 15, tmp_path_factory.mktemp("rec") / "frames.npz")
     return path, [int(round(p)) for p in pixel]
+
+
+def pytest_collection_modifyitems(config, items):
+    """The second part of ``make test`` runs its browser tests on one worker and its real-time
+    tests on another (``--dist loadgroup``): one Chromium at a time beside one real-time test,
+    never beside the learning runs of the first part."""
+    for item in items:
+        for group in ("browser", "realtime"):
+            if item.get_closest_marker(group):
+                item.add_marker(pytest.mark.xdist_group(group))
+                break

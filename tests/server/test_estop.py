@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 # a service; the hold's latency is measured: run alone (`make test`'s second part)
-pytestmark = [pytest.mark.slow, pytest.mark.realtime]
+pytestmark = [pytest.mark.slow, pytest.mark.latency]
 
 GOAL = [1.2, 1.8, 1.2, 1.6]
 HOLD_WITHIN = 0.15  # s: one poll of the watchdog plus the command in flight, with margin
