@@ -54,3 +54,20 @@ def test_a_search_on_the_rbf_policy_lowers_the_predicted_cost():
     result = learner.improve_policy()
     assert isinstance(learner.policy, RBFPolicy)
     assert result.J < result.initial_J - 0.05, (result.initial_J, result.J)
+
+
+def test_the_rigs_learner_explores_only_when_asked():
+    """``episode.exploration`` reaches the learner's cost (and its saved form); the default, and
+    a session stored before the setting, keep the paper's objective (no spread term)."""
+    from learner import Cost
+
+    plain = make_learner(TASK, SETTINGS, X0, TARGET, [], 0, EpisodeSettings())
+    assert plain.cost.exploration == 0.0 and plain.cost.arrays.exploration.shape == (0,)
+    stored = {k: v for k, v in EpisodeSettings().model_dump().items() if k != "exploration"}
+    assert EpisodeSettings.from_snapshot(stored).exploration == 0.0
+    eager = make_learner(TASK, SETTINGS, X0, TARGET, [], 0, EpisodeSettings(exploration=-0.5))
+    assert (
+        eager.cost.exploration == -0.5 and Cost.from_dict(eager.cost.to_dict()).exploration == -0.5
+    )
+    with pytest.raises(ValueError):  # optimism only: a positive b would avoid the unknown
+        EpisodeSettings(exploration=0.2)
