@@ -74,14 +74,18 @@ def holding_policy(pulses, state_dim: int, u_min, u_max) -> LinearPolicy:
 def initial_policy(
     task: Task, settings: RigSettings, episode: EpisodeSettings, x0, target, seed: int
 ) -> Policy:
-    """The policy of the first search, holding the start pose: ``holding_policy`` (the
+    """The policy of the first search, holding a pose: the trial's start pose or, with
+    ``episode.initial_pose = "upright"``, setup 1's start above the whole tower (the paper's
+    psi = 0 commands the centre of its control range, which we read as its upright start;
+    ours is an L-shaped pose). It is ``holding_policy`` (the
     paper's linear form, ``episode.policy = "linear"``) or the RBF policy of
     ``episode.rbf_basis`` basis functions with the same held output (``RBFPolicy.holding``).
     Its centres lie on the straight line from x_0 to the target, each moved by N(0, b^2) in
     every coordinate (the seed's draws), with length-scales b + |target - x_0| / 2 per
     coordinate: wide enough to hold among the centres, short enough to bend on the way."""
     lim = settings.limits
-    linear = holding_policy(task.start_pulses(settings), 3, [lim.u_min] * 4, [lim.u_max] * 4)
+    pose = task if episode.initial_pose == "start" else Task(task.block, 1)
+    linear = holding_policy(pose.start_pulses(settings), 3, [lim.u_min] * 4, [lim.u_max] * 4)
     if episode.policy == "linear":
         return linear
     x0, target = np.asarray(x0, float), np.asarray(target, float)

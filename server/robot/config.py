@@ -251,6 +251,12 @@ class EpisodeSettings(_Settings):
         "congp), both squashed into the servo limits and holding the start pose at first",
     )
     rbf_basis: int = Field(10, ge=1, le=100, description="the RBF policy's basis functions")
+    initial_pose: Literal["start", "upright"] = Field(
+        "start",
+        description="the pose the first policy holds, where the first search and its stall "
+        "rescues start: the trial's start pose, or setup 1's start above the whole tower (the "
+        "paper's psi = 0, the centre of its control range, read as its upright start)",
+    )
     exploration: float = Field(
         0.0,
         le=0,

@@ -24,6 +24,17 @@ def test_the_linear_policy_holds_the_start_pulses_everywhere():
         np.testing.assert_allclose(policy(x), TASK.start_pulses(SETTINGS), atol=1e-6)
 
 
+def test_the_upright_initial_pose_holds_setup_ones_start_above_the_tower():
+    """``episode.initial_pose = "upright"``: setup 2's first policy holds setup 1's start (B6's,
+    above the whole tower), not its own start beside the tower."""
+    episode = EpisodeSettings(initial_pose="upright")
+    policy = initial_policy(TASK, SETTINGS, episode, X0, TARGET, 0)
+    up = Task(TASK.block, 1).start_pulses(SETTINGS)
+    assert not np.allclose(up, TASK.start_pulses(SETTINGS), atol=0.1)
+    for x in (X0, TARGET):
+        np.testing.assert_allclose(policy(x), up, atol=1e-6)
+
+
 def test_the_rbf_policy_holds_the_start_pulses_from_the_start_to_the_target():
     """Within 0.02 ms (about 2 degrees of a servo) at x_0, the target and between them; its
     centres are the seed's draws."""
