@@ -75,9 +75,10 @@ def initial_policy(
     task: Task, settings: RigSettings, episode: EpisodeSettings, x0, target, seed: int
 ) -> Policy:
     """The policy of the first search, holding a pose: the trial's start pose or, with
-    ``episode.initial_pose = "upright"``, setup 1's start above the whole tower (the paper's
-    psi = 0 commands the centre of its control range, which we read as its upright start;
-    ours is an L-shaped pose). It is ``holding_policy`` (the
+    ``episode.initial_pose = "upright"``, setup 1's start: above the whole tower with the
+    default ``shared_start``, else 6 cm above the block's own target. (The paper's psi = 0
+    commands the centre of its control range, which we read as its upright start; ours is
+    an L-shaped pose.) It is ``holding_policy`` (the
     paper's linear form, ``episode.policy = "linear"``) or the RBF policy of
     ``episode.rbf_basis`` basis functions with the same held output (``RBFPolicy.holding``).
     Its centres lie on the straight line from x_0 to the target, each moved by N(0, b^2) in

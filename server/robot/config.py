@@ -254,8 +254,9 @@ class EpisodeSettings(_Settings):
     initial_pose: Literal["start", "upright"] = Field(
         "start",
         description="the pose the first policy holds, where the first search and its stall "
-        "rescues start: the trial's start pose, or setup 1's start above the whole tower (the "
-        "paper's psi = 0, the centre of its control range, read as its upright start)",
+        "rescues start: the trial's start pose, or setup 1's start, above the whole tower "
+        "when setup 1 is in shared_start: the paper's psi = 0, the centre of its control "
+        "range, read as its upright start",
     )
     exploration: float = Field(
         0.0,
