@@ -16,9 +16,15 @@ Gaussian too and the expectation stays closed-form (``expected_cost``).
 Optionally the obstacle penalties are also charged along the move between two states, at
 fractions ``lambda`` of it (``path``): ``x(lambda) = (1 - lambda) x_{t-1} + lambda x_t``. At 2 Hz a
 move of the arm is one straight line in the pulses (the SSC-32's group move), so the states
-alone can jump over a tower corner that the move clips. Under the rollout's joint Gaussian of
-(x_{t-1}, x_t), x(lambda) is Gaussian too (``expected_path_penalty``). Without ``path`` the
-penalties are the paper's, at the states only.
+alone can jump over a tower corner that the move clips. A step's penalty is then the mean over
+the move's L points and its end, ``(1/(L+1)) (sum_i pen(x(lambda_i)) + pen(x_t))``, a quadrature
+of the penalty's time average over the move: a block at rest costs what it costs at the states
+only, whatever L. (Until the fix of 2026-12-22 the L points were added to the state's penalty,
+so a block at rest paid L+1 times the paper's penalty and hovered 2-3 cm above a target on the
+tower.) The move's term is what it adds to the state's cost,
+``(1/(L+1)) sum_i (pen(x(lambda_i)) - pen(x_t))``, negative where the state is nearer an obstacle
+than the move. Under the rollout's joint Gaussian of (x_{t-1}, x_t), x(lambda) is Gaussian too
+(``expected_path_penalty``). Without ``path`` the penalties are the paper's, at the states only.
 
 Optionally the policy search is optimistic where the model is unsure (``exploration`` b < 0,
 the original code's ``cost.expl``): each target width's term adds b times its standard
@@ -156,9 +162,11 @@ def _interpolate(
 def expected_path_penalty(
     c: CostArrays, m0: Array, s0: Array, m1: Array, s1: Array, c01: Array
 ) -> Array:
-    """Sum over the fractions ``c.path`` of the move x0 -> x1 of E[obstacle penalties] at
-    (1 - lambda) x0 + lambda x1, for jointly Gaussian x0 ~ N(m0, s0), x1 ~ N(m1, s1) with
-    cov[x0, x1] = c01 (pure jax). Zero without path points or obstacles."""
+    """What the move x0 -> x1 adds to the cost of x1: ``(1/(L+1)) sum_i (E[pen(x(lambda_i))] -
+    E[pen(x1)])`` over the L fractions ``c.path``, ``x(lambda) = (1 - lambda) x0 + lambda x1``,
+    for jointly Gaussian x0 ~ N(m0, s0), x1 ~ N(m1, s1) with cov[x0, x1] = c01 (pure jax), so
+    that the step's penalty is the mean over the move's points and its end. Zero without path
+    points or obstacles, and for a block at rest."""
     if c.path.shape[0] == 0 or c.obs_centres.shape[0] == 0:
         return jnp.zeros(())
     per_obstacle = jax.vmap(gaussian_bump_expectation, in_axes=(None, None, 0, 0))
@@ -167,7 +175,8 @@ def expected_path_penalty(
         m, s = _interpolate(lam, m0, s0, m1, s1, c01)
         return jnp.sum(c.obs_weights * per_obstacle(m, s, c.obs_centres, c.obs_covs))
 
-    return jnp.sum(jax.vmap(at)(c.path))
+    L = c.path.shape[0]
+    return (jnp.sum(jax.vmap(at)(c.path)) - L * at(jnp.ones(()))) / (L + 1)
 
 
 def _penalties_at(c: CostArrays, x: Array) -> Array:
@@ -177,10 +186,13 @@ def _penalties_at(c: CostArrays, x: Array) -> Array:
 
 
 def point_path_penalty(c: CostArrays, x0: Array, x1: Array) -> Array:
-    """The obstacle penalties at the fractions ``c.path`` of the straight move x0 -> x1."""
+    """What the straight move x0 -> x1 adds to the cost of x1 (``expected_path_penalty`` at
+    points): ``(1/(L+1)) sum_i (pen(x(lambda_i)) - pen(x1))``."""
     if c.path.shape[0] == 0 or c.obs_centres.shape[0] == 0:
         return jnp.zeros(())
-    return jnp.sum(jax.vmap(lambda lam: _penalties_at(c, (1 - lam) * x0 + lam * x1))(c.path))
+    L = c.path.shape[0]
+    on_path = jax.vmap(lambda lam: _penalties_at(c, (1 - lam) * x0 + lam * x1))(c.path)
+    return (jnp.sum(on_path) - L * _penalties_at(c, x1)) / (L + 1)
 
 
 def point_cost(c: CostArrays, x: Array, u: Array) -> Array:
@@ -202,9 +214,9 @@ class Cost:
     """``Cost(target, widths, obstacles=[(centre, cov, weight), ...], controls=(P, q),
     path=(1/3, 2/3), exploration=0.0)``; ``controls``: the costed coordinates ``y = P u + q``
     of the control (target 0); ``path``: the fractions of each move where the obstacle
-    penalties are charged too (``expected_path_penalty``; empty: at the states only, as the
-    paper); ``exploration``: b of the search's optimism, ``target_spread`` (0: none, as the
-    paper)."""
+    penalties are charged too, a step's penalty being their mean with the state's
+    (``expected_path_penalty``; empty: at the states only, as the paper); ``exploration``:
+    b of the search's optimism, ``target_spread`` (0: none, as the paper)."""
 
     def __init__(
         self,
@@ -283,8 +295,9 @@ class Cost:
         return float(out[0]) if x.ndim == 1 else out
 
     def path_penalties(self, states: ArrayLike) -> np.ndarray:
-        """The penalties along each observed move x_{t-1} -> x_t of ``states`` (T+1, D),
-        straight between the states: (T,), 0 where either end is not finite."""
+        """What each observed move x_{t-1} -> x_t of ``states`` (T+1, D), straight between
+        the states, adds to the cost of x_t (``point_path_penalty``): (T,), 0 where either
+        end is not finite."""
         x = np.asarray(states, float)
         if len(x) < 2 or not len(self.path) or not self.obstacles:
             return np.zeros(max(len(x) - 1, 0))

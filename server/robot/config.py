@@ -241,8 +241,8 @@ class EpisodeSettings(_Settings):
         le=8,
         description="the tower's penalties are also charged at this many evenly spaced points "
         "of each move between two states (the arm moves straight between them; at 2 Hz the "
-        "states alone can jump over a tower corner that the move clips); 0: at the states "
-        "only, as the paper",
+        "states alone can jump over a tower corner that the move clips), a step's penalty "
+        "being the mean over them and the state; 0: at the states only, as the paper",
     )
     policy: Literal["linear", "rbf"] = Field(
         "linear",

@@ -71,7 +71,7 @@ def test_policy_gradient_matches_finite_differences(kind):
         J0 = objective_and_grad(
             *args, jnp.asarray(x), policy.bounds, gp.mm_arrays(), states_only, m0, S0
         )[0]
-        assert J(x) > float(J0) + 1e-3
+        assert abs(J(x) - float(J0)) > 1e-3
     if kind.endswith("explore"):  # the objective is J + b sum_t spread_t, J as predicted
         from learner.cost import target_spread
         from learner.trajectory import predict_costs, rollout

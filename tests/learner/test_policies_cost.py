@@ -201,9 +201,10 @@ def test_a_cost_without_control_coordinates_ignores_the_controls():
 
 
 def test_the_penalties_along_a_move_match_monte_carlo_and_the_observed_moves():
-    """``path``: the obstacle penalties at fractions of the straight move x0 -> x1, for jointly
-    Gaussian (x0, x1), against sampling the pair; and ``Cost.path_penalties`` of observed
-    states, against the penalties evaluated at the interpolated points by hand."""
+    """``path``: what the straight move x0 -> x1 adds to the cost of x1, the step's penalty
+    being the mean over the move's points and its end, for jointly Gaussian (x0, x1), against
+    sampling the pair; and ``Cost.path_penalties`` of observed states, against the penalties
+    evaluated at the interpolated points by hand."""
     import jax.numpy as jnp
 
     from learner.cost import expected_path_penalty
@@ -214,16 +215,17 @@ def test_the_penalties_along_a_move_match_monte_carlo_and_the_observed_moves():
     top, cov = target + [0.0, 0.0, -b], (0.75 * b) ** 2 * np.eye(3)
     path = (0.25, 0.5, 0.75)
     cost = Cost(target, block_widths(b), [(top, cov, 1.0)], path=path)
-    m = np.r_[top + [-0.06, -0.04, -0.03], target]  # from beside the tower to above it
+    m = np.r_[top + [-0.06, -0.04, 0.0], top + [0.06, 0.04, 0.0]]  # through the top block
     S, F = random_cov(rng, 6, scale=0.02)
     pairs = sample(rng, m, F, N_MC)
 
-    def by_hand(x0, x1):
-        out = 0.0
-        for lam in path:
-            d = (1 - lam) * x0 + lam * x1 - top
-            out = out + np.exp(-0.5 * np.einsum("nd,nd->n", d, d) / cov[0, 0])
-        return out
+    def pen(x):
+        d = x - top
+        return np.exp(-0.5 * np.einsum("nd,nd->n", d, d) / cov[0, 0])
+
+    def by_hand(x0, x1):  # the mean over the move's points and its end, less the end's
+        points = [pen((1 - lam) * x0 + lam * x1) for lam in path]
+        return (np.sum(points, 0) + pen(x1)) / (len(path) + 1) - pen(x1)
 
     mc = by_hand(pairs[:, :3], pairs[:, 3:])
     got = float(
@@ -232,7 +234,7 @@ def test_the_penalties_along_a_move_match_monte_carlo_and_the_observed_moves():
         )
     )
     assert got == pytest.approx(mc.mean(), abs=4 * mc.std() / np.sqrt(N_MC))
-    assert got > 0.3  # the move passes the tower: not a vacuous comparison
+    assert got > 0.1  # the move passes the tower: not a vacuous comparison
     states = np.vstack([m[:3], target, target + 0.01, [np.nan] * 3, target])
     want = by_hand(states[:-1], states[1:])
     want[2:] = 0.0  # the moves to and from the lost state are not seen
@@ -242,6 +244,35 @@ def test_the_penalties_along_a_move_match_monte_carlo_and_the_observed_moves():
     assert not Cost(target, block_widths(b), [(top, cov, 1.0)]).path_penalties(states).any()
     with pytest.raises(ValueError):
         Cost(target, block_widths(b), path=(0.0, 0.5))
+
+
+def test_a_block_at_rest_pays_the_states_penalty_whatever_the_path_points():
+    """A step's penalty is the mean over the move's points and its end: a block that does not
+    move costs what it costs at the states only (the paper's), with 1 or 4 path points; a
+    move through an obstacle costs more, as its points' mean. (A sum over the points made a
+    block at rest beside an obstacle pay L+1 times the penalty.)"""
+    import jax.numpy as jnp
+
+    from learner.cost import expected_path_penalty
+
+    b = 0.04
+    target = np.array([0.3, 0.1, 0.2])
+    top, cov = target + [0.0, 0.0, -b], (0.75 * b) ** 2 * np.eye(3)
+    paper = Cost(target, block_widths(b), [(top, cov, 1.0)])
+    rest = np.vstack([target, target, target])
+    S = 1e-4 * np.eye(3)
+    for path in ((0.5,), (0.2, 0.4, 0.6, 0.8)):
+        cost = Cost(target, block_widths(b), [(top, cov, 1.0)], path=path)
+        assert cost(target) == paper(target) > 0.3  # the penalty at the target is not small
+        np.testing.assert_allclose(cost.path_penalties(rest), 0.0, atol=1e-15)
+        at_rest = expected_path_penalty(cost.arrays, *map(jnp.asarray, (target, S, target, S, S)))
+        assert abs(float(at_rest)) < 1e-15
+        through = np.vstack([top + [-2 * b, 0, 0], top + [2 * b, 0, 0]])  # straight through it
+        points = [(1 - lam) * through[0] + lam * through[1] for lam in (*path, 1.0)]
+        pen = [float(np.exp(-0.5 * (p - top) @ (p - top) / cov[0, 0])) for p in points]
+        step = paper(through[1]) + cost.path_penalties(through)[0]
+        assert step == pytest.approx(paper(through[1]) - pen[-1] + np.mean(pen), rel=1e-12)
+        assert step > paper(through[1]) + 0.4  # the middle of the move is inside the block
 
 
 def test_holding_rbf_policy_holds_among_its_centres_and_lets_go_far_away():

@@ -57,11 +57,12 @@ def test_a_stalled_search_is_rescued_from_the_initial_policy():
 
 def _obstacle_learner(path_continuation: bool, path=(1 / 3, 2 / 3)) -> Learner:
     """The toy arm after one random trial, its target 6 cm from the start with a Gaussian
-    penalty half-way between them: the states can jump over it, the moves cross it."""
+    penalty of weight 3 half-way between them: the states can jump over it, the moves cross
+    it, and the direct search stops before it."""
     learner = _toy_learner(0, LinearPolicy.zeros(3, 4, U_MIN * np.ones(4), U_MAX * np.ones(4)))
     target = learner.cost.target
     middle = (learner.m0 + target) / 2
-    penalty = [(middle, 0.015**2 * np.eye(3), 1.0)]
+    penalty = [(middle, 0.015**2 * np.eye(3), 3.0)]
     learner.cost = Cost(target, learner.cost.widths, penalty, None, path)
     learner.config = LearnerConfig(
         noise_floor=0.003, policy_maxiter=60, stall_restarts=0, path_continuation=path_continuation
