@@ -19,9 +19,8 @@ move of the arm is one straight line in the pulses (the SSC-32's group move), so
 alone can jump over a tower corner that the move clips. A step's penalty is then the mean over
 the move's L points and its end, ``(1/(L+1)) (sum_i pen(x(lambda_i)) + pen(x_t))``, a quadrature
 of the penalty's time average over the move: a block at rest costs what it costs at the states
-only, whatever L. (Until the fix of 2026-12-22 the L points were added to the state's penalty,
-so a block at rest paid L+1 times the paper's penalty and hovered 2-3 cm above a target on the
-tower.) The move's term is what it adds to the state's cost,
+only, whatever L (a sum would make it pay L+1 times the paper's penalty, and hover above a
+target on the tower). The move's term is what it adds to the state's cost,
 ``(1/(L+1)) sum_i (pen(x(lambda_i)) - pen(x_t))``, negative where the state is nearer an obstacle
 than the move. Under the rollout's joint Gaussian of (x_{t-1}, x_t), x(lambda) is Gaussian too
 (``expected_path_penalty``). Without ``path`` the penalties are the paper's, at the states only.
