@@ -1,6 +1,8 @@
 """The learning loop of the paper's Algorithm 1 as one object.
 
-``Learner`` keeps the trials (observed states x_0..x_T and the controls u_0..u_{T-1} as sent),
+``Learner`` keeps the trials (observed states x_0..x_T and the controls u_0..u_{T-1}: the
+policy's outputs, so that whatever the arm's driver does with them is part of the dynamics the
+model learns, or the commands as the driver sent them; the caller chooses),
 fits the GP dynamics model on all non-excluded trials (inputs (x_{t-1}, u_{t-1}), targets
 x_t - x_{t-1}), improves the policy against the model, and predicts the trajectory. ``transfer``
 starts a related task from this learner's data, model and policy (the paper's sequential

@@ -73,7 +73,8 @@ class TrialRow(SQLModel, table=True):
     complete: bool = True
     excluded: bool = False
     states: list = Field(sa_column=Column(JSON))
-    controls: list = Field(sa_column=Column(JSON))
+    controls: list = Field(sa_column=Column(JSON))  # as sent
+    wanted: list | None = Field(default=None, sa_column=Column(JSON))  # the policy's outputs
     state_times: list = Field(sa_column=Column(JSON))
     control_times: list = Field(sa_column=Column(JSON))
     true_states: list | None = Field(default=None, sa_column=Column(JSON))

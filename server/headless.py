@@ -145,9 +145,10 @@ def next_trial(run: HeadlessRun) -> TrialReport:
             "model_noise_cm": [float(v) for v in 100 * learner.model.noise_std],
             "model_snr": [float(v) for v in learner.model.snr],
         }
-    learner.add_trial(record.states, record.controls)
+    which = run.episode.model_controls
+    learner.add_trial(record.states, record.model_controls(which))
     run.trials.append(record)
-    out = outcome(record, learner, run.true_target)
+    out = outcome(record, learner, run.true_target, which)
     report = TrialReport(
         len(run.trials) - 1,
         record.kind,

@@ -258,12 +258,16 @@ class Outcome:
         return asdict(self)
 
 
-def outcome(record: TrialRecord, learner: Learner | None, true_target=None) -> Outcome:
-    """How a trial went: the observed cost (under ``learner``'s cost, if given), and where
-    the rig knows the truth, the distance at T, the collisions, whether the block was
-    deposited and whether the tower was displaced."""
+def outcome(
+    record: TrialRecord, learner: Learner | None, true_target=None, controls: str = "sent"
+) -> Outcome:
+    """How a trial went: the observed cost (under ``learner``'s cost, if given, its control
+    coordinates on the ``controls`` the model learns from), and where the rig knows the truth,
+    the distance at T, the collisions, whether the block was deposited and whether the tower
+    was displaced."""
     ok = np.all(np.isfinite(record.states[1:]), 1)
-    seen, led = record.states[1:][ok], record.controls[: len(ok)][ok]  # x_t and u_{t-1}
+    u = record.model_controls(controls)
+    seen, led = record.states[1:][ok], u[: len(ok)][ok]  # x_t and u_{t-1}
     cost = None
     if learner is not None and len(seen):  # the states' costs and the penalties along the moves
         cost = float(

@@ -90,9 +90,11 @@ class SessionStore:
             db.commit()
 
     # -- the learner's data ----------------------------------------------------------------------
-    def lineage_data(self, row: SessionRow):
+    def lineage_data(self, row: SessionRow, controls: str = "sent"):
         """The trials that train this session's learner, oldest ancestor first (transfer), as
-        ``(states, controls, excluded)``, and the lineage's latest policy snapshot's params."""
+        ``(states, controls, excluded)`` with the ``controls`` its model learns from (as sent
+        for a trial stored without the policy's outputs), and the lineage's latest policy
+        snapshot's params."""
         trials, snap = [], None
         with Session(self.engine) as db:
             lineage = [row]
@@ -101,7 +103,7 @@ class SessionStore:
             for r in reversed(lineage):
                 q = select(TrialRow).where(TrialRow.session_id == r.id).order_by(TrialRow.index)
                 trials += [
-                    (unarr(t.states), unarr(t.controls), t.excluded)
+                    (unarr(t.states), _model_controls(t, controls), t.excluded)
                     for t in db.exec(q)
                     if t.kind != "test"
                 ]
@@ -141,6 +143,7 @@ class SessionStore:
                     complete=record.complete,
                     states=arr(record.states),
                     controls=arr(record.controls),
+                    wanted=arr(record.wanted),
                     state_times=arr(record.state_times),
                     control_times=arr(record.control_times),
                     true_states=arr(record.true_states),
@@ -201,3 +204,8 @@ class SessionStore:
             )
             db.commit()
         return index
+
+
+def _model_controls(t: TrialRow, which: str):
+    """A stored trial's controls as ``EpisodeSettings.model_controls`` names them."""
+    return unarr(t.wanted if which == "wanted" and t.wanted is not None else t.controls)

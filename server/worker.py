@@ -135,7 +135,7 @@ class Worker:
         )
         learner = self._fresh_learner(row, config)
         self._pending = None  # a refused policy is for the data it was searched on
-        trials, policy = self.store.lineage_data(row)
+        trials, policy = self.store.lineage_data(row, self.episode.model_controls)
         for states, controls, excluded in trials:
             learner.add_trial(states, controls, excluded)
         if policy is not None:
@@ -617,7 +617,7 @@ class Worker:
 
     def _commit_trial(self, job, record, t_start: float, prediction) -> None:
         truth = self.robot.target_state() if self.robot.ground_truth else None
-        out = pilco_rig.outcome(record, self.learner, truth)
+        out = pilco_rig.outcome(record, self.learner, truth, self.episode.model_controls)
         covered = None
         if prediction is not None and self.learner.model is not None:
             noise = self.learner.model.noise_std**2  # the observed state's predicted spread
@@ -631,7 +631,8 @@ class Worker:
         for k, jpeg in enumerate(self._thumbs):
             (frames / f"{k}.jpg").write_bytes(jpeg)
         if record.kind != "test":
-            self.learner.add_trial(record.states, record.controls)
+            controls = record.model_controls(self.episode.model_controls)
+            self.learner.add_trial(record.states, controls)
             self._pending = None
 
     # -- database helpers ----------------------------------------------------------------------

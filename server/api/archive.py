@@ -102,6 +102,7 @@ class ArchivedTrial(_Row):
     excluded: bool = False
     states: list[MaybeVec3] = Field(min_length=1)
     controls: list[Vec4]
+    wanted: list[Vec4] | None = None  # the policy's outputs (archives since model_controls)
     state_times: list[Finite]
     control_times: list[Finite]
     true_states: list[Vec3] | None = None
@@ -124,6 +125,8 @@ class ArchivedTrial(_Row):
             )
         if len(self.control_times) != T:
             raise ValueError(f"trial {self.index}: one control time per control")
+        if self.wanted is not None and len(self.wanted) != T:
+            raise ValueError(f"trial {self.index}: one wanted control per control")
         if self.true_states is not None and len(self.true_states) != T + 1:
             raise ValueError(f"trial {self.index}: one true state per state")
         return self

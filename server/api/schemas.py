@@ -283,7 +283,11 @@ class TrialSummary(BaseModel):
 
 class TrialPublic(TrialSummary):
     states: list[list[float | None]]
-    controls: list[list[float]]
+    controls: list[list[float]] = Field(description="the commands as the driver sent them")
+    wanted: list[list[float]] | None = Field(
+        None,
+        description="the policy's outputs before the driver's limits (null: stored before)",
+    )
     state_times: list[float]
     control_times: list[float]
     true_states: list[list[float]] | None

@@ -103,8 +103,8 @@ class _Session:
         predicted_observed = float(np.sum(learner.predict(observed=True)[2]))
         rec = self.trial(learner.policy, "policy")
         noise = learner.model.noise_std**2
-        observed = outcome(rec, learner).cost
-        learner.add_trial(rec.states, rec.controls)
+        observed = outcome(rec, learner, controls=run.episode.model_controls).cost
+        self.add_trial(rec)
         search = learner.last_search
         return {
             **_outcome(rec, self.run.true_target),
@@ -133,6 +133,10 @@ class _Session:
             "states": arr(rec.states),
         }
 
+    def add_trial(self, rec) -> None:
+        """``rec`` into the learner's data, with the controls its model learns from."""
+        self.run.learner.add_trial(rec.states, rec.model_controls(self.run.episode.model_controls))
+
     def tests(self, n: int) -> list[dict]:
         return [
             _outcome(self.trial(self.run.learner.policy, "test"), self.run.true_target)
@@ -150,7 +154,7 @@ def run_one(spec: tuple, plan: Plan) -> dict:
         _, block, seed = spec
         shared = _shared_random(seed, 1, plan.changes)
         s = _Session(block, 1, seed, changes=plan.changes)
-        s.run.learner.add_trial(shared.states, shared.controls)
+        s.add_trial(shared)
         iterations = []
         for _ in range(plan.iterations):
             it = s.learn()
@@ -173,7 +177,7 @@ def run_one(spec: tuple, plan: Plan) -> dict:
                 block, 1, seed, learner=learner, changes=plan.changes, rescue=plan.transfer_rescue
             )
             if learner is None:
-                s.run.learner.add_trial(shared.states, shared.controls)
+                s.add_trial(shared)
             its = []
             while len(its) < plan.iterations and not (its and plan.meets(its[-1]["tests"])):
                 it = s.learn()
@@ -197,7 +201,7 @@ def run_one(spec: tuple, plan: Plan) -> dict:
         _, block, seed, with_obstacles = spec
         shared = _shared_random(seed, 2, plan.changes)
         s = _Session(block, 2, seed, obstacles=with_obstacles, changes=plan.changes)
-        s.run.learner.add_trial(shared.states, shared.controls)
+        s.add_trial(shared)
         training = [s.learn() for _ in range(plan.collision_trials)]
         out = {
             "block": block,

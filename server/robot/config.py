@@ -184,11 +184,12 @@ class EpisodeSettings(_Settings):
 
     #: Fields added after sessions were first stored, with the value such a session ran with:
     #: its snapshot lacks them, and resuming it must not change its cost.
-    ADDED_LATER: ClassVar[dict[str, float]] = {
+    ADDED_LATER: ClassVar[dict[str, float | str]] = {
         "aim_scale": 0.0,
         "aim_clearance": 0.0,
         "path_points": 0,
         "exploration": 0.0,
+        "model_controls": "sent",
     }
 
     @classmethod
@@ -265,6 +266,13 @@ class EpisodeSettings(_Settings):
         "code's cost.expl, b): each target width's term of the objective adds b times its "
         "standard deviation under the predicted state (learner/cost.py, target_spread); "
         "predicted costs stay expected costs; 0: none, as the paper",
+    )
+    model_controls: Literal["sent", "wanted"] = Field(
+        "wanted",
+        description="the controls the dynamics model learns from: the commands as the driver "
+        "sent them (cut to max_step from the last one and to the servo limits) or as the "
+        "policy wanted them, so that the driver's limits are part of the arm the model "
+        "learns, as the policy search predicts with the policy's outputs",
     )
     tower_penalties: bool | None = Field(
         None,

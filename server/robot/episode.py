@@ -43,7 +43,13 @@ class TrialRecord:
     deposit: bool | None = None  # the released block rests on the tower (simulation)
     tower_displaced: bool | None = None  # a tower block moved > 3 mm or 3 deg (simulation)
     tilt_deg: float | None = None  # the held block's tilt from level at T (simulation)
-    clamped: int = 0  # steps whose command the driver's limits cut (unmodelled by the GP)
+    clamped: int = 0  # steps whose command the driver's limits cut
+    wanted: np.ndarray | None = None  # (T, 4) the policy's outputs before the driver's limits
+
+    def model_controls(self, which: str = "sent") -> np.ndarray:
+        """The controls a model learns from (``EpisodeSettings.model_controls``): as sent,
+        or as the policy wanted them (as sent where a record has no ``wanted``)."""
+        return self.wanted if which == "wanted" and self.wanted is not None else self.controls
 
 
 def random_walk(
@@ -90,7 +96,7 @@ def run_trial(
     dt = 1.0 / settings.rate
     T = settings.horizon
     t_begin = clock.now()
-    states, s_times, trues, controls, c_times, lost = [], [], [], [], [], []
+    states, s_times, trues, controls, wanted, c_times, lost = [], [], [], [], [], [], []
     complete = True
     clamped = 0
     try:
@@ -129,17 +135,19 @@ def run_trial(
         try:
             if obs.position is not None or blind:
                 x = obs.position if obs.position is not None else np.full(3, np.nan)
-                wanted = np.asarray(policy(x), float)
-                u = arm.send(wanted, settings.command_duration)
-                clamped += int(np.max(np.abs(np.asarray(u) - wanted)) > 1e-9)
+                w = np.asarray(policy(x), float)
+                u = arm.send(w, settings.command_duration)
+                clamped += int(np.max(np.abs(np.asarray(u) - w)) > 1e-9)
             else:  # hold: there is no state to act on (move_to has set last_command)
                 assert arm.last_command is not None
-                u = arm.send(arm.last_command, settings.command_duration)
+                w = np.array(arm.last_command, float)
+                u = arm.send(w, settings.command_duration)
         except DriverError as e:  # the hardware went away: keep what was recorded
             lost.append(f"step {k}: driver error: {e}")
             complete = False
             break
         controls.append(u)
+        wanted.append(w)
         c_times.append(clock.now())
     tilt = truth.block_tilt() if truth is not None else None
     if complete:
@@ -162,4 +170,5 @@ def run_trial(
         tower_displaced=truth.tower_displaced() if truth is not None else None,
         tilt_deg=tilt,
         clamped=clamped,
+        wanted=np.array(wanted).reshape(-1, 4)[:n],
     )

@@ -40,7 +40,8 @@ def run_sweep_job(
                 kind="test",
                 rng=run.rng,
             )
-            tests.append(outcome(rec, run.learner, run.true_target).as_dict())
+            which = run.episode.model_controls
+            tests.append(outcome(rec, run.learner, run.true_target, which).as_dict())
     finally:
         run.robot.__exit__(None, None, None)
     return {

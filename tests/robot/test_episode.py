@@ -8,18 +8,6 @@ import pytest
 from server.robot.config import EpisodeSettings
 from server.robot.episode import run_trial
 from server.robot.tasks import SHARED_FROM, START_OFFSETS, Task
-from server.robot.tracker import Tracker
-
-
-@pytest.fixture
-def seeded(sim):
-    task = Task(2, 1)
-    start = task.start_pulses(sim.settings)
-    sim.arm.move_to(start, 1.0)
-    sim.clock.sleep_until(sim.clock.now() + 0.5)
-    tracker = Tracker(sim.settings.block.edge)
-    tracker.seed(sim.camera.latest(), *sim.block_pixel())
-    return sim, tracker, start
 
 
 def test_random_trial(seeded):

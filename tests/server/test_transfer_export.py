@@ -58,8 +58,9 @@ def test_export_and_import_round_trip(service, learned, tmp_path_factory):
         sid = r.json()["id"]
         a = service.client.get(f"/api/sessions/{learned}/trials/1").json()
         b = other.client.get(f"/api/sessions/{sid}/trials/1").json()
-        for key in ("states", "controls", "state_times", "distance_cm", "kind"):
+        for key in ("states", "controls", "wanted", "state_times", "distance_cm", "kind"):
             assert a[key] == b[key]
+        assert len(a["wanted"]) == len(a["controls"])
         assert (
             other.client.get(f"/api/sessions/{sid}/predictions").json()
             == service.client.get(f"/api/sessions/{learned}/predictions").json()

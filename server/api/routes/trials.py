@@ -77,6 +77,7 @@ def get_trial(index: DBInt, row: Row, d: DB):
         "step_costs": step_costs(row, t.states),
         "states": t.states,
         "controls": t.controls,
+        "wanted": t.wanted,
         "state_times": t.state_times,
         "control_times": t.control_times,
         "true_states": t.true_states,
