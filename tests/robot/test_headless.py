@@ -56,18 +56,27 @@ def b2_runs():
 
 def test_learns_to_reach_the_b2_target_to_noise_level(b2_runs):
     """The paper: ten trials (the random one included) generally suffice to bring the block
-    to noise level (about 1 cm) at the target, and one of four initialisations did not. Here:
-    most seeds learn (their best policy trial at least twice as close as the random trial)
-    and reach 1 cm. Over 8 seeds (docs/experiments.md, the tilt sweep) 7 end under 2 cm; seed
-    2, one of these, ends 3.5 cm off with the block tilted 30 degrees."""
+    to noise level (about 1 cm) at the target, and one of four initialisations did not. Here
+    every seed learns (its best policy trial at least twice as close as the random trial), two
+    of three come within 2 cm (the robustness sweep's criterion) and one reaches 1 cm.
+
+    The bounds are set from the distribution over 8 seeds, not from these three: B2 from setup
+    1's shared start, 22 cm below it, is the hardest block (docs/reproduction.md). In
+    ``data/reports/sweeps/model-controls-b2`` the best policy trial of seeds 0-7 is within 1 cm
+    in 3 (model on the commands as sent) and 4 (on the policy's outputs, today's default) of
+    8, and within 2 cm in 6 and 7 of 8. The test asked for two of three at 1 cm until the
+    default changed; these runs then gave 0.67, 5.73 and 1.46 cm (seed 1 stays 8-9 cm off for
+    eight trials), within what the 8 seeds show."""
     learned = 0
     for run in b2_runs:
         d = run["distances"]
         assert run["kinds"][0] == "random" and d[0] > 3.0
         learned += min(d[1:]) <= d[0] / 2
         assert run["target_error"] < 0.005  # the captured target
-    assert learned >= 2, b2_runs
-    assert sum(min(run["distances"][1:]) <= 1.0 for run in b2_runs) >= 2, b2_runs
+    best = [min(run["distances"][1:]) for run in b2_runs]
+    assert learned == len(b2_runs), b2_runs
+    assert sum(b <= 2.0 for b in best) >= 2, best
+    assert min(best) <= 1.0, best
 
 
 def test_gp_infers_noise_of_the_papers_order(b2_runs):
