@@ -10,7 +10,7 @@ from .loop import Learner, LearnerConfig
 from .policies import LinearPolicy, Policy, RBFPolicy
 from .search import PolicySearchResult, optimize_policy
 from .sparse import SparseGP, fit_dynamics
-from .trajectory import expected_return, predict_costs, predict_trajectory
+from .trajectory import StepLimit, expected_return, predict_costs, predict_trajectory
 
 __all__ = [
     "GP",
@@ -24,6 +24,7 @@ __all__ = [
     "predict_trajectory",
     "predict_costs",
     "expected_return",
+    "StepLimit",
     "optimize_policy",
     "PolicySearchResult",
     "fit_dynamics",

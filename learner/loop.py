@@ -24,7 +24,7 @@ from .gp import GP
 from .policies import Policy, policy_from_dict
 from .search import PolicySearchResult, Progress, optimize_policy, stalled
 from .sparse import SparseGP, fit_dynamics
-from .trajectory import predict_costs
+from .trajectory import StepLimit, predict_costs
 
 FORMAT_VERSION = 1
 
@@ -90,8 +90,12 @@ class Learner:
         m0: ArrayLike,
         S0: ArrayLike,
         config: LearnerConfig | None = None,
+        cut: StepLimit | None = None,
     ):
         self.policy = policy
+        # the driver's cut of the commands, predicted (trajectory.StepLimit); None: the
+        # controls the model learns from are taken as what the arm executes
+        self.cut = cut
         self.initial_policy = policy  # where a stalled search starts again
         self.cost = cost
         self.m0 = np.asarray(m0, float).reshape(-1)
@@ -230,6 +234,7 @@ class Learner:
             restart_scale=c.restart_scale,
             seed=seed,
             progress=progress,
+            cut=self.cut,
         )
 
     def predict(self, observed: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -239,7 +244,14 @@ class Learner:
             raise RuntimeError("no model yet")
         noise = self.model.noise_std**2 if observed else None
         return predict_costs(
-            self.model, self.policy, self.cost, self.m0, self.S0, self.config.horizon, noise
+            self.model,
+            self.policy,
+            self.cost,
+            self.m0,
+            self.S0,
+            self.config.horizon,
+            noise,
+            self.cut,
         )
 
     # -- transfer ----------------------------------------------------------------------------
@@ -250,16 +262,19 @@ class Learner:
         S0: ArrayLike | None = None,
         config: LearnerConfig | None = None,
         initial_policy: Policy | None = None,
+        cut: StepLimit | None = None,
     ) -> Learner:
         """A learner for a related task that starts from this one's data, model and policy;
         ``initial_policy``: where its stalled searches start again (default: this learner's
-        policy), e.g. the new task's holding policy, as a transferred session has it."""
+        policy), e.g. the new task's holding policy, as a transferred session has it;
+        ``cut``: the new start's (default: this learner's)."""
         new = Learner(
             self.policy,
             cost or self.cost,
             self.m0 if m0 is None else m0,
             self.S0 if S0 is None else S0,
             config or self.config,
+            self.cut if cut is None else cut,
         )
         if initial_policy is not None:
             new.initial_policy = initial_policy
@@ -280,6 +295,8 @@ class Learner:
             "model": None if self.model is None else type(self.model).__name__,
         }
         arrays: dict[str, Any] = {"m0": self.m0, "S0": self.S0}
+        if self.cut is not None:
+            arrays["cut_start"], arrays["cut_max_step"] = map(np.asarray, self.cut)
         for i, t in enumerate(self.trials):
             arrays[f"trial{i}_states"], arrays[f"trial{i}_controls"] = t.states, t.controls
         pol = self.policy.to_dict()
@@ -310,7 +327,10 @@ class Learner:
             "u_max": a.get("policy_u_max"),
         }
         pol.update({k[len("policy_") :]: v for k, v in a.items() if k.startswith("policy_")})
-        learner = cls(policy_from_dict(pol), Cost.from_dict(meta["cost"]), a["m0"], a["S0"], config)
+        cut = StepLimit.of(a["cut_start"], a["cut_max_step"]) if "cut_start" in a else None
+        learner = cls(
+            policy_from_dict(pol), Cost.from_dict(meta["cost"]), a["m0"], a["S0"], config, cut
+        )
         for i, excluded in enumerate(meta["excluded"]):
             learner.add_trial(a[f"trial{i}_states"], a[f"trial{i}_controls"], excluded)
         if meta["model"] == "SparseGP":

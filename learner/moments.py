@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.custom_derivatives import SymbolicZero
 from jax.scipy.linalg import cho_solve
+from jax.scipy.stats import norm
 
 from . import _jax  # noqa: F401  (float64)
 from .arrays import Array
@@ -270,3 +271,29 @@ def gaussian_bump_expectation(m: Array, s: Array, centre: Array, cov: Array) -> 
     z = cho_solve((Ls, True), d[:, None])[:, 0]
     logdet = jnp.sum(jnp.log(jnp.diagonal(Lc))) - jnp.sum(jnp.log(jnp.diagonal(Ls)))
     return jnp.exp(logdet - 0.5 * d @ z)
+
+
+def clip_moments(m: Array, s: Array, a: Array) -> tuple[Array, Array, Array]:
+    """Moments of ``c = clip(d, -a, a)`` (per coordinate) for ``d ~ N(m, s)``: what a driver
+    that moves every servo at most ``a`` from its last command does with a wanted change d.
+
+    Mean and variance of each coordinate are exact (the truncated normal with the tails at the
+    bounds). ``r`` is ``P(|d_i| < a_i)``: by Stein's lemma ``cov[w, c_i] = cov[w, d_i] r_i``
+    exactly for any w jointly Gaussian with d, so ``cov[., c] = cov[., d] diag(r)``. Between two
+    coordinates the same linearisation gives ``cov[c_i, c_j] ~ r_i r_j s_ij``, an approximation
+    (within 15% of the largest Monte Carlo covariance in ``tests/learner/test_step_limit.py``).
+    """
+    sd = jnp.sqrt(jnp.maximum(jnp.diagonal(s), 1e-30))
+    lo, hi = (-a - m) / sd, (a - m) / sd
+    Phi_lo, Phi_hi = norm.cdf(lo), norm.cdf(hi)
+    phi_lo, phi_hi = norm.pdf(lo), norm.pdf(hi)
+    r = Phi_hi - Phi_lo
+    ez = phi_lo - phi_hi  # E[z 1{lo < z < hi}]
+    ez2 = r + lo * phi_lo - hi * phi_hi  # E[z^2 1{lo < z < hi}]
+    tails = 1 - r
+    M = m * r + sd * ez + a * ((1 - Phi_hi) - Phi_lo)
+    E2 = m**2 * r + 2 * m * sd * ez + sd**2 * ez2 + a**2 * tails
+    var = jnp.maximum(E2 - M**2, 0.0)
+    S = s * jnp.outer(r, r)
+    S = S - jnp.diag(jnp.diagonal(S)) + jnp.diag(var)
+    return M, _sym(S), r

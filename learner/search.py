@@ -18,7 +18,7 @@ from .arrays import ArrayLike
 from .cost import Cost
 from .gp import GP, finite_or_penalty
 from .policies import Policy
-from .trajectory import _check, flatten, objective_and_grad, param_spec
+from .trajectory import StepLimit, _check, flatten, objective_and_grad, param_spec
 
 #: ``progress(restart, iteration, J) -> stop?`` called after every L-BFGS iteration.
 Progress = Callable[[int, int, float], bool | None]
@@ -118,11 +118,13 @@ def optimize_policy(
     restart_scale: float = 0.5,
     seed: int = 0,
     progress: Progress | None = None,
+    cut: StepLimit | None = None,
 ) -> PolicySearchResult:
     """Minimise J(psi) = sum_t E[c(x_t)] over the policy parameters, starting from ``policy``.
 
     ``restarts`` extra runs start from ``policy.perturbed(rng, restart_scale)``; the policy
-    with the lowest predicted J over all runs is returned.
+    with the lowest predicted J over all runs is returned. ``cut``: J predicted with the
+    driver's cut of the commands (``trajectory.StepLimit``).
     """
     m, D = _check(gp, policy, m0)
     S0j = jnp.asarray(np.asarray(S0, float).reshape(D, D))
@@ -133,7 +135,17 @@ def optimize_policy(
     def f(x: np.ndarray) -> tuple[float, np.ndarray]:
         return finite_or_penalty(
             *objective_and_grad(
-                kind, squash, spec, int(horizon), jnp.asarray(x), bounds, model, carr, m0j, S0j
+                kind,
+                squash,
+                spec,
+                int(horizon),
+                jnp.asarray(x),
+                bounds,
+                model,
+                carr,
+                m0j,
+                S0j,
+                cut,
             )
         )
 

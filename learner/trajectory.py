@@ -13,13 +13,22 @@ cov[x, f]`` (``cost.expected_path_penalty``), in the cost of step t. A cost with
 The compiled functions are module-level and take the model, policy parameters and cost as
 arguments, so jax compiles once per (policy kind, data-size bucket, horizon) and reuses it.
 Time is a ``lax.scan``: compile time does not grow with the horizon.
+
+With a ``StepLimit`` the prediction also does what the arm's driver does with the policy's
+output: it moves every servo at most ``max_step`` from the last command sent. The state of the
+rollout is then z = (x, p), p the last command sent (``start`` at x_0, no spread); per step the
+policy's output u has ``cov[z, u] = cov[z, x] s^-1 cov[x, u]`` (exact for the linear policy,
+the original code's rule for an augmented state), the wanted change d = u - p is cut by
+``moments.clip_moments`` and the command sent is ``p + clip(d)``. The GP then predicts from
+(x, sent command): a model learned on the commands as sent. The costed control coordinates
+see the command sent.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 from functools import partial
-from typing import TypeAlias
+from typing import NamedTuple, TypeAlias
 
 import jax
 import jax.numpy as jnp
@@ -29,7 +38,7 @@ from . import _jax  # float64, and the compiler options of every jit
 from .arrays import Array, ArrayLike, Params
 from .cost import Cost, CostArrays, expected_cost, expected_path_penalty, target_spread
 from .gp import GP
-from .moments import MMArrays, gp_moments
+from .moments import MMArrays, clip_moments, gp_moments
 from .policies import Bounds, Moments, Policy, RawMoments, policy_moments
 
 Spec: TypeAlias = tuple[tuple[str, tuple[int, ...]], ...]  # ((name, shape), ...) of a policy
@@ -37,6 +46,20 @@ Spec: TypeAlias = tuple[tuple[str, tuple[int, ...]], ...]  # ((name, shape), ...
 
 #: m_t, S_t, mu, Su, cov[x_t, u_{t-1}], cov[x_{t-1}, x_t]
 Step: TypeAlias = tuple[Array, Array, Array, Array, Array, Array]
+
+
+class StepLimit(NamedTuple):
+    """The driver's cut of every command to ``max_step`` from the last one (see the module
+    docstring): ``start`` (U,) is the command held at x_0, ``max_step`` (U,) the largest change
+    per command. A jax pytree: a rollout with one compiles apart from one without."""
+
+    start: Array
+    max_step: Array
+
+    @classmethod
+    def of(cls, start: ArrayLike, max_step: ArrayLike) -> StepLimit:
+        u0 = np.asarray(start, float).reshape(-1)
+        return cls(jnp.asarray(u0), jnp.asarray(np.broadcast_to(max_step, u0.shape), float))
 
 
 def propagate(
@@ -60,6 +83,46 @@ def propagate(
     return m + Mf, (S1 + S1.T) / 2, Mu, Su, Cxu + Cjf[D:].T, s + Cxf
 
 
+def propagate_cut(
+    raw_moments: RawMoments,
+    squash: bool,
+    params: Params,
+    bounds: Bounds,
+    model: MMArrays,
+    max_step: Array,
+    mz: Array,
+    sz: Array,
+) -> tuple[Array, Array, Step]:
+    """One step ``p(z_{t-1}) -> p(z_t)`` of the rollout with the driver's cut, z = (x, p) the
+    state and the last command sent (module docstring); also the step in x alone, as
+    ``propagate`` gives it, with the command sent as u_{t-1}."""
+    U = max_step.shape[0]
+    D = mz.shape[0] - U
+    m, s = mz[:D], sz[:D, :D]
+    Mu, Su, Cxu = policy_moments(raw_moments, squash, params, bounds, m, s)
+    Czu = sz[:, :D] @ jnp.linalg.solve(s, Cxu)  # cov[z, u]; rows :D are Cxu
+    Czd = Czu - sz[:, D:]  # cov[z, d], d = u - p
+    Sd = Su - Czu[D:] - Czu[D:].T + sz[D:, D:]
+    Mc, Sc, r = clip_moments(Mu - mz[D:], Sd, max_step)
+    Czc = Czd * r[None, :]
+    Ms = mz[D:] + Mc  # the command sent, p + clip(d)
+    Czs = sz[:, D:] + Czc
+    Ss = sz[D:, D:] + Czc[D:] + Czc[D:].T + Sc
+    Ss = (Ss + Ss.T) / 2
+    Cxs = Czs[:D]
+    mj = jnp.concatenate([m, Ms])
+    Sj = jnp.block([[s, Cxs], [Cxs.T, Ss]])
+    Mf, Sf, Cjf = gp_moments(model, mj, Sj)
+    Cxf = Cjf[:D]
+    S1 = s + Sf + Cxf + Cxf.T
+    S1 = (S1 + S1.T) / 2
+    C1s = Cxs + Cjf[D:].T  # cov[x_t, sent]
+    m1 = m + Mf
+    mz1 = jnp.concatenate([m1, Ms])
+    sz1 = jnp.block([[S1, C1s], [C1s.T, Ss]])
+    return mz1, sz1, (m1, S1, Ms, Ss, C1s, s + Cxf)
+
+
 def rollout(
     raw_moments: RawMoments,
     squash: bool,
@@ -69,9 +132,24 @@ def rollout(
     m0: Array,
     S0: Array,
     horizon: int,
+    cut: StepLimit | None = None,
 ) -> Step:
     """Means (T, D) and covariances (T, D, D) of x_1..x_T, and per step the moments of the
-    control u_{t-1}, ``cov[x_t, u_{t-1}]`` and ``cov[x_{t-1}, x_t]`` (pure jax)."""
+    control u_{t-1}, ``cov[x_t, u_{t-1}]`` and ``cov[x_{t-1}, x_t]`` (pure jax); with ``cut``,
+    the driver's cut predicted and u_{t-1} the command sent."""
+    if cut is not None:
+        D, U = m0.shape[0], cut.start.shape[0]
+        mz0 = jnp.concatenate([m0, cut.start])
+        sz0 = jnp.zeros((D + U, D + U)).at[:D, :D].set(S0)
+
+        def step_cut(carry: tuple[Array, Array], _: None) -> tuple[tuple[Array, Array], Step]:
+            mz, sz, out = propagate_cut(
+                raw_moments, squash, params, bounds, model, cut.max_step, *carry
+            )
+            return (mz, sz), out
+
+        _, out = jax.lax.scan(step_cut, (mz0, sz0), None, length=horizon)
+        return out
 
     def step(carry: tuple[Array, Array], _: None) -> tuple[tuple[Array, Array], Step]:
         nxt = propagate(raw_moments, squash, params, bounds, model, *carry)
@@ -132,9 +210,11 @@ def _objective(
     cost: CostArrays,
     m0: Array,
     S0: Array,
+    cut: StepLimit | None = None,
 ) -> Array:
     """J, plus b times the target terms' spread with an exploring cost (``cost.exploration``)."""
-    steps = rollout(raw_moments, squash, unflatten(flat, spec), bounds, model, m0, S0, horizon)
+    params = unflatten(flat, spec)
+    steps = rollout(raw_moments, squash, params, bounds, model, m0, S0, horizon, cut)
     J = jnp.sum(_costs(cost, m0, S0, steps))
     if cost.exploration.shape[0] == 0:
         return J
@@ -160,8 +240,9 @@ def _rollout_costs(
     horizon: int,
     cost: CostArrays,
     noise: Array,
+    cut: StepLimit | None,
 ) -> Moments:
-    steps = rollout(raw_moments, squash, params, bounds, model, m0, S0, horizon)
+    steps = rollout(raw_moments, squash, params, bounds, model, m0, S0, horizon, cut)
     return steps[0], steps[1], _costs(cost, m0, S0, steps, noise)
 
 
@@ -177,9 +258,15 @@ def _check(gp: GP, policy: Policy, m0: ArrayLike) -> tuple[np.ndarray, int]:
 
 
 def predict_trajectory(
-    gp: GP, policy: Policy, m0: ArrayLike, S0: ArrayLike, horizon: int
+    gp: GP,
+    policy: Policy,
+    m0: ArrayLike,
+    S0: ArrayLike,
+    horizon: int,
+    cut: StepLimit | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Predicted state distributions p(x_1), ..., p(x_T): means (T, D), covariances (T, D, D)."""
+    """Predicted state distributions p(x_1), ..., p(x_T): means (T, D), covariances (T, D, D);
+    ``cut``: with the driver's cut of the commands predicted."""
     m, D = _check(gp, policy, m0)
     ms, Ss, *_ = _rollout_jit(
         type(policy).raw_moments,
@@ -190,6 +277,7 @@ def predict_trajectory(
         m,
         np.asarray(S0, float).reshape(D, D),
         int(horizon),
+        cut,
     )
     return np.asarray(ms), np.asarray(Ss)
 
@@ -202,10 +290,12 @@ def predict_costs(
     S0: ArrayLike,
     horizon: int,
     noise: ArrayLike | None = None,
+    cut: StepLimit | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Means, covariances and expected costs E[c(x_t, u_{t-1})] (T,) of the predicted
     trajectory; with ``noise`` (D,), a variance, the costs are those of the observed state
-    ``x_t + eps``, ``eps ~ N(0, diag(noise))`` (what a trial's tracked states are scored on)."""
+    ``x_t + eps``, ``eps ~ N(0, diag(noise))`` (what a trial's tracked states are scored on);
+    ``cut``: with the driver's cut of the commands predicted."""
     m, D = _check(gp, policy, m0)
     ms, Ss, cs = _rollout_costs(
         type(policy).raw_moments,
@@ -218,12 +308,19 @@ def predict_costs(
         int(horizon),
         cost.arrays,
         np.zeros(D) if noise is None else np.asarray(noise, float).reshape(D),
+        cut,
     )
     return np.asarray(ms), np.asarray(Ss), np.asarray(cs)
 
 
 def expected_return(
-    gp: GP, policy: Policy, cost: Cost, m0: ArrayLike, S0: ArrayLike, horizon: int
+    gp: GP,
+    policy: Policy,
+    cost: Cost,
+    m0: ArrayLike,
+    S0: ArrayLike,
+    horizon: int,
+    cut: StepLimit | None = None,
 ) -> float:
     """J(psi) = sum_{t=1..T} E[c(x_t, u_{t-1})] (the initial state is not costed)."""
-    return float(np.sum(predict_costs(gp, policy, cost, m0, S0, horizon)[2]))
+    return float(np.sum(predict_costs(gp, policy, cost, m0, S0, horizon, cut=cut)[2]))

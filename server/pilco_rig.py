@@ -25,6 +25,7 @@ from learner import (
     LinearPolicy,
     Policy,
     RBFPolicy,
+    StepLimit,
     block_widths,
     start_covariance,
 )
@@ -117,7 +118,10 @@ def make_learner(
     around ``target`` with the tower's penalty per obstacle centre (``cost_field.penalties``),
     charged also at ``episode.path_points`` evenly spaced points of each move, and, with
     ``episode.tilt_scale`` > 0, the held block's tilt as a costed coordinate of the controls,
-    and the search's optimism ``episode.exploration``; p(x_0) = N(x0, (edge/4)^2 I)."""
+    and the search's optimism ``episode.exploration``; p(x_0) = N(x0, (edge/4)^2 I). With
+    ``episode.model_controls = "cut"`` the predictions cut the policy's outputs to
+    ``limits.max_step`` from the last command, from the start pose's pulses on, as the driver
+    does (``learner.trajectory.StepLimit``)."""
     edge = settings.block.edge
     obstacles = penalties(obstacle_centres, edge)
     policy = initial_policy(task, settings, episode, x0, target, seed)
@@ -125,7 +129,10 @@ def make_learner(
     controls = control_coordinates(task, settings, episode)
     path = np.arange(1, episode.path_points + 1) / (episode.path_points + 1)
     cost = Cost(target, block_widths(edge), obstacles, controls, path, episode.exploration)
-    return Learner(policy, cost, x0, start_covariance(edge), config)
+    cut = None
+    if episode.model_controls == "cut":
+        cut = StepLimit.of(task.start_pulses(settings), settings.limits.max_step)
+    return Learner(policy, cost, x0, start_covariance(edge), config, cut)
 
 
 def control_coordinates(task: Task, settings: RigSettings, episode: EpisodeSettings):

@@ -75,6 +75,7 @@ class _Session:
                 m0=new.m0,
                 S0=new.S0,
                 initial_policy=new.initial_policy if rescue == "holding" else None,
+                cut=new.cut,
             )
 
     def trial(self, policy, kind: str):

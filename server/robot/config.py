@@ -267,12 +267,14 @@ class EpisodeSettings(_Settings):
         "standard deviation under the predicted state (learner/cost.py, target_spread); "
         "predicted costs stay expected costs; 0: none, as the paper",
     )
-    model_controls: Literal["sent", "wanted"] = Field(
+    model_controls: Literal["sent", "wanted", "cut"] = Field(
         "wanted",
         description="the controls the dynamics model learns from: the commands as the driver "
         "sent them (cut to max_step from the last one and to the servo limits) or as the "
         "policy wanted them, so that the driver's limits are part of the arm the model "
-        "learns, as the policy search predicts with the policy's outputs",
+        "learns, as the policy search predicts with the policy's outputs; cut: as sent, and "
+        "the predictions cut the policy's outputs to max_step as the driver does "
+        "(learner/trajectory.py, StepLimit)",
     )
     tower_penalties: bool | None = Field(
         None,

@@ -9,7 +9,7 @@ from learner import GP, Cost, LinearPolicy, RBFPolicy, block_widths
 from learner.gp import neg_log_evidence
 from learner.moments import _cross_sums, _exp_matrix, _symmetric_sums, _unit_shifted_inverse
 from learner.sparse import fitc_neg_log_evidence
-from learner.trajectory import flatten, objective_and_grad, param_spec
+from learner.trajectory import StepLimit, flatten, objective_and_grad, param_spec
 
 from .helpers import random_gp_data, random_log_hyp
 
@@ -30,7 +30,9 @@ def _arm_like_model(rng, n=40):
     return GP.fit(X, Y, maxiter=100)
 
 
-@pytest.mark.parametrize("kind", ["linear", "rbf", "linear-tilt", "linear-path", "linear-explore"])
+@pytest.mark.parametrize(
+    "kind", ["linear", "rbf", "linear-tilt", "linear-path", "linear-explore", "linear-cut"]
+)
 def test_policy_gradient_matches_finite_differences(kind):
     rng = np.random.default_rng(0)
     gp = _arm_like_model(rng)
@@ -51,17 +53,19 @@ def test_policy_gradient_matches_finite_differences(kind):
     )
     spec = param_spec(policy)
     args = (type(policy).raw_moments, True, spec, 10)
+    # the driver's cut, binding: the policy's first output is 0.7 ms from the start on servo 2
+    cut = StepLimit.of(1.5 * np.ones(4), 0.3) if kind == "linear-cut" else None
 
     def J(x):
         return float(
             objective_and_grad(
-                *args, jnp.asarray(x), policy.bounds, gp.mm_arrays(), cost.arrays, m0, S0
+                *args, jnp.asarray(x), policy.bounds, gp.mm_arrays(), cost.arrays, m0, S0, cut
             )[0]
         )
 
     x = flatten(policy.params, spec)
     _, g = objective_and_grad(
-        *args, jnp.asarray(x), policy.bounds, gp.mm_arrays(), cost.arrays, m0, S0
+        *args, jnp.asarray(x), policy.bounds, gp.mm_arrays(), cost.arrays, m0, S0, cut
     )
     fd = central_differences(J, x, h=1e-4)  # J is a sum of ~1e-12-accurate terms: not 1e-6
     np.testing.assert_allclose(np.asarray(g), fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
@@ -70,6 +74,11 @@ def test_policy_gradient_matches_finite_differences(kind):
         states_only = Cost(cost.target, cost.widths, cost.obstacles).arrays
         J0 = objective_and_grad(
             *args, jnp.asarray(x), policy.bounds, gp.mm_arrays(), states_only, m0, S0
+        )[0]
+        assert abs(J(x) - float(J0)) > 1e-3
+    if kind == "linear-cut":  # the cut changes the prediction
+        J0 = objective_and_grad(
+            *args, jnp.asarray(x), policy.bounds, gp.mm_arrays(), cost.arrays, m0, S0
         )[0]
         assert abs(J(x) - float(J0)) > 1e-3
     if kind.endswith("explore"):  # the objective is J + b sum_t spread_t, J as predicted

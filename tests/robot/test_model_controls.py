@@ -60,10 +60,13 @@ def _prediction_error(which: str) -> float:
 def test_the_model_learns_the_drivers_step_limit_from_the_policys_outputs():
     """Learned from the policy's outputs, the model predicts a policy whose commands the driver
     cuts to within the noise; learned from the commands as sent, it has to extrapolate to
-    outputs it never saw, and misses by centimetres."""
+    outputs it never saw, and misses by centimetres, unless the prediction cuts them as the
+    driver does ("cut"). Measured: 3.18 (sent), 0.48 (wanted), 0.49 cm (cut)."""
     sent, wanted = _prediction_error("sent"), _prediction_error("wanted")
+    cut = _prediction_error("cut")
     assert wanted < 1.0, wanted
-    assert sent > 2 * wanted, (sent, wanted)
+    assert cut < 1.0, cut
+    assert sent > 2 * max(wanted, cut), (sent, wanted, cut)
 
 
 def test_a_session_stored_before_keeps_learning_from_the_commands_as_sent():
