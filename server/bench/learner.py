@@ -114,7 +114,7 @@ def _cached_compile_seconds(n: int, cache: str) -> float:
 def measure(n: int, cache: str, repeat: int = 20) -> dict:
     import jax.numpy as jnp
 
-    from learner import optimize_policy, reference
+    from learner import StepLimit, optimize_policy, reference
     from learner._jax import jit
     from learner.trajectory import _objective, flatten, objective_and_grad, param_spec
 
@@ -129,6 +129,9 @@ def measure(n: int, cache: str, repeat: int = 20) -> dict:
     forward = jit(_objective, static_argnums=(0, 1, 2, 3))
     J = _timed(lambda: forward(*args, x, *rest).block_until_ready(), repeat)
     JG = _timed(lambda: objective_and_grad(*args, x, *rest)[1].block_until_ready(), repeat)
+    cut = StepLimit.of(policy(m0), 0.3)  # the driver's cut predicted (model_controls "cut")
+    objective_and_grad(*args, x, *rest, cut)[1].block_until_ready()  # compiled apart
+    JGc = _timed(lambda: objective_and_grad(*args, x, *rest, cut)[1].block_until_ready(), repeat)
     w, c = time.perf_counter(), time.process_time()
     result = optimize_policy(gp, policy, cost, m0, S0, HORIZON, maxiter=150)
     opt = (time.perf_counter() - w, time.process_time() - c)
@@ -171,6 +174,7 @@ def measure(n: int, cache: str, repeat: int = 20) -> dict:
         "J_cpu_ms": 1e3 * J[1],
         "J_grad_ms": 1e3 * JG[0],
         "J_grad_cpu_ms": 1e3 * JG[1],
+        "J_grad_cut_ms": 1e3 * JGc[0],
         "optimize_s": opt[0],
         "optimize_cpu_s": opt[1],
         "optimize_iterations": len(result.history) - 1,
@@ -191,6 +195,7 @@ COLUMNS = [
     ("J_ms", "J (ms)"),
     ("J_grad_ms", "J+grad (ms)"),
     ("J_grad_cpu_ms", "J+grad CPU (ms)"),
+    ("J_grad_cut_ms", "J+grad with the cut (ms)"),
     ("numpy_J_ms", "numpy J (ms)"),
     ("optimize_s", "policy opt (s)"),
     ("optimize_iterations", "opt iters"),
