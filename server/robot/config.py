@@ -268,7 +268,7 @@ class EpisodeSettings(_Settings):
         "predicted costs stay expected costs; 0: none, as the paper",
     )
     model_controls: Literal["sent", "wanted", "cut"] = Field(
-        "wanted",
+        "cut",
         description="the controls the dynamics model learns from: the commands as the driver "
         "sent them (cut to max_step from the last one and to the servo limits) or as the "
         "policy wanted them, so that the driver's limits are part of the arm the model "

@@ -71,8 +71,11 @@ def test_the_model_learns_the_drivers_step_limit_from_the_policys_outputs():
 
 def test_a_session_stored_before_keeps_learning_from_the_commands_as_sent():
     """A stored episode without ``model_controls`` (made before it existed) resumes with the
-    model it had; one made now learns from the policy's outputs."""
+    model it had; one made now learns from the commands as sent and predicts the cut."""
     now = EpisodeSettings().model_dump()
     before = {k: v for k, v in now.items() if k != "model_controls"}
     assert EpisodeSettings.from_snapshot(before).model_controls == "sent"
-    assert EpisodeSettings.from_snapshot(now).model_controls == "wanted"
+    assert EpisodeSettings.from_snapshot(now).model_controls == "cut"
+    assert EpisodeSettings.from_snapshot({**now, "model_controls": "wanted"}).model_controls == (
+        "wanted"
+    )

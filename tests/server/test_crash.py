@@ -5,11 +5,18 @@ trial with the same learner state."""
 import os
 import signal
 
+import numpy as np
 import pytest
 
 from .test_service_crash import wait_gone
 
 pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
+
+
+def _tracked_steps(trial) -> int:
+    states = np.array([[np.nan] * 3 if x is None else x for x in trial["states"]], float)
+    ok = np.all(np.isfinite(states), 1)
+    return int(np.sum(ok[:-1] & ok[1:]))
 
 
 def _kill_worker(service, sid):
@@ -59,5 +66,9 @@ def test_killed_worker_loses_nothing_and_resumes(service, where):
     trials = c.get(f"/api/sessions/{sid}/trials").json()
     assert [t["index"] for t in trials] == [0, 1, 2, 3]
     models = c.get(f"/api/sessions/{sid}/models").json()
-    assert [m["n"] for m in models] == [10, 20, 30]  # the resumed learner had every trial
+    # the resumed learner had every trial: each model fits every step of the trials before it
+    # whose two states were tracked (a lost state leaves out the steps into and out of it)
+    steps = [_tracked_steps(c.get(f"/api/sessions/{sid}/trials/{i}").json()) for i in range(3)]
+    assert [m["n"] for m in models] == list(np.cumsum(steps))
+    assert sum(steps) >= 26
     assert c.post(f"/api/sessions/{sid}/resume").status_code == 409
