@@ -63,7 +63,7 @@ def test_learns_to_reach_the_b2_target_to_noise_level(b2_runs):
     The bounds are set from the distribution over 8 seeds, not from these three: B2 from setup
     1's shared start, 22 cm below it, is the hardest block (docs/reproduction.md). In
     ``data/reports/sweeps/model-controls-b2`` the best policy trial of seeds 0-7 is within 1 cm
-    in 3 (model on the commands as sent) and 4 (on the policy's outputs, today's default) of
+    in 3 (model on the commands as sent) and 4 (on the policy's outputs) of
     8, and within 2 cm in 6 and 7 of 8. The test asked for two of three at 1 cm until the
     default changed; these runs then gave 0.67, 5.73 and 1.46 cm (seed 1 stays 8-9 cm off for
     eight trials), within what the 8 seeds show."""
