@@ -73,14 +73,23 @@ def propagate(
 ) -> Step:
     """One step ``p(x_{t-1}) -> p(x_t)`` (pure jax), with the moments of the control u_{t-1},
     ``cov[x_t, u_{t-1}]`` and ``cov[x_{t-1}, x_t]``."""
-    D = m.shape[0]
     Mu, Su, Cxu = policy_moments(raw_moments, squash, params, bounds, m, s)
+    m1, S1, C1u, Cxx1 = _through_gp(model, m, s, Mu, Su, Cxu)
+    return m1, S1, Mu, Su, C1u, Cxx1
+
+
+def _through_gp(
+    model: MMArrays, m: Array, s: Array, Mu: Array, Su: Array, Cxu: Array
+) -> tuple[Array, Array, Array, Array]:
+    """``p(x_t)`` from the joint Gaussian of (x_{t-1}, u_{t-1}) by moment matching through the
+    GP (f = x_t - x_{t-1}); also ``cov[x_t, u_{t-1}]`` and ``cov[x_{t-1}, x_t]``."""
+    D = m.shape[0]
     mj = jnp.concatenate([m, Mu])
     Sj = jnp.block([[s, Cxu], [Cxu.T, Su]])
     Mf, Sf, Cjf = gp_moments(model, mj, Sj)
     Cxf = Cjf[:D]
     S1 = s + Sf + Cxf + Cxf.T
-    return m + Mf, (S1 + S1.T) / 2, Mu, Su, Cxu + Cjf[D:].T, s + Cxf
+    return m + Mf, (S1 + S1.T) / 2, Cxu + Cjf[D:].T, s + Cxf
 
 
 def propagate_cut(
@@ -109,18 +118,10 @@ def propagate_cut(
     Czs = sz[:, D:] + Czc
     Ss = sz[D:, D:] + Czc[D:] + Czc[D:].T + Sc
     Ss = (Ss + Ss.T) / 2
-    Cxs = Czs[:D]
-    mj = jnp.concatenate([m, Ms])
-    Sj = jnp.block([[s, Cxs], [Cxs.T, Ss]])
-    Mf, Sf, Cjf = gp_moments(model, mj, Sj)
-    Cxf = Cjf[:D]
-    S1 = s + Sf + Cxf + Cxf.T
-    S1 = (S1 + S1.T) / 2
-    C1s = Cxs + Cjf[D:].T  # cov[x_t, sent]
-    m1 = m + Mf
+    m1, S1, C1s, Cxx1 = _through_gp(model, m, s, Ms, Ss, Czs[:D])  # C1s: cov[x_t, sent]
     mz1 = jnp.concatenate([m1, Ms])
     sz1 = jnp.block([[S1, C1s], [C1s.T, Ss]])
-    return mz1, sz1, (m1, S1, Ms, Ss, C1s, s + Cxf)
+    return mz1, sz1, (m1, S1, Ms, Ss, C1s, Cxx1)
 
 
 def rollout(
