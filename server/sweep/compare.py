@@ -11,8 +11,9 @@ tasks and seeds. Per variant, overall and per block:
 - over all test runs: the deposits, the deposits of the tests that end within 1 cm, the tests
   that displaced the tower and those with a collision;
 - against the baseline, paired by seed, the percentile bootstrap interval (95%) of the change
-  in a run's final median, deposit share and displaced share: an interval that excludes 0 is a
-  change larger than the seed-to-seed spread.
+  in a run's final median, in the share of runs at most 2 cm, and in a run's deposit and
+  displaced shares: an interval that excludes 0 is a change larger than the seed-to-seed
+  spread.
 """
 
 from __future__ import annotations
@@ -81,19 +82,22 @@ def metrics(runs: Sequence[dict[str, Any]]) -> dict[str, Any]:
     }
 
 
-def _per_run(run: dict[str, Any]) -> tuple[float, float, float]:
+def _per_run(run: dict[str, Any]) -> tuple[float, float, float, float]:
+    final = _final_median(run)
     return (
-        _final_median(run),
+        final,
+        float(final <= ROBUST_CM),
         _share([bool(d) for d in run["deposits"]]),
         _share([bool(d) for d in run["test_tower_displaced"]]),
     )
 
 
 def differences(base: Variant, other: Variant, keys: Sequence[Key]) -> dict[str, Any]:
-    """Paired bootstrap (95%) of other - base per run: final median, deposits, displaced."""
+    """Paired bootstrap (95%) of other - base per run: final median, at most 2 cm (0 or 1:
+    the difference is that of the shares of runs), deposits, displaced."""
     a = np.array([_per_run(base.runs[k]) for k in keys])
     b = np.array([_per_run(other.runs[k]) for k in keys])
-    names = ("final median (cm)", "deposit share", "displaced share")
+    names = ("final median (cm)", "runs <= 2 cm", "deposit share", "displaced share")
     return {n: bootstrap_diff(a[:, i], b[:, i], paired=True) for i, n in enumerate(names)}
 
 

@@ -59,6 +59,8 @@ def test_a_shift_of_every_run_is_its_own_interval_and_only_common_runs_count(tmp
     text = markdown(variants)
     assert "4 runs in common" in text and "B3" not in text.split("## All runs")[0]
     assert "| other (episode.x=1) | final median (cm) | +1.00 | [+1.00, +1.00] | yes |" in text
+    # finals 0.6, 1.6, 2.6, 3.6 -> 1.6, 2.6, 3.6, 4.6: the run of seed 1 leaves the 2 cm
+    assert "| other (episode.x=1) | runs <= 2 cm | -0.25 | [-0.75, +0.00] | no |" in text
     assert "| other (episode.x=1) | deposit share | +0.33 | [+0.33, +0.33] | yes |" in text
     assert "| other (episode.x=1) | displaced share | -1.00 | [-1.00, -1.00] | yes |" in text
 
