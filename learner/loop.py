@@ -290,7 +290,7 @@ class Learner:
             "config": asdict(self.config),
             "cost": jsonable(self.cost.to_dict()),
             "policy_kind": self.policy.kind,
-            "control_dim": self.policy.control_dim,
+            "control_dim": self.policy.free_dim,
             "excluded": [t.excluded for t in self.trials],
             "model": None if self.model is None else type(self.model).__name__,
         }
@@ -300,7 +300,7 @@ class Learner:
         for i, t in enumerate(self.trials):
             arrays[f"trial{i}_states"], arrays[f"trial{i}_controls"] = t.states, t.controls
         pol = self.policy.to_dict()
-        for k in ("u_min", "u_max", *self.policy.param_names):
+        for k in ("u_min", "u_max", "map_E", "map_e", *self.policy.param_names):
             if pol[k] is not None:
                 arrays[f"policy_{k}"] = pol[k]
         if self.model is not None:

@@ -24,7 +24,9 @@ from .moments import MMArrays, gp_moments, sin_saturation
 Moments: TypeAlias = tuple[Array, Array, Array]
 RawMoments: TypeAlias = Callable[[Params, Array, Array], Moments]
 RawPoint: TypeAlias = Callable[[Params, Array], Array]
-Bounds: TypeAlias = tuple[Array, Array]  # (centre, half range) of the saturation
+OutputMap: TypeAlias = tuple[Array, Array]  # (E (U, W), e (U,)): u = E w + e
+# (centre, half range) of the saturation and the fixed output map (None: u = w)
+Bounds: TypeAlias = tuple[Array, Array, OutputMap | None]
 
 RBF_NOISE_STD = 0.01  # congp: a GP with signal std 1 and noise std 0.01
 
@@ -38,22 +40,33 @@ def policy_moments(
     raw_moments: RawMoments, squash: bool, params: Params, bounds: Bounds, m: Array, s: Array
 ) -> Moments:
     """Moments of u at x ~ N(m, s): M (U), S (U, U), C = cov[x, u] (D, U)."""
-    Mv, Sv, Cv = raw_moments(params, m, s)
-    if not squash:
-        return Mv, Sv, Cv
-    M, S, r = sin_saturation(Mv, Sv, bounds[0], bounds[1])
-    return M, S, Cv * r[None, :]
+    M, S, C = raw_moments(params, m, s)
+    if squash:
+        M, S, r = sin_saturation(M, S, bounds[0], bounds[1])
+        C = C * r[None, :]
+    if bounds[2] is None:
+        return M, S, C
+    E, e = bounds[2]  # an affine map: exact moments
+    return E @ M + e, E @ S @ E.T, C @ E.T
 
 
 def policy_point(
     raw_point: RawPoint, squash: bool, params: Params, bounds: Bounds, x: Array
 ) -> Array:
-    v = raw_point(params, x)
-    return saturate(v, bounds[0], bounds[1]) if squash else v
+    w = raw_point(params, x)
+    w = saturate(w, bounds[0], bounds[1]) if squash else w
+    if bounds[2] is None:
+        return w
+    E, e = bounds[2]
+    return E @ w + e
 
 
 class Policy:
-    """Common part of the policies: bounds, squashing, numpy-facing moments and evaluation."""
+    """Common part of the policies: bounds, squashing, numpy-facing moments and evaluation.
+
+    ``output_map = (E, e)`` (optional): the controls are ``u = E w + e``, w the policy's W
+    (squashed) outputs and E (U, W) fixed, so that the controls keep to an affine subspace
+    (a wrist that follows the other joints); ``u_min``, ``u_max`` bound w."""
 
     kind: ClassVar[str]
     param_names: ClassVar[tuple[str, ...]]
@@ -64,6 +77,7 @@ class Policy:
         control_dim: int,
         u_min: ArrayLike | None = None,
         u_max: ArrayLike | None = None,
+        output_map: tuple[ArrayLike, ArrayLike] | None = None,
     ):
         self.params: dict[str, np.ndarray] = {
             k: np.asarray(params[k], dtype=float) for k in self.param_names
@@ -77,18 +91,27 @@ class Policy:
             self.u_max = np.broadcast_to(np.asarray(u_max, float), (control_dim,)).copy()
             if np.any(self.u_max <= self.u_min):
                 raise ValueError("u_max must exceed u_min")
-        self.control_dim = control_dim
+        self.free_dim = control_dim  # W, the outputs before the map
+        self.output_map: tuple[np.ndarray, np.ndarray] | None = None
+        if output_map is not None:
+            E = np.atleast_2d(np.asarray(output_map[0], float))
+            e = np.asarray(output_map[1], float).reshape(len(E))
+            if E.shape[1] != control_dim:
+                raise ValueError(f"the output map takes {E.shape[1]} outputs, not {control_dim}")
+            self.output_map = (E, e)
+        self.control_dim = control_dim if self.output_map is None else len(E)
 
     @property
     def squashed(self) -> bool:
         return self.u_min is not None
 
     @property
-    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """(centre, half range) of the saturation; (0, 1) when not squashed (unused then)."""
+    def bounds(self) -> tuple[np.ndarray, np.ndarray, tuple[np.ndarray, np.ndarray] | None]:
+        """(centre, half range) of the saturation, (0, 1) when not squashed (unused then), and
+        the output map."""
         if self.u_min is None or self.u_max is None:
-            return np.zeros(self.control_dim), np.ones(self.control_dim)
-        return (self.u_max + self.u_min) / 2, (self.u_max - self.u_min) / 2
+            return np.zeros(self.free_dim), np.ones(self.free_dim), self.output_map
+        return (self.u_max + self.u_min) / 2, (self.u_max - self.u_min) / 2, self.output_map
 
     def with_params(self, params: Mapping[str, ArrayLike]) -> Policy:
         new = object.__new__(type(self))
@@ -138,7 +161,9 @@ class Policy:
             "kind": self.kind,
             "u_min": self.u_min,
             "u_max": self.u_max,
-            "control_dim": self.control_dim,
+            "control_dim": self.free_dim,
+            "map_E": None if self.output_map is None else self.output_map[0],
+            "map_e": None if self.output_map is None else self.output_map[1],
             **self.params,
         }
 
@@ -175,11 +200,11 @@ class LinearPolicy(Policy):
         b: ArrayLike,
         u_min: ArrayLike | None = None,
         u_max: ArrayLike | None = None,
+        output_map: tuple[ArrayLike, ArrayLike] | None = None,
     ):
         A = np.atleast_2d(np.asarray(A, float))
-        super().__init__(
-            {"A": A, "b": np.asarray(b, float).reshape(A.shape[0])}, A.shape[0], u_min, u_max
-        )
+        b = np.asarray(b, float).reshape(A.shape[0])
+        super().__init__({"A": A, "b": b}, A.shape[0], u_min, u_max, output_map)
 
     @classmethod
     def zeros(
@@ -224,6 +249,7 @@ class RBFPolicy(Policy):
         log_ell: ArrayLike | None = None,
         u_min: ArrayLike | None = None,
         u_max: ArrayLike | None = None,
+        output_map: tuple[ArrayLike, ArrayLike] | None = None,
     ):
         centres = np.atleast_2d(np.asarray(centres, float))
         targets = np.asarray(targets, float).reshape(len(centres), -1)
@@ -235,6 +261,7 @@ class RBFPolicy(Policy):
             targets.shape[1],
             u_min,
             u_max,
+            output_map,
         )
 
     @classmethod
@@ -266,8 +293,9 @@ class RBFPolicy(Policy):
         ell: ArrayLike,
         u_min: ArrayLike | None = None,
         u_max: ArrayLike | None = None,
+        output_map: tuple[ArrayLike, ArrayLike] | None = None,
     ) -> RBFPolicy:
-        """Every basis function's target is ``v`` (U,), the unsquashed output to hold, with
+        """Every basis function's target is ``v`` (W,), the unsquashed output to hold, with
         length-scales ``ell`` (D,) for every control: among the ``centres`` (N, D) the GP mean
         interpolates the constant ``v``, not exactly (the noise std 0.01 and the gaps between
         centres: about 1% of the range where they are spread less than a length-scale), and
@@ -275,7 +303,8 @@ class RBFPolicy(Policy):
         centres = np.atleast_2d(np.asarray(centres, float))
         v = np.asarray(v, float).reshape(-1)
         log_ell = np.repeat(np.log(np.asarray(ell, float).reshape(-1, 1)), len(v), 1)
-        return cls(centres, np.tile(v, (len(centres), 1)), log_ell, u_min, u_max)
+        targets = np.tile(v, (len(centres), 1))
+        return cls(centres, targets, log_ell, u_min, u_max, output_map)
 
     def perturbed(self, rng: np.random.Generator, scale: float = 0.5) -> Policy:
         """A copy for a restart: N(0, scale^2) added to the targets (unsquashed outputs, as a
@@ -328,5 +357,6 @@ def policy_from_dict(d: dict[str, Any]) -> Policy:
         int(d["control_dim"]),
         d.get("u_min"),
         d.get("u_max"),
+        None if d.get("map_E") is None else (d["map_E"], d["map_e"]),
     )
     return policy

@@ -57,8 +57,9 @@ def default_learner_config(episode: EpisodeSettings, seed: int, **changes) -> Le
     return replace(base, **changes)
 
 
-def holding_policy(pulses, state_dim: int, u_min, u_max) -> LinearPolicy:
-    """The squashed linear policy whose output is ``pulses`` whatever the state."""
+def holding_policy(pulses, state_dim: int, u_min, u_max, output_map=None) -> LinearPolicy:
+    """The squashed linear policy whose output is ``pulses`` whatever the state (before its
+    ``output_map``, if given)."""
     u_min, u_max = np.asarray(u_min, float), np.asarray(u_max, float)
     centre, half = (u_max + u_min) / 2, (u_max - u_min) / 2
 
@@ -69,7 +70,7 @@ def holding_policy(pulses, state_dim: int, u_min, u_max) -> LinearPolicy:
         brentq(lambda v, r=r: sat(v) - r, -np.pi / 2, np.pi / 2)
         for r in np.clip((np.asarray(pulses) - centre) / half, -0.999, 0.999)
     ]
-    return LinearPolicy(np.zeros((len(b), state_dim)), b, u_min, u_max)
+    return LinearPolicy(np.zeros((len(b), state_dim)), b, u_min, u_max, output_map)
 
 
 def initial_policy(
@@ -84,10 +85,15 @@ def initial_policy(
     ``episode.rbf_basis`` basis functions with the same held output (``RBFPolicy.holding``).
     Its centres lie on the straight line from x_0 to the target, each moved by N(0, b^2) in
     every coordinate (the seed's draws), with length-scales b + |target - x_0| / 2 per
-    coordinate: wide enough to hold among the centres, short enough to bend on the way."""
+    coordinate: wide enough to hold among the centres, short enough to bend on the way.
+    With ``episode.wrist = "level"`` it outputs the first three pulses, and the wrist's follows
+    (``kinematics.level_map``; the start poses are level)."""
     lim = settings.limits
     pose = task if episode.initial_pose == "start" else Task(task.block, 1)
-    linear = holding_policy(pose.start_pulses(settings), 3, [lim.u_min] * 4, [lim.u_max] * 4)
+    pulses, n, level = pose.start_pulses(settings), 4, None
+    if episode.wrist == "level":
+        pulses, n, level = pulses[:3], 3, kinematics.level_map(settings.servo)
+    linear = holding_policy(pulses, 3, [lim.u_min] * n, [lim.u_max] * n, level)
     if episode.policy == "linear":
         return linear
     x0, target = np.asarray(x0, float), np.asarray(target, float)
@@ -96,7 +102,7 @@ def initial_policy(
     lam = rng.uniform(0, 1, (episode.rbf_basis, 1))
     centres = x0 + lam * (target - x0) + edge * rng.standard_normal((episode.rbf_basis, 3))
     ell = edge + np.abs(target - x0) / 2
-    return RBFPolicy.holding(linear.b, centres, ell, linear.u_min, linear.u_max)
+    return RBFPolicy.holding(linear.b, centres, ell, linear.u_min, linear.u_max, level)
 
 
 def _observe(robot: SimRobot, seconds: float):

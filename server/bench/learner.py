@@ -146,7 +146,7 @@ def measure(n: int, cache: str, repeat: int = 20) -> dict:
     fit = (time.perf_counter() - w, time.process_time() - c)
     mm = gp.mm_arrays()
     arrays = tuple(np.asarray(a) for a in (mm.centres, mm.beta, mm.iK, mm.log_hyp))
-    centre, half = policy.bounds
+    centre, half, _ = policy.bounds
 
     def numpy_j():
         reference.expected_return(

@@ -190,6 +190,7 @@ class EpisodeSettings(_Settings):
         "path_points": 0,
         "exploration": 0.0,
         "model_controls": "sent",
+        "wrist": "free",
     }
 
     @classmethod
@@ -252,6 +253,13 @@ class EpisodeSettings(_Settings):
         "congp), both squashed into the servo limits and holding the start pose at first",
     )
     rbf_basis: int = Field(10, ge=1, le=100, description="the RBF policy's basis functions")
+    wrist: Literal["free", "level"] = Field(
+        "free",
+        description="the wrist's pulse: free, the policy's fourth output (the paper's four "
+        "pulse widths), or level: the policy outputs the base's, the shoulder's and the "
+        "elbow's, and the wrist's follows them so that the commanded pose holds the block "
+        "level (kinematics.level_map; the random trial still moves all four)",
+    )
     initial_pose: Literal["start", "upright"] = Field(
         "start",
         description="the pose the first policy holds, where the first search and its stall "

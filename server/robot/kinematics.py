@@ -33,6 +33,15 @@ def tilt_map(servo: ServoModel) -> tuple[np.ndarray, float]:
     return p, -3.0 * per_ms * servo.centre
 
 
+def level_map(servo: ServoModel) -> tuple[np.ndarray, np.ndarray]:
+    """(E, e): the pulses ``u = E w + e`` of the base, shoulder and elbow pulses w, with the
+    wrist's chosen so that the hand's pitch (``tilt_map``) is zero: the wrist follows the other
+    two joints and keeps the held block level as the commands set it."""
+    p, q = tilt_map(servo)
+    E = np.vstack([np.eye(3), -p[:3] / p[3]])
+    return E, np.array([0.0, 0.0, 0.0, -q / p[3]])
+
+
 def height_map(u: ArrayLike, servo: ServoModel, arm: ArmGeometry) -> tuple[np.ndarray, float]:
     """(p, q): the block centre's height for pulses v, linearized at pulses u:
     ``h(v) ~ p @ v + q`` (m, v in ms), by central differences of ``forward``. For the

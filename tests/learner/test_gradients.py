@@ -31,14 +31,19 @@ def _arm_like_model(rng, n=40):
 
 
 @pytest.mark.parametrize(
-    "kind", ["linear", "rbf", "linear-tilt", "linear-path", "linear-explore", "linear-cut"]
+    "kind",
+    ["linear", "rbf", "linear-tilt", "linear-path", "linear-explore", "linear-cut", "linear-level"],
 )
 def test_policy_gradient_matches_finite_differences(kind):
     rng = np.random.default_rng(0)
     gp = _arm_like_model(rng)
     m0, S0 = np.zeros(3), (0.01**2) * np.eye(3)
     lo, hi = 0.75 * np.ones(4), 2.25 * np.ones(4)
-    if kind.startswith("linear"):
+    if kind == "linear-level":  # three outputs, the fourth control follows: u3 = 4.5 - u1 - u2
+        E, e = np.vstack([np.eye(3), [0.0, -1.0, -1.0]]), np.array([0.0, 0.0, 0.0, 4.5])
+        A, b0 = rng.standard_normal((3, 3)), 0.3 * rng.standard_normal(3)
+        policy = LinearPolicy(A, b0, lo[:3], hi[:3], output_map=(E, e))
+    elif kind.startswith("linear"):
         policy = LinearPolicy(rng.standard_normal((4, 3)), 0.3 * rng.standard_normal(4), lo, hi)
     else:
         policy = RBFPolicy.random(m0, 25 * S0, 5, 4, rng, lo, hi)

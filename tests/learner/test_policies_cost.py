@@ -5,6 +5,7 @@ import pytest
 
 from learner import Cost, LinearPolicy, RBFPolicy, block_widths
 from learner import reference as ref
+from learner.policies import policy_from_dict
 
 from .helpers import assert_moments_close, random_cov, sample
 
@@ -41,6 +42,35 @@ def test_squashed_linear_policy_matches_monte_carlo(rank):
     np.testing.assert_allclose(M, Mmc, atol=3e-3)
     np.testing.assert_allclose(S, Smc, atol=3e-3)
     np.testing.assert_allclose(C, Cmc, atol=3e-3)
+
+
+@pytest.mark.parametrize("kind", ["linear", "rbf"])
+def test_an_output_map_keeps_the_controls_on_its_subspace_with_exact_moments(kind):
+    """``output_map = (E, e)``: u = E w + e for the squashed outputs w; the moments against
+    Monte Carlo, the controls on the plane u3 = 4.5 - u1 - u2 at every state, and the map
+    kept by ``with_params`` and ``policy_from_dict``."""
+    rng = np.random.default_rng(11)
+    D, W = 3, 3
+    E, e = np.vstack([np.eye(3), [0.0, -1.0, -1.0]]), np.array([0.0, 0.0, 0.0, 4.5])
+    lo, hi = 0.75 * np.ones(W), 2.25 * np.ones(W)
+    if kind == "linear":
+        policy = LinearPolicy(rng.standard_normal((W, D)), rng.standard_normal(W), lo, hi, (E, e))
+    else:
+        m0, S0 = np.zeros(D), 0.3 * np.eye(D)
+        policy = RBFPolicy.random(m0, S0, 6, W, rng, lo, hi)
+        policy = RBFPolicy(*(policy.params[k] for k in policy.param_names), lo, hi, (E, e))
+    assert (policy.control_dim, policy.free_dim) == (4, 3)
+    m = rng.standard_normal(D)
+    s, F = random_cov(rng, D, 3, scale=0.6)
+    Mmc, Smc, Cmc = _mc_policy(policy, m, F, rng)
+    assert_moments_close(policy.moments(m, s), (Mmc, Smc, Cmc), s)
+    us = policy(sample(rng, m, F, 1000))
+    np.testing.assert_allclose(us[:, 3], 4.5 - us[:, 1] - us[:, 2], atol=1e-12)
+    for copy in (policy.perturbed(rng), policy_from_dict(policy.to_dict())):
+        np.testing.assert_allclose(copy.output_map[0], E)
+        np.testing.assert_allclose(copy.output_map[1], e)
+    x = rng.standard_normal(D)
+    np.testing.assert_allclose(policy_from_dict(policy.to_dict())(x), policy(x), atol=1e-12)
 
 
 def test_squashed_linear_policy_equals_concat_conlin_gsat():
@@ -299,3 +329,21 @@ def test_rbf_restarts_move_centres_in_their_length_scales():
     np.testing.assert_allclose(moved.params["centres"].std(0), 0.5 * ell, rtol=0.05)
     np.testing.assert_allclose(moved.params["targets"].std(0), [0.5, 0.5], rtol=0.05)
     np.testing.assert_array_equal(moved.params["log_ell"], policy.params["log_ell"])
+
+
+def test_a_learner_file_keeps_the_policys_output_map(tmp_path):
+    from learner import Learner
+
+    E, e = np.vstack([np.eye(3), [0.0, -1.0, -1.0]]), np.array([0.0, 0.0, 0.0, 4.5])
+    rng = np.random.default_rng(2)
+    policy = LinearPolicy(
+        rng.standard_normal((3, 3)), rng.standard_normal(3), [1.0] * 3, [2.0] * 3, (E, e)
+    )
+    learner = Learner(policy, Cost(np.zeros(3), block_widths(0.04)), np.zeros(3), 1e-4 * np.eye(3))
+    learner.add_trial(rng.standard_normal((3, 3)), policy(rng.standard_normal((2, 3))))
+    learner.save(tmp_path / "l.npz")
+    loaded = Learner.load(tmp_path / "l.npz")
+    x = rng.standard_normal(3)
+    np.testing.assert_array_equal(loaded.policy(x), policy(x))
+    assert loaded.policy.control_dim == 4
+    np.testing.assert_array_equal(loaded.trials[0].controls, learner.trials[0].controls)

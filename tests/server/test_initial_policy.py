@@ -24,6 +24,25 @@ def test_the_linear_policy_holds_the_start_pulses_everywhere():
         np.testing.assert_allclose(policy(x), TASK.start_pulses(SETTINGS), atol=1e-6)
 
 
+@pytest.mark.parametrize("form", ["linear", "rbf"])
+def test_a_level_wrist_holds_the_start_and_commands_no_tilt_anywhere(form):
+    """``episode.wrist = "level"``: three outputs; the wrist's pulse follows so that the hand's
+    pitch (``kinematics.tilt_map``) is zero for every output the policy can give, and the
+    level start pose is held."""
+    from server.robot import kinematics
+
+    episode = EpisodeSettings(wrist="level", policy=form)
+    policy = initial_policy(TASK, SETTINGS, episode, X0, TARGET, 0)
+    assert (policy.free_dim, policy.control_dim) == (3, 4)
+    held = 1e-6 if form == "linear" else 0.03  # the RBF's interpolation, as below
+    np.testing.assert_allclose(policy(X0), TASK.start_pulses(SETTINGS), atol=held)
+    p, q = kinematics.tilt_map(SETTINGS.servo)
+    rng = np.random.default_rng(0)
+    others = policy.perturbed(rng, 1.0)
+    for x in (X0, TARGET, X0 + rng.standard_normal(3)):
+        assert abs(p @ others(x) + q) < 1e-9
+
+
 def test_the_upright_initial_pose_holds_setup_ones_start_above_the_tower():
     """``episode.initial_pose = "upright"``: setup 2's first policy holds setup 1's start (B6's,
     above the whole tower), not its own start beside the tower."""
