@@ -2,6 +2,10 @@
 
 import numpy as np
 
+# An output map (Policy.output_map) of three outputs onto four controls, the fourth following
+# the second and third as the rig's level wrist does: u3 = 4.5 - u1 - u2.
+PLANE_MAP = (np.vstack([np.eye(3), [0.0, -1.0, -1.0]]), np.array([0.0, 0.0, 0.0, 4.5]))
+
 
 def random_cov(rng, D, rank=None, scale=0.3):
     """A random PSD matrix with the given rank (full by default; 0 gives zeros), and a factor F

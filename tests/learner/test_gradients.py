@@ -11,7 +11,7 @@ from learner.moments import _cross_sums, _exp_matrix, _symmetric_sums, _unit_shi
 from learner.sparse import fitc_neg_log_evidence
 from learner.trajectory import StepLimit, flatten, objective_and_grad, param_spec
 
-from .helpers import random_gp_data, random_log_hyp
+from .helpers import PLANE_MAP, random_gp_data, random_log_hyp
 
 
 def central_differences(f, x, h=1e-6):
@@ -40,9 +40,8 @@ def test_policy_gradient_matches_finite_differences(kind):
     m0, S0 = np.zeros(3), (0.01**2) * np.eye(3)
     lo, hi = 0.75 * np.ones(4), 2.25 * np.ones(4)
     if kind == "linear-level":  # three outputs, the fourth control follows: u3 = 4.5 - u1 - u2
-        E, e = np.vstack([np.eye(3), [0.0, -1.0, -1.0]]), np.array([0.0, 0.0, 0.0, 4.5])
         A, b0 = rng.standard_normal((3, 3)), 0.3 * rng.standard_normal(3)
-        policy = LinearPolicy(A, b0, lo[:3], hi[:3], output_map=(E, e))
+        policy = LinearPolicy(A, b0, lo[:3], hi[:3], output_map=PLANE_MAP)
     elif kind.startswith("linear"):
         policy = LinearPolicy(rng.standard_normal((4, 3)), 0.3 * rng.standard_normal(4), lo, hi)
     else:

@@ -7,7 +7,7 @@ from learner import Cost, LinearPolicy, RBFPolicy, block_widths
 from learner import reference as ref
 from learner.policies import policy_from_dict
 
-from .helpers import assert_moments_close, random_cov, sample
+from .helpers import PLANE_MAP, assert_moments_close, random_cov, sample
 
 N_MC = 400_000
 
@@ -51,7 +51,7 @@ def test_an_output_map_keeps_the_controls_on_its_subspace_with_exact_moments(kin
     kept by ``with_params`` and ``policy_from_dict``."""
     rng = np.random.default_rng(11)
     D, W = 3, 3
-    E, e = np.vstack([np.eye(3), [0.0, -1.0, -1.0]]), np.array([0.0, 0.0, 0.0, 4.5])
+    E, e = PLANE_MAP
     lo, hi = 0.75 * np.ones(W), 2.25 * np.ones(W)
     if kind == "linear":
         policy = LinearPolicy(rng.standard_normal((W, D)), rng.standard_normal(W), lo, hi, (E, e))
@@ -334,7 +334,7 @@ def test_rbf_restarts_move_centres_in_their_length_scales():
 def test_a_learner_file_keeps_the_policys_output_map(tmp_path):
     from learner import Learner
 
-    E, e = np.vstack([np.eye(3), [0.0, -1.0, -1.0]]), np.array([0.0, 0.0, 0.0, 4.5])
+    E, e = PLANE_MAP
     rng = np.random.default_rng(2)
     policy = LinearPolicy(
         rng.standard_normal((3, 3)), rng.standard_normal(3), [1.0] * 3, [2.0] * 3, (E, e)
