@@ -20,7 +20,7 @@ ALONE := browser or realtime or latency
 export OPENBLAS_NUM_THREADS := 1
 export MUJOCO_GL := egl
 
-.PHONY: serve test test-fast bench lint clean system-deps test-deps
+.PHONY: serve test test-fast bench lint clean system-deps test-deps constraints
 
 # System libraries the project needs beyond Python packages: EGL/Mesa for MuJoCo's offscreen
 # rendering (osmesa as the fallback). Installed with apt-get where they are missing.
@@ -45,12 +45,23 @@ test-deps:
 	  $(SUDO) apt-get update -qq && \
 	  DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -qq chromium; }
 
-$(STAMP): pyproject.toml | system-deps
+$(STAMP): pyproject.toml constraints.txt | system-deps
 	$(PYTHON) -c 'import sys; assert sys.version_info >= (3, 11), "pilco-lab needs Python >= 3.11"'
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev]'
 	touch $@
+
+# Pin the newest versions pyproject.toml's ranges allow: install them into a scratch venv and
+# write what it holds into constraints.txt (then `make test`, and commit both).
+LOCK_VENV := .venv-constraints
+constraints:
+	rm -rf $(LOCK_VENV) && $(PYTHON) -m venv $(LOCK_VENV)
+	$(LOCK_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(LOCK_VENV)/bin/python -m pip install --quiet -e '.[dev]'
+	{ sed -n '/^#/p' constraints.txt; $(LOCK_VENV)/bin/python -m pip freeze --exclude-editable; } \
+	  > constraints.txt.new && mv constraints.txt.new constraints.txt
+	rm -rf $(LOCK_VENV)
 
 serve: $(STAMP)
 	$(BIN)/pilco-lab serve
