@@ -22,9 +22,9 @@ from .arrays import ArrayLike
 from .cost import Cost
 from .gp import GP
 from .policies import Policy, policy_from_dict
-from .search import PolicySearchResult, Progress, optimize_policy, stalled
+from .search import PolicySearchResult, Progress, optimize_policy, saturated, stalled
 from .sparse import SparseGP, fit_dynamics
-from .trajectory import StepLimit, predict_costs
+from .trajectory import StepLimit, predict_costs, predict_trajectory
 
 FORMAT_VERSION = 1
 
@@ -47,6 +47,10 @@ class LearnerConfig:
     # current policy stalls (search.stalled); the lowest predicted J wins; 0: no rescue.
     # 4 rescued every stalled run of docs/experiments.md's stall sweep and changed no other.
     stall_restarts: int = 4
+    # a search also counts as stalled when its policy holds an output beyond this fraction of
+    # its half range at the predicted mean of x_{T-1} (search.saturated): a servo kept at its
+    # limit, where the squashing's gradient vanishes; None: only searches that end early.
+    saturation_stall: float | None = 0.95
     # with penalties along the moves (Cost.path): also search on the cost at the states only
     # from the current policy, then on the whole cost from where that ended (a continuation:
     # the states' cost lets a move jump over an obstacle that the path's cost walls off); the
@@ -69,6 +73,10 @@ class LearnerConfig:
                 raise ValueError(f"{name} must be >= {low}, got {getattr(self, name)}")
         if self.restart_scale < 0:
             raise ValueError(f"restart_scale must be >= 0, got {self.restart_scale}")
+        if self.saturation_stall is not None and not 0 < self.saturation_stall <= 1:
+            raise ValueError(
+                f"saturation_stall must be in (0, 1] (or None), got {self.saturation_stall}"
+            )
         if self.noise_floor is not None and not self.noise_floor > 0:
             raise ValueError(f"noise_floor must be > 0 (or None), got {self.noise_floor}")
 
@@ -157,14 +165,15 @@ class Learner:
 
     def improve_policy(self, progress: Progress | None = None) -> PolicySearchResult:
         """Lines 5-10: policy search on the current model, from the current policy. If that
-        search stalls (``search.stalled``) and ``stall_restarts`` > 0, searches from the
-        initial policy and perturbations of it follow; the lowest predicted J wins. With
+        search stalls (``search.stalled``: it ended early; ``search.saturated``: its policy
+        holds an output at a limit) and ``stall_restarts`` > 0, searches from the initial
+        policy and perturbations of it follow; the lowest predicted J wins. With
         ``path_continuation``, ``_continue`` runs after them."""
         if self.model is None:
             raise RuntimeError("fit the model before improving the policy")
         c = self.config
         result = self._search(self.policy, c.restarts, c.seed + len(self.trials), progress)
-        result.stall = stalled(result, c.policy_maxiter)
+        result.stall = stalled(result, c.policy_maxiter) or self._saturated(result)
         if result.stall and c.stall_restarts and not result.stopped:
             offset = len(result.runs)
             again = self._search(
@@ -186,6 +195,20 @@ class Learner:
         self.last_search = result
         self.policy = result.policy
         return result
+
+    def _saturated(self, result: PolicySearchResult) -> str | None:
+        """``search.saturated`` for the searched policy at the predicted mean of x_{T-1}."""
+        limit = self.config.saturation_stall
+        if limit is None or not result.policy.squashed or result.stopped:
+            return None
+        assert self.model is not None
+        c = self.config
+        means, _ = predict_trajectory(
+            self.model, result.policy, self.m0, self.S0, c.horizon, self.cut
+        )
+        state = means[-2] if len(means) > 1 else self.m0
+        why = saturated(result.policy, state, limit)
+        return None if why is None else f"{why}, J = {result.J:.3g}"
 
     def _continue(
         self, result: PolicySearchResult, progress: Progress | None

@@ -152,6 +152,22 @@ class Policy:
         )
         return u[0] if x.ndim == 1 else u
 
+    def saturation(self, x: ArrayLike) -> np.ndarray:
+        """How far each squashed output at the state x (D,) is from its range's centre, in
+        half ranges: 0 at the centre, 1 at a limit (before the output map; zeros unsquashed).
+        Near 1 the squashing's gradient vanishes: ``sat'(v) = 0`` at ``v = +-pi/2``."""
+        if not self.squashed:
+            return np.zeros(self.free_dim)
+        centre, half, _ = self.bounds
+        w = _points_jit(
+            type(self).raw_point,
+            True,
+            self.jax_params(),
+            (centre, half, None),
+            np.atleast_2d(np.asarray(x, float)),
+        )
+        return np.abs(np.asarray(w)[0] - centre) / half
+
     def jax_params(self) -> Params:
         return {k: jnp.asarray(v) for k, v in self.params.items()}
 

@@ -68,6 +68,19 @@ def stalled(result: PolicySearchResult, maxiter: int) -> str | None:
     return f"ended after {iterations} of {maxiter} iterations ({run.message}), J = {result.J:.3g}"
 
 
+def saturated(policy: Policy, state: ArrayLike, limit: float) -> str | None:
+    """Why ``policy`` looks held at its limits, or None: an output at ``state`` (the predicted
+    mean of x_{T-1}, whose control sets x_T) beyond ``limit`` of its half range from the
+    centre (``Policy.saturation``). The search cannot leave such a policy (the squashing's
+    gradient vanishes at the limit) even where it runs all its iterations, and no target
+    needs a servo at its limit."""
+    level = policy.saturation(state)
+    worst = int(np.argmax(level))
+    if level[worst] < limit:
+        return None
+    return f"output {worst} at {level[worst]:.3f} of its half range at the last step"
+
+
 class _Stop(Exception):
     pass
 

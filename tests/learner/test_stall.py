@@ -1,10 +1,15 @@
 """A policy search that stalls is detected, and searches from the initial policy rescue it."""
 
+from dataclasses import replace
+
 import numpy as np
+import pytest
 
 from learner import Cost, Learner, LearnerConfig, LinearPolicy
-from learner.search import PolicySearchResult, SearchRun, stalled
+from learner.search import PolicySearchResult, SearchRun, saturated, stalled
 from learner.toy import U_MAX, U_MIN, ToyArm, random_walk_policy
+
+from .helpers import PLANE_MAP
 
 
 def _result(iterations: int, stopped: bool = False) -> PolicySearchResult:
@@ -53,6 +58,55 @@ def test_a_stalled_search_is_rescued_from_the_initial_policy():
     assert rescued.rescued and rescued.J < plain.J - 0.5
     assert len(rescued.runs) == 1 + 3 and rescued.best_run >= 1
     assert rescued_learner.policy is rescued.policy
+
+
+def test_saturation_is_the_distance_from_the_centre_in_half_ranges():
+    """sat(v) = (9 sin v + sin 3v) / 8: 1 at v = pi/2, 0 at 0, 11/16 at pi/6."""
+    lo, hi = np.full(4, 0.75), np.full(4, 2.25)
+    b = np.array([np.pi / 2, 0.0, -np.pi / 2, np.pi / 6])
+    policy = LinearPolicy(np.zeros((4, 3)), b, lo, hi)
+    assert policy.saturation(np.ones(3)) == pytest.approx([1, 0, 1, 11 / 16])
+    A = np.zeros((4, 3))
+    A[1, 0] = np.pi / 2  # the second output reaches its limit at x = (1, 0, 0)
+    assert LinearPolicy(A, np.zeros(4), lo, hi).saturation([1, 0, 0])[1] == pytest.approx(1)
+    # with an output map: the free outputs, before the map
+    mapped = LinearPolicy(np.zeros((3, 3)), b[:3], lo[:3], hi[:3], output_map=PLANE_MAP)
+    assert mapped.saturation(np.zeros(3)) == pytest.approx([1, 0, 1])
+    assert np.all(LinearPolicy(np.zeros((4, 3)), b).saturation(np.zeros(3)) == 0)  # unsquashed
+    why = saturated(policy, np.zeros(3), 0.95)
+    assert why is not None and why.startswith("output 0 at 1.000 of its half range")
+    assert saturated(LinearPolicy(np.zeros((4, 3)), b / 2, lo, hi), np.zeros(3), 0.95) is None
+
+
+def test_a_search_that_runs_all_its_iterations_at_a_limit_is_stalled_and_rescued():
+    """One output held at its limit (v = pi/2, where the squashing's gradient is 0): the
+    search moves the other outputs for all its iterations, so it does not end early, but the
+    policy stays at the limit and J stays high. The saturation counts as a stall, and the
+    searches from the initial policy find a lower J."""
+    b = np.array([np.pi / 2, 0.0, 0.0, 0.0])
+    at_limit = LinearPolicy(np.zeros((4, 3)), b, U_MIN * np.ones(4), U_MAX * np.ones(4))
+
+    def learner(stall_restarts: int, saturation_stall: float | None = 0.95) -> Learner:
+        out = _toy_learner(stall_restarts, at_limit)
+        out.config = replace(out.config, policy_maxiter=10, saturation_stall=saturation_stall)
+        return out
+
+    plain = learner(0).improve_policy()
+    assert len(plain.runs[0].history) - 1 == 10 and stalled(plain, 10) is None
+    assert plain.stall is not None and "output 0 at 1.000 of its half range" in plain.stall
+    assert learner(0, None).improve_policy().stall is None  # the rule off: early ends only
+    rescuing = learner(3)
+    rescued = rescuing.improve_policy()
+    assert rescued.stall == plain.stall and rescued.rescued
+    assert rescued.J < plain.J - 0.5  # here 9.12 -> 7.85
+    assert rescuing.policy.saturation(rescuing.m0).max() < 0.95
+
+
+def test_saturation_stall_is_a_fraction_of_the_half_range():
+    with pytest.raises(ValueError, match="saturation_stall"):
+        LearnerConfig(saturation_stall=0)
+    with pytest.raises(ValueError, match="saturation_stall"):
+        LearnerConfig(saturation_stall=1.5)
 
 
 def _obstacle_learner(path_continuation: bool, path=(1 / 3, 2 / 3)) -> Learner:

@@ -66,7 +66,8 @@ def test_numbers_come_from_the_stored_runs(report):
         search = t["search"]
         assert search["J"] <= search["initial_J"] and isinstance(search["rescued"], bool)
         assert search["continued"] is False  # no path penalties: no continuation
-        assert search["stall"] is None or "iterations" in search["stall"]
+        stall = search["stall"]  # ended early, or held an output at a limit
+        assert stall is None or "iterations" in stall or "half range" in stall
     rel = res["forecast_reliability"]  # every setup-2 training trial has its forecast
     p = [t["forecast"]["collision_probability"] for t in train]
     assert rel["trials"] == len(train) == sum(b["trials"] for b in rel["bins"])
