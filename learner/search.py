@@ -72,8 +72,8 @@ def saturated(policy: Policy, state: ArrayLike, limit: float) -> str | None:
     """Why ``policy`` looks held at its limits, or None: an output at ``state`` (the predicted
     mean of x_{T-1}, whose control sets x_T) beyond ``limit`` of its half range from the
     centre (``Policy.saturation``). The search cannot leave such a policy (the squashing's
-    gradient vanishes at the limit) even where it runs all its iterations, and no target
-    needs a servo at its limit."""
+    gradient vanishes at the limit) even where it runs all its iterations. On the arm no
+    target needs a servo near a limit; a task whose goal does needs a ``limit`` nearer 1."""
     level = policy.saturation(state)
     worst = int(np.argmax(level))
     if level[worst] < limit:
