@@ -11,9 +11,13 @@ from packaging.utils import canonicalize_name
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def pins() -> dict[str, str]:
+def pinned_requirements() -> list[Requirement]:
     lines = (ROOT / "constraints.txt").read_text().splitlines()
-    pinned = [Requirement(line) for line in lines if line.strip() and not line.startswith("#")]
+    return [Requirement(line) for line in lines if line.strip() and not line.startswith("#")]
+
+
+def pins() -> dict[str, str]:
+    pinned = pinned_requirements()
     assert all(len(r.specifier) == 1 and next(iter(r.specifier)).operator == "==" for r in pinned)
     return {canonicalize_name(r.name): next(iter(r.specifier)).version for r in pinned}
 
@@ -35,10 +39,4 @@ def test_every_dependency_is_pinned_within_its_range():
 
 
 def test_the_pins_are_one_per_package():
-    lines = [
-        line
-        for line in (ROOT / "constraints.txt").read_text().splitlines()
-        if line.strip() and not line.startswith("#")
-    ]
-    names = [canonicalize_name(Requirement(line).name) for line in lines]
-    assert len(names) == len(set(names))
+    assert len(pins()) == len(pinned_requirements())
