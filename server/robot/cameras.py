@@ -201,6 +201,11 @@ class RealSenseCamera(StreamingCamera):
             ) from e
         self._align = rs.align(rs.stream.color)
         if self.device is None:
+            # the pipeline waits 15 s for a device that is not there; the context answers at once
+            serials = [d.get_info(rs.camera_info.serial_number) for d in rs.context().devices]
+            if not serials or (self.serial and self.serial not in serials):
+                which = f"serial {self.serial}" if self.serial else "any"
+                raise DriverError(f"no RealSense camera connected ({which}; found {serials})")
             cfg = rs.config()
             if self.serial:
                 cfg.enable_device(self.serial)

@@ -52,7 +52,11 @@ def test_a_session_after_the_warmup_compiles_nothing_new(tmp_path):
     )
     assert _entries(cache) == warmed
     # and a session of another shape (no warm-up for it) does compile: the check can fail
-    other = SESSION.replace("[target + [0, 0.04, 0]]", "[]")
+    # (its prediction alone, a new cost shape, is enough to show it)
+    other = SESSION.replace("[target + [0, 0.04, 0]]", "[]").replace(
+        "learner.improve_policy()\n", ""
+    )
+    assert other.count("improve_policy") == 0
     subprocess.run(
         [sys.executable, "-c", textwrap.dedent(other), str(cache)], check=True, timeout=900
     )
