@@ -151,7 +151,12 @@ def control_coordinates(task: Task, settings: RigSettings, episode: EpisodeSetti
       target's height, so without it the learner sees no cost in aiming into the tower, and a
       block that reaches the top face's height short of the target drags the top block along
       (docs/experiments.md). h* is (n + 1/2) block edges over the table for a tower of n,
-      which the real arm knows as well as the simulation does.
+      which the real arm knows as well as the simulation does;
+    - horizontal aim: ``aim_horizontal * (p_xy(u) - p*_xy)``, where the pulses would hold the
+      block beside the target (the same linearization; arm frame). The model predicts a pose
+      its trials never visited as one that does not reach the target, so without it a search
+      settles where the data end, 2-3 cm short, though the target's pose lands the block
+      within 1 cm (docs/experiments.md, the eleventh sweep).
     """
     rows, offsets = [], []
     if episode.tilt_scale:
@@ -165,6 +170,14 @@ def control_coordinates(task: Task, settings: RigSettings, episode: EpisodeSetti
         p, q = kinematics.height_map(u_goal, settings.servo, settings.arm)
         rows.append(episode.aim_scale * p)
         offsets.append(episode.aim_scale * (q - goal[2] - episode.aim_clearance))
+    if episode.aim_horizontal:
+        goal = task.target_position(settings)
+        pose = kinematics.inverse(goal, settings.arm)
+        u_goal = kinematics.degrees_to_pulses(pose, settings.servo)
+        P, q = kinematics.position_map(u_goal, settings.servo, settings.arm)
+        for axis in (0, 1):
+            rows.append(episode.aim_horizontal * P[axis])
+            offsets.append(episode.aim_horizontal * (q[axis] - goal[axis]))
     return (np.array(rows), offsets) if rows else None
 
 

@@ -230,6 +230,14 @@ class EpisodeSettings(_Settings):
         "target; 0: the paper's cost on the block's position (docs/experiments.md, the aim "
         "sweep)",
     )
+    aim_horizontal: float = Field(
+        0.0,
+        ge=0,
+        description="the cost's horizontal aim coordinates: metres of distance per metre that "
+        "the commanded pulses would hold the block beside the target (the arm's kinematics, "
+        "linearized at the target, arm frame); it gives the policy search a way to a pose the "
+        "trials have not visited; 0: none (docs/experiments.md, the eleventh sweep)",
+    )
     aim_clearance: float = Field(
         0.01,
         ge=0,

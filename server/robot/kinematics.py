@@ -42,19 +42,28 @@ def level_map(servo: ServoModel) -> tuple[np.ndarray, np.ndarray]:
     return E, np.array([0.0, 0.0, 0.0, -q / p[3]])
 
 
-def height_map(u: ArrayLike, servo: ServoModel, arm: ArmGeometry) -> tuple[np.ndarray, float]:
-    """(p, q): the block centre's height for pulses v, linearized at pulses u:
-    ``h(v) ~ p @ v + q`` (m, v in ms), by central differences of ``forward``. For the
-    wrist-down poses within 1 cm of the targets of B2-B6 it is off by at most 1.2 mm, within
-    3 cm by 5-19 mm (B6, the highest, the most)."""
+def position_map(
+    u: ArrayLike, servo: ServoModel, arm: ArmGeometry
+) -> tuple[np.ndarray, np.ndarray]:
+    """(P, q): the block centre for pulses v, linearized at pulses u: ``p(v) ~ P @ v + q``
+    (m, arm frame, v in ms), by central differences of ``forward``."""
     u = np.asarray(u, float)
 
-    def h(v: np.ndarray) -> float:
-        return float(forward(pulses_to_degrees(v, servo), arm)[2])
+    def at(v: np.ndarray) -> np.ndarray:
+        return forward(pulses_to_degrees(v, servo), arm)
 
     step = 1e-4
-    p = np.array([(h(u + step * e) - h(u - step * e)) / (2 * step) for e in np.eye(len(u))])
-    return p, h(u) - float(p @ u)
+    P = np.stack([(at(u + step * e) - at(u - step * e)) / (2 * step) for e in np.eye(len(u))], 1)
+    return P, at(u) - P @ u
+
+
+def height_map(u: ArrayLike, servo: ServoModel, arm: ArmGeometry) -> tuple[np.ndarray, float]:
+    """(p, q): the block centre's height for pulses v, linearized at pulses u:
+    ``h(v) ~ p @ v + q`` (the last row of ``position_map``). For the wrist-down poses within
+    1 cm of the targets of B2-B6 it is off by at most 1.2 mm, within 3 cm by 5-19 mm (B6, the
+    highest, the most)."""
+    P, q = position_map(u, servo, arm)
+    return P[2], float(q[2])
 
 
 def forward(q_deg: ArrayLike, arm: ArmGeometry) -> np.ndarray:

@@ -290,6 +290,41 @@ def test_the_aim_coordinate_is_the_commanded_height_above_the_target_and_its_cle
     assert control_coordinates(task, settings, paper) is None
 
 
+def test_the_horizontal_aim_is_where_the_commanded_pulses_hold_the_block_beside_the_target():
+    """control_coordinates with aim_horizontal: two more coordinates, aim_horizontal * (p_xy(u)
+    - p*_xy), checked against the inverse kinematics of points around B3's target (to the
+    linearization's error: 1.2 mm within 1 cm) and against the simulated arm's held block."""
+    from server.pilco_rig import control_coordinates
+    from server.robot.config import EpisodeSettings
+
+    task, settings = Task(3, 1), RigSettings()
+    episode = EpisodeSettings(tilt_scale=0.0, aim_scale=1.0, aim_horizontal=2.0)
+    P, q = control_coordinates(task, settings, episode)
+    assert P.shape == (3, 4)  # the height's aim, then x and y
+    goal = task.target_position(settings)
+    for d in ([0.0, 0.0, 0.0], [0.008, 0.0, 0.0], [0.0, -0.008, 0.004], [-0.005, 0.006, 0.0]):
+        u = kinematics.degrees_to_pulses(kinematics.inverse(goal + d, settings.arm), settings.servo)
+        assert (P @ u + q)[1:] == pytest.approx(2.0 * np.array(d[:2]), abs=2 * 0.0012)
+    P3, q3 = kinematics.position_map(u, STIFF.servo, STIFF.arm)  # height_map is its last row
+    p, h = kinematics.height_map(u, STIFF.servo, STIFF.arm)
+    np.testing.assert_array_equal(p, P3[2])
+    assert h == q3[2]
+    # the simulated arm (stiff servos, no tower): the held block moves as P predicts
+    pose = kinematics.inverse(goal, STIFF.arm)
+    u_goal = kinematics.degrees_to_pulses(pose, STIFF.servo)
+    P, q = kinematics.position_map(u_goal, STIFF.servo, STIFF.arm)
+    with SimRobot(STIFF, seed=0) as robot:
+        seen = []
+        for d in ([0, 0, 0], [0.008, 0, 0], [0, 0.008, 0], [-0.006, -0.006, 0]):
+            u = kinematics.degrees_to_pulses(kinematics.inverse(goal + d, STIFF.arm), STIFF.servo)
+            robot.arm.move_to(u, 1.0)
+            robot.clock.sleep_until(robot.clock.now() + 1.0)
+            seen.append((robot.world.block_centre()[:2], (P @ u + q)[:2]))
+    (b0, m0), *others = seen
+    for b, m in others:
+        assert b - b0 == pytest.approx(m - m0, abs=0.002)
+
+
 def test_the_rest_pose_does_not_scatter_a_tall_tower_before_the_first_trial():
     """At the rest pose the held block overlaps a tower of three or more; until the tower is
     first rebuilt (at the start pose) the arm passes through it, after that it is solid."""
