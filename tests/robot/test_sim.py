@@ -278,7 +278,7 @@ def test_the_aim_coordinate_is_the_commanded_height_above_the_target_and_its_cle
     from server.robot.config import EpisodeSettings
 
     task, settings = Task(5, 1), RigSettings()
-    episode = EpisodeSettings(tilt_scale=0.0, aim_scale=2.0, aim_clearance=0.01)
+    episode = EpisodeSettings(tilt_scale=0.0, aim_scale=2.0, aim_clearance=0.01, aim_horizontal=0.0)
     P, q = control_coordinates(task, settings, episode)
     assert P.shape == (1, 4)
     goal = task.target_position(settings)
@@ -286,7 +286,7 @@ def test_the_aim_coordinate_is_the_commanded_height_above_the_target_and_its_cle
         pose = kinematics.inverse(goal + [0.005, -0.005, dz], settings.arm)
         u = kinematics.degrees_to_pulses(pose, settings.servo)
         assert (P @ u + q)[0] == pytest.approx(2.0 * (dz - 0.01), abs=2 * 0.0012)
-    paper = EpisodeSettings(tilt_scale=0.0, aim_scale=0.0)
+    paper = EpisodeSettings(tilt_scale=0.0, aim_scale=0.0, aim_horizontal=0.0)
     assert control_coordinates(task, settings, paper) is None
 
 
