@@ -187,7 +187,6 @@ class EpisodeSettings(_Settings):
     ADDED_LATER: ClassVar[dict[str, float | str]] = {
         "aim_scale": 0.0,
         "aim_clearance": 0.0,
-        "aim_horizontal": 0.0,
         "path_points": 0,
         "exploration": 0.0,
         "model_controls": "sent",
@@ -232,13 +231,14 @@ class EpisodeSettings(_Settings):
         "sweep)",
     )
     aim_horizontal: float = Field(
-        1.0,
+        0.0,
         ge=0,
         description="the cost's horizontal aim coordinates: metres of distance per metre that "
         "the commanded pulses would hold the block beside the target (the arm's kinematics, "
         "linearized at the target, arm frame); it gives the policy search a way to a pose the "
-        "trials have not visited; like the height's it is only as right as the arm's "
-        "kinematics are calibrated; 0: none (docs/experiments.md, the eleventh sweep)",
+        "trials have not visited, and in setup 2 a straight way through the tower; it is only "
+        "as right as the arm's kinematics are calibrated; 0: none, the default "
+        "(docs/experiments.md, the eleventh sweep)",
     )
     aim_clearance: float = Field(
         0.01,

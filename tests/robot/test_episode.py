@@ -110,17 +110,12 @@ def test_a_session_stored_before_the_aim_coordinate_resumes_with_the_cost_it_had
     from server.robot.config import RigSettings
 
     now = EpisodeSettings().model_dump()
-    aims = ("aim_scale", "aim_clearance", "aim_horizontal")
-    before = {k: v for k, v in now.items() if k not in aims}
+    before = {k: v for k, v in now.items() if k not in ("aim_scale", "aim_clearance")}
     task, rig = Task(3, 1), RigSettings()
     old = EpisodeSettings.from_snapshot(before)
     assert old.aim_scale == 0.0 and control_coordinates(task, rig, old)[0].shape == (1, 4)
-    # stored with the height's aim, before the horizontal one: the tilt and the height
-    between = EpisodeSettings.from_snapshot({k: v for k, v in now.items() if k != "aim_horizontal"})
-    assert between.aim_horizontal == 0.0
-    assert control_coordinates(task, rig, between)[0].shape == (2, 4)
     new = EpisodeSettings.from_snapshot(now)
-    assert new == EpisodeSettings() and control_coordinates(task, rig, new)[0].shape == (4, 4)
+    assert new == EpisodeSettings() and control_coordinates(task, rig, new)[0].shape == (2, 4)
 
 
 def test_a_session_stored_before_the_shared_start_resumes_from_its_own_start():

@@ -131,10 +131,9 @@ def test_ray_gives_the_local_pools_numbers(report, tmp_path):
 
 
 def test_a_plans_changed_settings_reach_every_run_and_a_folder_keeps_one_protocol(report):
-    """``reproduce --set``: the changes reach the session (without the height's aim, on by
-    default, the tilt and the horizontal aim are the cost's control coordinates), the report
-    says them, and a folder whose runs were made with other settings is refused before
-    anything runs."""
+    """``reproduce --set``: the changes reach the session (without the aim coordinate, on by
+    default, the tilt is the cost's only control coordinate), the report says them, and a
+    folder whose runs were made with other settings is refused before anything runs."""
     from dataclasses import replace
 
     from server.cli import main
@@ -143,7 +142,7 @@ def test_a_plans_changed_settings_reach_every_run_and_a_folder_keeps_one_protoco
 
     run = _start(Task(2, 1), 0, (("episode.aim_scale", 0.0),))
     try:
-        assert run.learner.cost.ctrl_map.shape == (3, 4) and run.episode.aim_scale == 0.0
+        assert run.learner.cost.ctrl_map.shape == (1, 4) and run.episode.aim_scale == 0.0
     finally:
         run.robot.__exit__(None, None, None)
     said = ", ".join(f"`{p}={v}`" for p, v in QUICK_CHANGES)
