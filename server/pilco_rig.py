@@ -156,26 +156,23 @@ def control_coordinates(task: Task, settings: RigSettings, episode: EpisodeSetti
       block beside the target (the same linearization; arm frame). The model predicts a pose
       its trials never visited as one that does not reach the target, so without it a search
       settles where the data end, 2-3 cm short, though the target's pose lands the block
-      within 1 cm (docs/experiments.md, the eleventh sweep).
+      within 1.2 cm (docs/experiments.md, the eleventh sweep). Off by default: in setup 2 it
+      points the commands through the tower.
     """
     rows, offsets = [], []
     if episode.tilt_scale:
         p, q = kinematics.tilt_map(settings.servo)
         rows.append(episode.tilt_scale * p)
         offsets.append(episode.tilt_scale * q)
-    if episode.aim_scale:
-        goal = task.target_position(settings)
-        pose = kinematics.inverse(goal, settings.arm)
-        u_goal = kinematics.degrees_to_pulses(pose, settings.servo)
-        p, q = kinematics.height_map(u_goal, settings.servo, settings.arm)
-        rows.append(episode.aim_scale * p)
-        offsets.append(episode.aim_scale * (q - goal[2] - episode.aim_clearance))
-    if episode.aim_horizontal:
+    if episode.aim_scale or episode.aim_horizontal:
         goal = task.target_position(settings)
         pose = kinematics.inverse(goal, settings.arm)
         u_goal = kinematics.degrees_to_pulses(pose, settings.servo)
         P, q = kinematics.position_map(u_goal, settings.servo, settings.arm)
-        for axis in (0, 1):
+        if episode.aim_scale:  # the height: the last row
+            rows.append(episode.aim_scale * P[2])
+            offsets.append(episode.aim_scale * (q[2] - goal[2] - episode.aim_clearance))
+        for axis in (0, 1) if episode.aim_horizontal else ():
             rows.append(episode.aim_horizontal * P[axis])
             offsets.append(episode.aim_horizontal * (q[axis] - goal[axis]))
     return (np.array(rows), offsets) if rows else None

@@ -305,10 +305,6 @@ def test_the_horizontal_aim_is_where_the_commanded_pulses_hold_the_block_beside_
     for d in ([0.0, 0.0, 0.0], [0.008, 0.0, 0.0], [0.0, -0.008, 0.004], [-0.005, 0.006, 0.0]):
         u = kinematics.degrees_to_pulses(kinematics.inverse(goal + d, settings.arm), settings.servo)
         assert (P @ u + q)[1:] == pytest.approx(2.0 * np.array(d[:2]), abs=2 * 0.0012)
-    P3, q3 = kinematics.position_map(u, STIFF.servo, STIFF.arm)  # height_map is its last row
-    p, h = kinematics.height_map(u, STIFF.servo, STIFF.arm)
-    np.testing.assert_array_equal(p, P3[2])
-    assert h == q3[2]
     # the simulated arm (stiff servos, no tower): the held block moves as P predicts
     pose = kinematics.inverse(goal, STIFF.arm)
     u_goal = kinematics.degrees_to_pulses(pose, STIFF.servo)
