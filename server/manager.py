@@ -37,8 +37,13 @@ class WorkerHandle:
         self.process.start()
         self._lock = threading.Lock()
         self._ids = itertools.count(1)
-        reply = self._wait(0, START_TIMEOUT)
+        try:
+            reply = self._wait(0, START_TIMEOUT)
+        except TimeoutError as e:  # never leave a process that may hold the arm behind
+            self.join(0.0)
+            raise WorkerGone(str(e)) from e
         if not reply.ok:
+            self.join(5.0)
             raise WorkerGone(reply.data.get("detail", "the worker failed to start"))
 
     @property

@@ -2,7 +2,8 @@
 
 The pipe carries quick requests one at a time, and the worker reads it only between control
 steps and L-BFGS iterations, so nothing on it can be trusted to stop the arm at once. E-stop
-and stop therefore travel on process-shared events instead:
+and stop therefore travel on process-shared flags instead (``Flag``: no process ever locks
+them, so a worker killed at any instant leaves them usable):
 
 - ``estop`` (set by the web process): the worker's watchdog thread (``Watchdog``) polls it every
   ``POLL`` seconds, whatever the worker's main thread is doing (a ramp, an observe wait, a
@@ -22,6 +23,7 @@ GP fit, with no trial at stake), the watchdog marks the job itself and ends the 
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing as mp
 import threading
 import time
@@ -30,18 +32,50 @@ from dataclasses import dataclass
 
 POLL = 0.01  # s: how often the watchdog looks at the e-stop event and the parent
 ORPHAN_GRACE = 20.0  # s: how long an orphaned worker's main thread has to wind down
+WAIT_POLL = 0.001  # s: how often ``Flag.wait`` looks
+
+
+class Flag:
+    """A process-shared boolean that no process ever locks: one byte of shared memory, whose
+    load and store are atomic.
+
+    A ``multiprocessing.Event`` takes a semaphore even to be read. A worker killed while its
+    watchdog held it (SIGKILL, the OOM killer; the watchdog reads ``estop`` every ``POLL``)
+    left it taken for good, and every later read or set, in every process, waited forever: the
+    next worker of the session never answered, and the e-stop route would have blocked the
+    service's event loop (tests/server/test_safety_line.py kills readers to show it)."""
+
+    def __init__(self) -> None:
+        self._byte = mp.get_context("spawn").RawValue(ctypes.c_bool, False)
+
+    def set(self) -> None:
+        self._byte.value = True
+
+    def clear(self) -> None:
+        self._byte.value = False
+
+    def is_set(self) -> bool:
+        return bool(self._byte.value)
+
+    def wait(self, timeout: float) -> bool:
+        """True as soon as the flag is set, False after ``timeout`` seconds."""
+        deadline = time.monotonic() + timeout
+        while not self.is_set():
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(WAIT_POLL)
+        return True
 
 
 @dataclass
 class SafetyLine:
-    estop: object  # multiprocessing Events (spawn context): picklable into the worker
-    held: object
-    stop: object
+    estop: Flag  # shared memory: picklable into the worker when it is spawned
+    held: Flag
+    stop: Flag
 
     @classmethod
     def new(cls, estopped: bool = False) -> SafetyLine:
-        ctx = mp.get_context("spawn")
-        line = cls(ctx.Event(), ctx.Event(), ctx.Event())
+        line = cls(Flag(), Flag(), Flag())
         if estopped:
             line.estop.set()
         return line

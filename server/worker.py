@@ -6,10 +6,10 @@ oldest queued job of its session, runs it, and commits every finished trial (wit
 prediction and the model and policy snapshots it was run with) in one transaction. Quick
 requests (tracker seeding, the block's pixel, capture of start and target, a camera frame) go
 over a pipe and are answered at once when idle and between control steps or L-BFGS iterations
-when a job runs. ``stop`` (a multiprocessing Event) ends the current trial within one control
+when a job runs. ``stop`` (a process-shared flag) ends the current trial within one control
 period; cancel is a flag in the database that the worker checks at the same points. E-stop
 does not wait for those points: the watchdog thread (``server/safety.py``) holds the arm within
-10 ms of the web process setting the session's e-stop event, and the main thread then finds
+10 ms of the web process setting the session's e-stop flag, and the main thread then finds
 every command refused. When the web process goes away (or says quit), the running trial ends
 within a control period and is committed as incomplete, the job is marked ``interrupted`` (so
 ``resume`` continues it after a restart) and the worker exits.

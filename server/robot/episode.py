@@ -6,7 +6,7 @@ A random trial (the paper's first) applies a random walk of pulse widths from th
 within the servo limits; it needs no state, so it goes on while the block is hidden. When the
 tracker loses the block in a policy trial the arm holds its last command (the policy has no
 state to act on). A lost step's state is NaN; the learner drops such steps. A
-stop request (a ``threading.Event``) ends the trial within one control period with the arm
+stop request (anything with ``is_set()``) ends the trial within one control period with the arm
 holding its pose and the state at that moment recorded; the trial is then marked incomplete
 but kept.
 """
@@ -16,6 +16,7 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -25,6 +26,10 @@ from .config import EpisodeSettings
 from .tracker import Observation, Tracker
 
 Policy = Callable[[np.ndarray], np.ndarray]
+
+
+class Stop(Protocol):
+    def is_set(self) -> bool: ...
 
 
 @dataclass
@@ -76,7 +81,7 @@ def run_trial(
     *,
     kind: str | None = None,
     rng: np.random.Generator | None = None,
-    stop: threading.Event | None = None,
+    stop: Stop | None = None,
     truth: GroundTruth | None = None,
     on_step: Callable[[int, Frame, Observation], object] | None = None,
 ) -> TrialRecord:
@@ -84,7 +89,7 @@ def run_trial(
     that knows ``true_state(frame)``, ``collisions_since(t)``, ``deposit_success()``,
     ``tower_displaced()`` and ``block_tilt()``.
     The simulation's tower is rebuilt at the start pose, before x_0 is observed.
-    ``stop`` is anything with ``is_set()`` (a threading or multiprocessing Event);
+    ``stop`` is anything with ``is_set()`` (a ``threading.Event``, a ``safety.Flag``);
     ``on_step(k, frame, observation)`` is called after each observation (live views)."""
     kind = kind or ("random" if policy is None else "policy")
     blind = policy is None  # the random walk needs no state: it goes on while the block is lost
