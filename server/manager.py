@@ -56,7 +56,10 @@ class WorkerHandle:
             if not self.process.is_alive() and not self.conn.poll():
                 raise WorkerGone(f"the worker of session {self.session_id} died")
             if self.conn.poll(0.05):
-                got, reply = self.conn.recv()
+                try:
+                    got, reply = self.conn.recv()
+                except (EOFError, OSError) as e:  # it died, maybe halfway through a reply
+                    raise WorkerGone(f"the worker of session {self.session_id} died: {e}") from e
                 if got == rid:
                     return reply
         raise TimeoutError(

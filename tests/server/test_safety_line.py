@@ -1,8 +1,8 @@
 """The safety line survives the worker's death at any instant: a process SIGKILLed while it
 reads or writes the flags leaves them usable by the web process and by the next worker (a
 ``multiprocessing.Event`` deadlocked here in about a third of the kills: its semaphore stayed
-taken by the dead reader). And a worker that does not answer its start is killed, not left
-holding the arm."""
+taken by the dead reader). A worker that does not answer its start is killed, not left
+holding the arm, and one that dies halfway through a reply is gone (503), not an error."""
 
 from __future__ import annotations
 
@@ -84,3 +84,23 @@ def test_a_worker_that_does_not_answer_its_start_is_killed(tmp_path, monkeypatch
         manager.WorkerHandle(1, str(tmp_path / "x.db"), str(tmp_path), SafetyLine.new())
     started = [c for c in mp.active_children() if c.pid not in before]
     assert started == []  # active_children() also reaps: a live one would be listed
+
+
+def _dies_mid_reply(session_id, db_path, data_dir, conn, line) -> None:
+    """A worker that answers its start, then dies halfway through its first reply (the
+    header says 1000 bytes, 10 come)."""
+    from server.transport import Reply
+
+    conn.send((0, Reply(True, {"ready": True})))
+    conn.recv()
+    os.write(conn.fileno(), (1000).to_bytes(4, "big", signed=True) + b"x" * 10)
+    os._exit(1)
+
+
+def test_a_worker_that_dies_mid_reply_is_gone_not_an_error(tmp_path, monkeypatch):
+    monkeypatch.setattr(manager, "_worker_main", _dies_mid_reply)
+    h = manager.WorkerHandle(1, str(tmp_path / "x.db"), str(tmp_path), SafetyLine.new())
+    with pytest.raises(manager.WorkerGone):
+        h.request("frame", timeout=30)
+    h.join(5)
+    assert not h.alive
