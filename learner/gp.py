@@ -223,12 +223,36 @@ def _moments_jit(model: MMArrays, m: Array, s: Array) -> tuple[Array, Array, Arr
     return gp_moments(model, m, s, True)
 
 
+#: A fixed linear prior mean ``(W, w)``: ``f(x) = W @ x + w + g(x)``, W (E, D), w (E,).
+Mean: TypeAlias = tuple[np.ndarray, np.ndarray]
+
+
+def residuals(X: ArrayLike, Y: ArrayLike, mean: Mean | None) -> np.ndarray:
+    """The targets less the prior mean at the inputs: what the zero-mean part models."""
+    Y = np.asarray(Y, float)
+    if mean is None:
+        return Y
+    W, w = mean
+    return Y - np.asarray(X, float) @ np.asarray(W, float).T - np.asarray(w, float)
+
+
 class GP:
-    """Independent SE-ARD GPs per output, with moment matching at Gaussian inputs."""
+    """Independent SE-ARD GPs per output, with moment matching at Gaussian inputs.
+
+    ``Y`` are the targets of the zero-mean part; with a prior ``mean`` (W, w) the model is
+    ``f(x) = W x + w + g(x)``, so ``Y`` are the data's targets less ``W x + w``
+    (``residuals``), and predictions and moments add the mean back."""
 
     def __init__(
-        self, X: ArrayLike, Y: ArrayLike, log_hyp: ArrayLike, *, bucket: int | None = DEFAULT_BUCKET
+        self,
+        X: ArrayLike,
+        Y: ArrayLike,
+        log_hyp: ArrayLike,
+        *,
+        bucket: int | None = DEFAULT_BUCKET,
+        mean: Mean | None = None,
     ):
+        self.mean = None if mean is None else tuple(np.asarray(a, float) for a in mean)
         self.X = np.atleast_2d(np.asarray(X, dtype=float))
         self.Y = np.asarray(Y, dtype=float).reshape(len(self.X), -1)
         self.log_hyp = np.asarray(log_hyp, dtype=float)
@@ -264,12 +288,15 @@ class GP:
         curb: Curb = DEFAULT_CURB,
         maxiter: int = 300,
         bucket: int | None = DEFAULT_BUCKET,
+        mean: Mean | None = None,
     ) -> GP:
-        """Fit the hyperparameters by evidence maximisation and return the trained GP."""
+        """Fit the hyperparameters by evidence maximisation and return the trained GP (on the
+        data's targets ``Y`` less the prior ``mean``, if given)."""
+        R = residuals(X, Y, mean)
         lh = fit_log_hyp(
-            X, Y, init=init, noise_floor=noise_floor, curb=curb, maxiter=maxiter, bucket=bucket
+            X, R, init=init, noise_floor=noise_floor, curb=curb, maxiter=maxiter, bucket=bucket
         )
-        return cls(X, Y, lh, bucket=bucket)
+        return cls(X, R, lh, bucket=bucket, mean=mean)
 
     # -- properties --------------------------------------------------------------------------
     @property
@@ -313,6 +340,8 @@ class GP:
             var[:, e] = np.exp(2 * self.log_hyp[D, e]) - np.einsum("ij,jk,ik->i", k, iK[e], k)
             if include_noise:
                 var[:, e] += np.exp(2 * self.log_hyp[D + 1, e])
+        if self.mean is not None:
+            mean += Xs @ self.mean[0].T + self.mean[1]
         return mean, np.maximum(var, 0.0)
 
     def _centres_beta_iK(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -333,11 +362,13 @@ class GP:
         size = bucket_size(n, self._moment_bucket())
         iKp = np.zeros((iK.shape[0], size, size))
         iKp[:, :n, :n] = iK
+        prior = () if self.mean is None else tuple(map(jnp.asarray, self.mean))
         return MMArrays(
             jnp.asarray(pad_rows(centres, size, centres[0])),
             jnp.asarray(pad_rows(beta, size)),
             jnp.asarray(iKp),
             jnp.asarray(self.log_hyp),
+            *prior,
         )
 
     def moments(self, m: ArrayLike, s: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -20,7 +20,7 @@ import numpy as np
 
 from .arrays import ArrayLike
 from .cost import Cost
-from .gp import GP
+from .gp import GP, Mean
 from .policies import Policy, policy_from_dict
 from .search import PolicySearchResult, Progress, optimize_policy, saturated, stalled
 from .sparse import SparseGP, fit_dynamics
@@ -99,8 +99,12 @@ class Learner:
         S0: ArrayLike,
         config: LearnerConfig | None = None,
         cut: StepLimit | None = None,
+        prior: Mean | None = None,
     ):
         self.policy = policy
+        # the dynamics model's fixed linear prior mean (W, w) of x_t - x_{t-1} at (x, u)
+        # (gp.GP); None: zero, as the paper
+        self.prior = prior
         # the driver's cut of the commands, predicted (trajectory.StepLimit); None: the
         # controls the model learns from are taken as what the arm executes
         self.cut = cut
@@ -160,6 +164,7 @@ class Learner:
             maxiter=c.gp_maxiter,
             seed=c.seed,
             bucket=c.bucket,
+            mean=self.prior,
         )
         return self.model
 
@@ -286,11 +291,12 @@ class Learner:
         config: LearnerConfig | None = None,
         initial_policy: Policy | None = None,
         cut: StepLimit | None = None,
+        prior: Mean | None = None,
     ) -> Learner:
         """A learner for a related task that starts from this one's data, model and policy;
         ``initial_policy``: where its stalled searches start again (default: this learner's
         policy), e.g. the new task's holding policy, as a transferred session has it;
-        ``cut``: the new start's (default: this learner's)."""
+        ``cut`` and ``prior``: the new task's (default: this learner's)."""
         new = Learner(
             self.policy,
             cost or self.cost,
@@ -298,6 +304,7 @@ class Learner:
             self.S0 if S0 is None else S0,
             config or self.config,
             self.cut if cut is None else cut,
+            self.prior if prior is None else prior,
         )
         if initial_policy is not None:
             new.initial_policy = initial_policy
@@ -320,6 +327,8 @@ class Learner:
         arrays: dict[str, Any] = {"m0": self.m0, "S0": self.S0}
         if self.cut is not None:
             arrays["cut_start"], arrays["cut_max_step"] = map(np.asarray, self.cut)
+        if self.prior is not None:
+            arrays["prior_W"], arrays["prior_w"] = self.prior
         for i, t in enumerate(self.trials):
             arrays[f"trial{i}_states"], arrays[f"trial{i}_controls"] = t.states, t.controls
         pol = self.policy.to_dict()
@@ -351,8 +360,15 @@ class Learner:
         }
         pol.update({k[len("policy_") :]: v for k, v in a.items() if k.startswith("policy_")})
         cut = StepLimit.of(a["cut_start"], a["cut_max_step"]) if "cut_start" in a else None
+        prior = (a["prior_W"], a["prior_w"]) if "prior_W" in a else None
         learner = cls(
-            policy_from_dict(pol), Cost.from_dict(meta["cost"]), a["m0"], a["S0"], config, cut
+            policy_from_dict(pol),
+            Cost.from_dict(meta["cost"]),
+            a["m0"],
+            a["S0"],
+            config,
+            cut,
+            prior,
         )
         for i, excluded in enumerate(meta["excluded"]):
             learner.add_trial(a[f"trial{i}_states"], a[f"trial{i}_controls"], excluded)
@@ -363,9 +379,12 @@ class Learner:
                 a["model_log_hyp"],
                 a["model_inducing"],
                 bucket=config.bucket,
+                mean=prior,
             )
         elif meta["model"] == "GP":
-            learner.model = GP(a["model_X"], a["model_Y"], a["model_log_hyp"], bucket=config.bucket)
+            learner.model = GP(
+                a["model_X"], a["model_Y"], a["model_log_hyp"], bucket=config.bucket, mean=prior
+            )
         return learner
 
 

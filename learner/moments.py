@@ -5,10 +5,11 @@ classes in ``gp.py``, ``sparse.py`` and ``policies.py`` wrap it for numpy caller
 
 Notation (PILCO-CONVENTIONS.md): an input ``x ~ N(m, s)`` of dimension D, E outputs, ``log_hyp``
 of shape (D+2, E) with rows log length-scales, log sf, log sn. A model for moment matching is
-``MMArrays(centres, beta, iK, log_hyp)``: for the full GP the centres are the training inputs,
-``beta = (K + sn^2 I)^-1 y`` and ``iK = (K + sn^2 I)^-1``; for FITC the centres are the
-pseudo-inputs and ``beta``, ``iK`` the FITC equivalents (thesis p. 40). Padding rows have
-``beta = 0`` and zero rows/columns in ``iK``, so they add exact zeros.
+``MMArrays(centres, beta, iK, log_hyp[, mean_map, mean_offset])``: for the full GP the
+centres are the training inputs, ``beta = (K + sn^2 I)^-1 y`` and ``iK = (K + sn^2 I)^-1``;
+for FITC the centres are the pseudo-inputs and ``beta``, ``iK`` the FITC equivalents (thesis
+p. 40). Padding rows have ``beta = 0`` and zero rows/columns in ``iK``, so they add exact
+zeros. A prior mean linear in the input adds its exact terms (``_with_mean``).
 """
 
 from __future__ import annotations
@@ -28,12 +29,15 @@ from .arrays import Array
 
 
 class MMArrays(NamedTuple):
-    """What moment matching needs of a (full or sparse) GP."""
+    """What moment matching needs of a (full or sparse) GP, and its prior mean: the GP models
+    ``f(x) = mean_map @ x + mean_offset + g(x)`` with ``g`` zero-mean (no rows: ``f = g``)."""
 
     centres: Array  # (n, D)
     beta: Array  # (n, E)
     iK: Array  # (E, n, n)
     log_hyp: Array  # (D+2, E)
+    mean_map: Array = jnp.zeros((0, 0))  # (E, D), or (0, 0): no prior mean
+    mean_offset: Array = jnp.zeros(0)  # (E,)
 
 
 def _sym(a: Array) -> Array:
@@ -173,7 +177,7 @@ def gp_moments(
     GP mean function only. ``s`` may be zero or singular: nothing here inverts it; the cross
     covariance is ``s V`` with ``V_e = sum_i beta_ei q_ei (s + Lambda_e)^-1 (x_i - m)``.
     """
-    X, beta, iK, lh = model
+    X, beta, iK, lh = model.centres, model.beta, model.iK, model.log_hyp
     D = X.shape[1]
     iell = jnp.exp(-lh[:D]).T  # (E, D) inverse length-scales
     lsf2 = 2.0 * lh[D]  # (E,) log signal variance
@@ -228,7 +232,20 @@ def gp_moments(
         pair = jnp.concatenate(parts)[np.argsort(np.concatenate([d, o]))]  # (P,), pair order
     S = jnp.zeros((E, E)).at[ia, ib].set(pair).at[ib, ia].set(pair)
     S = _sym(S - jnp.outer(M, M))
-    return M, S, s @ V
+    return _with_mean(model, m, s, M, S, s @ V)
+
+
+def _with_mean(
+    model: MMArrays, m: Array, s: Array, M: Array, S: Array, C: Array
+) -> tuple[Array, Array, Array]:
+    """The moments of ``f = W x + w + g(x)`` from those of ``g`` (M, S, C = cov[x, g]), exact
+    for a linear mean: ``E f = W m + w + M``, ``cov[x, f] = s W^T + C`` and ``var f = W s W^T +
+    W C + C^T W^T + S``."""
+    W = model.mean_map
+    if not W.shape[0]:  # static: no prior mean, nothing traced
+        return M, S, C
+    WC = W @ C
+    return W @ m + model.mean_offset + M, _sym(W @ s @ W.T + WC + WC.T + S), s @ W.T + C
 
 
 def sin_saturation(

@@ -27,6 +27,7 @@ from .gp import (
     DEFAULT_CURB,
     GP,
     Curb,
+    Mean,
     _curb_penalty,
     bucket_size,
     cholesky_with_jitter,
@@ -34,6 +35,7 @@ from .gp import (
     minimize_lbfgsb,
     noise_floor_array,
     pad_rows,
+    residuals,
     se_kernel,
 )
 
@@ -102,9 +104,10 @@ class SparseGP(GP):
         inducing: ArrayLike,
         *,
         bucket: int | None = DEFAULT_BUCKET,
+        mean: Mean | None = None,
     ):
         self.inducing = np.atleast_2d(np.asarray(inducing, dtype=float))
-        super().__init__(X, Y, log_hyp, bucket=bucket)
+        super().__init__(X, Y, log_hyp, bucket=bucket, mean=mean)
         if self.inducing.shape[1] != self.input_dim:
             raise ValueError("inducing inputs must have the training inputs' dimension")
 
@@ -157,11 +160,12 @@ class SparseGP(GP):
         maxiter: int = 300,
         seed: int = 0,
         bucket: int | None = DEFAULT_BUCKET,
+        mean: Mean | None = None,
     ) -> SparseGP:
         """Hyperparameters from a full GP on a random subset (unless ``init`` is given), then
         hyperparameters and pseudo-inputs together on the FITC evidence (as the original
-        code's train.m)."""
-        X, Y = np.asarray(X, float), np.asarray(Y, float)
+        code's train.m), on the targets less the prior ``mean``, if given."""
+        X, Y = np.asarray(X, float), residuals(X, Y, mean)
         n, D = X.shape
         E = Y.shape[1]
         rng = np.random.default_rng(seed)
@@ -198,7 +202,7 @@ class SparseGP(GP):
             maxiter=maxiter,
         )
         lh = res.x[: (D + 2) * E].reshape(D + 2, E)
-        return cls(X, Y, lh, res.x[(D + 2) * E :].reshape(m, D), bucket=bucket)
+        return cls(X, Y, lh, res.x[(D + 2) * E :].reshape(m, D), bucket=bucket, mean=mean)
 
 
 def fit_dynamics(
@@ -212,9 +216,10 @@ def fit_dynamics(
     maxiter: int = 300,
     seed: int = 0,
     bucket: int | None = DEFAULT_BUCKET,
+    mean: Mean | None = None,
 ) -> GP:
     """A full GP below ``sparse_threshold`` training points, FITC from there on (the paper:
-    sparse for n >= 400)."""
+    sparse for n >= 400); ``mean``: a fixed linear prior mean (``gp.GP``)."""
     if np.shape(X)[0] >= sparse_threshold:
         return SparseGP.fit(
             X,
@@ -225,5 +230,8 @@ def fit_dynamics(
             maxiter=maxiter,
             seed=seed,
             bucket=bucket,
+            mean=mean,
         )
-    return GP.fit(X, Y, init=init, noise_floor=noise_floor, maxiter=maxiter, bucket=bucket)
+    return GP.fit(
+        X, Y, init=init, noise_floor=noise_floor, maxiter=maxiter, bucket=bucket, mean=mean
+    )

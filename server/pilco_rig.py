@@ -127,7 +127,8 @@ def make_learner(
     and the search's optimism ``episode.exploration``; p(x_0) = N(x0, (edge/4)^2 I). With
     ``episode.model_controls = "cut"`` the predictions cut the policy's outputs to
     ``limits.max_step`` from the last command, from the start pose's pulses on, as the driver
-    does (``learner.trajectory.StepLimit``)."""
+    does (``learner.trajectory.StepLimit``); with ``episode.kinematic_prior`` > 0 the model's
+    prior mean is the kinematics' (``kinematic_prior``)."""
     edge = settings.block.edge
     obstacles = penalties(obstacle_centres, edge)
     policy = initial_policy(task, settings, episode, x0, target, seed)
@@ -138,7 +139,23 @@ def make_learner(
     cut = None
     if episode.model_controls == "cut":
         cut = StepLimit.of(task.start_pulses(settings), settings.limits.max_step)
-    return Learner(policy, cost, x0, start_covariance(edge), config, cut)
+    prior = kinematic_prior(task, settings, episode.kinematic_prior)
+    return Learner(policy, cost, x0, start_covariance(edge), config, cut, prior)
+
+
+def kinematic_prior(task: Task, settings: RigSettings, fraction: float):
+    """The GP's prior mean of a step ``x_t - x_{t-1}`` at ``(x_{t-1}, u_{t-1})`` (camera frame):
+    ``fraction * (k(u) - x)``, ``k(u) = R^T (P u + q - c)`` where the kinematics linearized at
+    the target's pose (``kinematics.position_map``) put the block for pulses u, seen from the
+    camera at c with axes R. As (W, w) with W (3, 3 + 4); None for ``fraction`` 0."""
+    if not fraction:
+        return None
+    goal = task.target_position(settings)
+    u_goal = kinematics.degrees_to_pulses(kinematics.inverse(goal, settings.arm), settings.servo)
+    P, q = kinematics.position_map(u_goal, settings.servo, settings.arm)
+    R, c = kinematics.camera_pose(settings.camera.model_dump())
+    W = fraction * np.hstack([-np.eye(3), R.T @ P])
+    return W, fraction * R.T @ (q - c)
 
 
 def control_coordinates(task: Task, settings: RigSettings, episode: EpisodeSettings):

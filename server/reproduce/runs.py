@@ -76,6 +76,7 @@ class _Session:
                 S0=new.S0,
                 initial_policy=new.initial_policy if rescue == "holding" else None,
                 cut=new.cut,
+                prior=new.prior,
             )
 
     def trial(self, policy, kind: str):

@@ -240,6 +240,16 @@ class EpisodeSettings(_Settings):
         "as right as the arm's kinematics are calibrated; 0: none, the default "
         "(docs/experiments.md, the eleventh sweep)",
     )
+    kinematic_prior: float = Field(
+        0.0,
+        ge=0,
+        le=1,
+        description="the dynamics model's prior mean from the arm's kinematics: a step moves "
+        "the block this fraction of the way to where the kinematics (linearized at the "
+        "target's pose, in the camera's frame) put it for the command, and the GP learns what "
+        "differs; where no trial went, the model then predicts what the kinematics say rather "
+        "than no motion; 0: a zero prior mean, as the paper",
+    )
     aim_clearance: float = Field(
         0.01,
         ge=0,
