@@ -23,20 +23,31 @@ def central_differences(f, x, h=1e-6):
     return g
 
 
-def _arm_like_model(rng, n=40):
-    """A GP on (x, u) -> dx with the arm's shape: D = 3 state, U = 4 servos (ms)."""
+def _arm_like_model(rng, n=40, prior=False):
+    """A GP on (x, u) -> dx with the arm's shape: D = 3 state, U = 4 servos (ms); ``prior``:
+    with a linear prior mean, a step towards a point linear in u, as the kinematic prior."""
     X = np.hstack([0.05 * rng.standard_normal((n, 3)), 1.5 + 0.3 * rng.standard_normal((n, 4))])
     Y = 0.1 * np.tanh(X[:, 3:6] - 1.5) - 0.3 * X[:, :3] + 0.005 * rng.standard_normal((n, 3))
-    return GP.fit(X, Y, maxiter=100)
+    mean = (np.hstack([-np.eye(3), 0.05 * np.ones((3, 4))]), -0.3 * np.ones(3)) if prior else None
+    return GP.fit(X, Y, maxiter=100, mean=mean)
 
 
 @pytest.mark.parametrize(
     "kind",
-    ["linear", "rbf", "linear-tilt", "linear-path", "linear-explore", "linear-cut", "linear-level"],
+    [
+        "linear",
+        "rbf",
+        "linear-tilt",
+        "linear-path",
+        "linear-explore",
+        "linear-cut",
+        "linear-level",
+        "linear-prior",
+    ],
 )
 def test_policy_gradient_matches_finite_differences(kind):
     rng = np.random.default_rng(0)
-    gp = _arm_like_model(rng)
+    gp = _arm_like_model(rng, prior=kind == "linear-prior")
     m0, S0 = np.zeros(3), (0.01**2) * np.eye(3)
     lo, hi = 0.75 * np.ones(4), 2.25 * np.ones(4)
     if kind == "linear-level":  # three outputs, the fourth control follows: u3 = 4.5 - u1 - u2
@@ -71,8 +82,13 @@ def test_policy_gradient_matches_finite_differences(kind):
     _, g = objective_and_grad(
         *args, jnp.asarray(x), policy.bounds, gp.mm_arrays(), cost.arrays, m0, S0, cut
     )
-    fd = central_differences(J, x, h=1e-4)  # J is a sum of ~1e-12-accurate terms: not 1e-6
-    np.testing.assert_allclose(np.asarray(g), fd, rtol=1e-5, atol=1e-6 * np.abs(fd).max())
+    # J is a sum of ~1e-12-accurate terms: not 1e-6. With the prior mean J's rounding is
+    # larger (finite differences at 1e-4 are off by 5e-6 of the largest element, at 1e-3 by
+    # 3e-6, at 1e-5 by 1.4e-4): h = 1e-3, to 1e-5 of the largest
+    prior = kind == "linear-prior"
+    fd = central_differences(J, x, h=1e-3 if prior else 1e-4)
+    atol = (1e-5 if prior else 1e-6) * np.abs(fd).max()
+    np.testing.assert_allclose(np.asarray(g), fd, rtol=1e-5, atol=atol)
     assert np.abs(fd).max() > 1e-4  # the test point is not flat
     if kind == "linear-path":  # the objective charges the penalties along the moves
         states_only = Cost(cost.target, cost.widths, cost.obstacles).arrays

@@ -178,3 +178,45 @@ def test_rollout_gives_the_covariance_of_the_next_state_with_the_control_and_the
     np.testing.assert_allclose(cxu, mc, atol=2e-4 + 0.02 * np.abs(mc).max())
     mc = (xs - xs.mean(0)).T @ (x1 - x1.mean(0)) / len(xs)
     np.testing.assert_allclose(cxx, mc, atol=2e-6 + 0.02 * np.abs(mc).max())
+
+
+@pytest.mark.parametrize(("sparse", "rank"), [(False, 4), (False, 0), (True, 3)])
+def test_a_linear_prior_mean_adds_its_exact_moments(sparse, rank):
+    """``f = W x + w + g(x)``: the closed form against Monte Carlo of the model's own
+    predictions (mean and variance at each sample), full GP and FITC."""
+    rng = np.random.default_rng(31 + rank + sparse)
+    D, E, n = 4, 3, 40
+    X, Y = random_gp_data(rng, n, D, E)
+    mean = (rng.standard_normal((E, D)), rng.standard_normal(E))
+    lh = random_log_hyp(rng, D, E)
+    gp = (
+        SparseGP(X, Y, lh, X[rng.choice(n, 12, replace=False)], mean=mean)
+        if sparse
+        else GP(X, Y, lh, mean=mean)
+    )
+    m = 0.3 * rng.standard_normal(D)
+    s, F = random_cov(rng, D, rank, scale=0.5)
+    M, S, C = gp.moments(m, s)
+    assert_moments_close((M, S, C), mc_gp_moments(gp, m, F, rng), s)
+    if not sparse:  # the zero-mean part's mean, plus the prior's
+        W, w = mean
+        np.testing.assert_allclose(M, W @ m + w + GP(X, Y, lh).moments(m, s)[0], atol=1e-12)
+
+
+def test_far_from_the_data_a_fitted_model_predicts_its_prior_mean():
+    """Fitted on the targets less the prior (``GP.fit(..., mean=)``), the model predicts the
+    data where they are and the prior mean where no data are."""
+    from learner.sparse import fit_dynamics
+
+    rng = np.random.default_rng(5)
+    D, E, n = 3, 2, 60
+    X = rng.uniform(-1, 1, (n, D))
+    W, w = rng.standard_normal((E, D)), rng.standard_normal(E)
+    Y = X @ W.T + w + 0.3 * np.sin(3 * X[:, :E]) + 0.01 * rng.standard_normal((n, E))
+    gp = fit_dynamics(X, Y, mean=(W, w), maxiter=100)
+    mu, _ = gp.predict(X[:5])
+    np.testing.assert_allclose(mu, Y[:5], atol=0.05)
+    far = np.array([[6.0, -7.0, 5.0]])
+    np.testing.assert_allclose(gp.predict(far)[0], far @ W.T + w, atol=1e-6)
+    without = GP.fit(X, Y, maxiter=100).predict(far)[0]  # a zero mean knows no trend there
+    assert np.min(np.abs(without - far @ W.T - w)) > 1.0

@@ -321,6 +321,32 @@ def test_the_horizontal_aim_is_where_the_commanded_pulses_hold_the_block_beside_
         assert b - b0 == pytest.approx(m - m0, abs=0.002)
 
 
+def test_the_kinematic_prior_steps_the_block_to_where_the_simulated_arm_holds_it():
+    """``pilco_rig.kinematic_prior``: the prior mean of a step from x with pulses u is
+    ``k(u) - x``, k the kinematics linearized at the target's pose, in the camera's frame.
+    Checked against the simulated arm (stiff servos, no tower): from one held pose to another
+    near B3's target, the held block moves by the prior's step to 2 mm, in the camera frame
+    that the simulation itself renders."""
+    from server.pilco_rig import kinematic_prior
+
+    task = Task(3, 1)
+    assert kinematic_prior(task, STIFF, 0.0) is None
+    W, w = kinematic_prior(task, STIFF, 1.0)
+    assert W.shape == (3, 7)
+    goal = task.target_position(STIFF)
+    with SimRobot(STIFF, seed=0) as robot:
+        held = []
+        for d in ([0, 0, 0.01], [0.008, 0, 0], [0, -0.008, 0.004], [-0.006, 0.006, 0]):
+            u = kinematics.degrees_to_pulses(kinematics.inverse(goal + d, STIFF.arm), STIFF.servo)
+            robot.arm.move_to(u, 1.0)
+            robot.clock.sleep_until(robot.clock.now() + 1.0)
+            held.append((robot.true_state(), u))
+    (x0, _), *others = held
+    for x1, u1 in others:
+        step = W @ np.concatenate([x0, u1]) + w
+        assert x0 + step == pytest.approx(x1, abs=0.002)
+
+
 def test_the_rest_pose_does_not_scatter_a_tall_tower_before_the_first_trial():
     """At the rest pose the held block overlaps a tower of three or more; until the tower is
     first rebuilt (at the start pose) the arm passes through it, after that it is solid."""
