@@ -143,6 +143,14 @@ def make_learner(
     return Learner(policy, cost, x0, start_covariance(edge), config, cut, prior)
 
 
+def target_linearization(task: Task, settings: RigSettings):
+    """(goal, P, q): the task's target (arm frame) and the kinematics linearized at its pose
+    (the inverse kinematics, wrist down): the block at ``P u + q`` for pulses u."""
+    goal = task.target_position(settings)
+    u_goal = kinematics.degrees_to_pulses(kinematics.inverse(goal, settings.arm), settings.servo)
+    return (goal, *kinematics.position_map(u_goal, settings.servo, settings.arm))
+
+
 def kinematic_prior(task: Task, settings: RigSettings, fraction: float):
     """The GP's prior mean of a step ``x_t - x_{t-1}`` at ``(x_{t-1}, u_{t-1})`` (camera frame):
     ``fraction * (k(u) - x)``, ``k(u) = R^T (P u + q - c)`` where the kinematics linearized at
@@ -150,9 +158,7 @@ def kinematic_prior(task: Task, settings: RigSettings, fraction: float):
     camera at c with axes R. As (W, w) with W (3, 3 + 4); None for ``fraction`` 0."""
     if not fraction:
         return None
-    goal = task.target_position(settings)
-    u_goal = kinematics.degrees_to_pulses(kinematics.inverse(goal, settings.arm), settings.servo)
-    P, q = kinematics.position_map(u_goal, settings.servo, settings.arm)
+    _, P, q = target_linearization(task, settings)
     R, c = kinematics.camera_pose(settings.camera.model_dump())
     W = fraction * np.hstack([-np.eye(3), R.T @ P])
     return W, fraction * R.T @ (q - c)
@@ -182,10 +188,7 @@ def control_coordinates(task: Task, settings: RigSettings, episode: EpisodeSetti
         rows.append(episode.tilt_scale * p)
         offsets.append(episode.tilt_scale * q)
     if episode.aim_scale or episode.aim_horizontal:
-        goal = task.target_position(settings)
-        pose = kinematics.inverse(goal, settings.arm)
-        u_goal = kinematics.degrees_to_pulses(pose, settings.servo)
-        P, q = kinematics.position_map(u_goal, settings.servo, settings.arm)
+        goal, P, q = target_linearization(task, settings)
         if episode.aim_scale:  # the height: the last row
             rows.append(episode.aim_scale * P[2])
             offsets.append(episode.aim_scale * (q[2] - goal[2] - episode.aim_clearance))
