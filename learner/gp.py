@@ -223,25 +223,35 @@ def _moments_jit(model: MMArrays, m: Array, s: Array) -> tuple[Array, Array, Arr
     return gp_moments(model, m, s, True)
 
 
-#: A fixed linear prior mean ``(W, w)``: ``f(x) = W @ x + w + g(x)``, W (E, D), w (E,).
-Mean: TypeAlias = tuple[np.ndarray, np.ndarray]
+#: A fixed prior mean, linear ``(W, w)`` or linear plus sinusoids ``(W, w, B, Omega, phi)``:
+#: ``f(x) = W x + w + B sin(Omega x + phi) + g(x)``; W (E, D), w (E,), B (E, K), Omega (K, D),
+#: phi (K,). Its moments at a Gaussian input are ``moments._with_mean``'s.
+Mean: TypeAlias = tuple[np.ndarray, ...]
+
+
+def prior_mean(mean: Mean, X: ArrayLike) -> np.ndarray:
+    """The prior ``mean`` at inputs X (n, D): (n, E)."""
+    X = np.atleast_2d(np.asarray(X, float))
+    W, w, *sines = (np.asarray(a, float) for a in mean)
+    out = X @ W.T + w
+    if sines:
+        B, Omega, phi = sines
+        out = out + np.sin(X @ Omega.T + phi) @ B.T
+    return out
 
 
 def residuals(X: ArrayLike, Y: ArrayLike, mean: Mean | None) -> np.ndarray:
     """The targets less the prior mean at the inputs: what the zero-mean part models."""
     Y = np.asarray(Y, float)
-    if mean is None:
-        return Y
-    W, w = mean
-    return Y - np.asarray(X, float) @ np.asarray(W, float).T - np.asarray(w, float)
+    return Y if mean is None else Y - prior_mean(mean, X)
 
 
 class GP:
     """Independent SE-ARD GPs per output, with moment matching at Gaussian inputs.
 
-    ``Y`` are the targets of the zero-mean part; with a prior ``mean`` (W, w) the model is
-    ``f(x) = W x + w + g(x)``, so ``Y`` are the data's targets less ``W x + w``
-    (``residuals``), and predictions and moments add the mean back."""
+    ``Y`` are the targets of the zero-mean part; with a prior ``mean`` (``Mean``) the model is
+    ``f(x) = h(x) + g(x)``, so ``Y`` are the data's targets less ``h(x)`` (``residuals``), and
+    predictions and moments add the mean back."""
 
     def __init__(
         self,
@@ -341,7 +351,7 @@ class GP:
             if include_noise:
                 var[:, e] += np.exp(2 * self.log_hyp[D + 1, e])
         if self.mean is not None:
-            mean += Xs @ self.mean[0].T + self.mean[1]
+            mean += prior_mean(self.mean, Xs)
         return mean, np.maximum(var, 0.0)
 
     def _centres_beta_iK(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -27,6 +27,8 @@ from .sparse import SparseGP, fit_dynamics
 from .trajectory import StepLimit, predict_costs, predict_trajectory
 
 FORMAT_VERSION = 1
+#: the stored prior mean's arrays, in ``gp.Mean``'s order (a linear one has the first two)
+_PRIOR_KEYS = ("prior_W", "prior_w", "prior_B", "prior_Omega", "prior_phi")
 
 
 @dataclass(frozen=True)
@@ -102,8 +104,8 @@ class Learner:
         prior: Mean | None = None,
     ):
         self.policy = policy
-        # the dynamics model's fixed linear prior mean (W, w) of x_t - x_{t-1} at (x, u)
-        # (gp.GP); None: zero, as the paper
+        # the dynamics model's fixed prior mean of x_t - x_{t-1} at (x, u) (gp.Mean: linear,
+        # or linear plus sinusoids); None: zero, as the paper
         self.prior = prior
         # the driver's cut of the commands, predicted (trajectory.StepLimit); None: the
         # controls the model learns from are taken as what the arm executes
@@ -328,7 +330,7 @@ class Learner:
         if self.cut is not None:
             arrays["cut_start"], arrays["cut_max_step"] = map(np.asarray, self.cut)
         if self.prior is not None:
-            arrays["prior_W"], arrays["prior_w"] = self.prior
+            arrays.update(zip(_PRIOR_KEYS, self.prior))
         for i, t in enumerate(self.trials):
             arrays[f"trial{i}_states"], arrays[f"trial{i}_controls"] = t.states, t.controls
         pol = self.policy.to_dict()
@@ -360,7 +362,7 @@ class Learner:
         }
         pol.update({k[len("policy_") :]: v for k, v in a.items() if k.startswith("policy_")})
         cut = StepLimit.of(a["cut_start"], a["cut_max_step"]) if "cut_start" in a else None
-        prior = (a["prior_W"], a["prior_w"]) if "prior_W" in a else None
+        prior = tuple(a[k] for k in _PRIOR_KEYS if k in a) or None
         learner = cls(
             policy_from_dict(pol),
             Cost.from_dict(meta["cost"]),

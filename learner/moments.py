@@ -5,11 +5,13 @@ classes in ``gp.py``, ``sparse.py`` and ``policies.py`` wrap it for numpy caller
 
 Notation (PILCO-CONVENTIONS.md): an input ``x ~ N(m, s)`` of dimension D, E outputs, ``log_hyp``
 of shape (D+2, E) with rows log length-scales, log sf, log sn. A model for moment matching is
-``MMArrays(centres, beta, iK, log_hyp[, mean_map, mean_offset])``: for the full GP the
+``MMArrays(centres, beta, iK, log_hyp[, mean_map, mean_offset[, mean_amp, mean_freq,
+mean_phase]])``: for the full GP the
 centres are the training inputs, ``beta = (K + sn^2 I)^-1 y`` and ``iK = (K + sn^2 I)^-1``;
 for FITC the centres are the pseudo-inputs and ``beta``, ``iK`` the FITC equivalents (thesis
 p. 40). Padding rows have ``beta = 0`` and zero rows/columns in ``iK``, so they add exact
-zeros. A prior mean linear in the input adds its exact terms (``_with_mean``).
+zeros. A prior mean linear in the input, or linear plus sinusoids, adds its terms
+(``_with_mean``).
 """
 
 from __future__ import annotations
@@ -30,7 +32,8 @@ from .arrays import Array
 
 class MMArrays(NamedTuple):
     """What moment matching needs of a (full or sparse) GP, and its prior mean: the GP models
-    ``f(x) = mean_map @ x + mean_offset + g(x)`` with ``g`` zero-mean (no rows: ``f = g``)."""
+    ``f(x) = mean_map @ x + mean_offset + mean_amp @ sin(mean_freq @ x + mean_phase) + g(x)``
+    with ``g`` zero-mean (no rows in ``mean_map``: ``f = g``; none in ``mean_freq``: linear)."""
 
     centres: Array  # (n, D)
     beta: Array  # (n, E)
@@ -38,6 +41,9 @@ class MMArrays(NamedTuple):
     log_hyp: Array  # (D+2, E)
     mean_map: Array = jnp.zeros((0, 0))  # (E, D), or (0, 0): no prior mean
     mean_offset: Array = jnp.zeros(0)  # (E,)
+    mean_amp: Array = jnp.zeros((0, 0))  # (E, K)
+    mean_freq: Array = jnp.zeros((0, 0))  # (K, D)
+    mean_phase: Array = jnp.zeros(0)  # (K,)
 
 
 def _sym(a: Array) -> Array:
@@ -238,14 +244,40 @@ def gp_moments(
 def _with_mean(
     model: MMArrays, m: Array, s: Array, M: Array, S: Array, C: Array
 ) -> tuple[Array, Array, Array]:
-    """The moments of ``f = W x + w + g(x)`` from those of ``g`` (M, S, C = cov[x, g]), exact
-    for a linear mean: ``E f = W m + w + M``, ``cov[x, f] = s W^T + C`` and ``var f = W s W^T +
-    W C + C^T W^T + S``."""
-    W = model.mean_map
-    if not W.shape[0]:  # static: no prior mean, nothing traced
+    """The moments of ``f = h(x) + g(x)`` from those of ``g`` (M, S, C = cov[x, g]) and of the
+    prior mean h (``_prior_moments``: E h, var h and G = E[dh/dx]): ``E f = E h + M``,
+    ``cov[x, f] = s G^T + C`` and ``var f = var h + G C + C^T G^T + S``. The cross term
+    ``cov[h, g] = G cov[x, g]`` is exact for a linear h, and for any h when x and g are jointly
+    Gaussian (Stein's lemma), which moment matching assumes."""
+    if not model.mean_map.shape[0]:  # static: no prior mean, nothing traced
         return M, S, C
-    WC = W @ C
-    return W @ m + model.mean_offset + M, _sym(W @ s @ W.T + WC + WC.T + S), s @ W.T + C
+    Eh, Vh, G = _prior_moments(model, m, s)
+    GC = G @ C
+    return Eh + M, _sym(Vh + GC + GC.T + S), s @ G.T + C
+
+
+def _prior_moments(model: MMArrays, m: Array, s: Array) -> tuple[Array, Array, Array]:
+    """E h, var h and E[dh/dx] of ``h(x) = W x + w + B sin(Omega x + phi)`` for x ~ N(m, s),
+    exact (as the original code's gSin): with ``a = Omega m + phi`` and ``q = Omega s
+    Omega^T``, ``E sin_k = exp(-q_kk/2) sin a_k``, ``cov[x, sin_k] = s omega_k exp(-q_kk/2)
+    cos a_k`` and ``E sin_k sin_l = (exp(-(q_kk + q_ll - 2 q_kl)/2) cos(a_k - a_l)
+    - exp(-(q_kk + q_ll + 2 q_kl)/2) cos(a_k + a_l)) / 2``."""
+    W, w, B, Omega = model.mean_map, model.mean_offset, model.mean_amp, model.mean_freq
+    Eh, Vh, G = W @ m + w, W @ s @ W.T, W
+    if not Omega.shape[0]:  # static: linear
+        return Eh, Vh, G
+    a = Omega @ m + model.mean_phase
+    sO = Omega @ s  # (K, D)
+    q = sO @ Omega.T
+    d = jnp.diag(q)
+    e = jnp.exp(-d / 2)
+    Es, Ec = e * jnp.sin(a), e * jnp.cos(a)
+    minus = jnp.exp(-(d[:, None] + d[None, :] - 2 * q) / 2) * jnp.cos(a[:, None] - a[None, :])
+    plus = jnp.exp(-(d[:, None] + d[None, :] + 2 * q) / 2) * jnp.cos(a[:, None] + a[None, :])
+    Ssin = (minus - plus) / 2 - jnp.outer(Es, Es)
+    X = (W @ sO.T) * Ec  # cov[W x, sin] (E, K)
+    BX = B @ X.T
+    return Eh + B @ Es, Vh + BX + BX.T + B @ Ssin @ B.T, W + (B * Ec) @ Omega
 
 
 def sin_saturation(

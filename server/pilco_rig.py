@@ -139,7 +139,7 @@ def make_learner(
     cut = None
     if episode.model_controls == "cut":
         cut = StepLimit.of(task.start_pulses(settings), settings.limits.max_step)
-    prior = kinematic_prior(task, settings, episode.kinematic_prior)
+    prior = kinematic_prior(task, settings, episode.kinematic_prior, episode.kinematic_prior_form)
     return Learner(policy, cost, x0, start_covariance(edge), config, cut, prior)
 
 
@@ -151,15 +151,23 @@ def target_linearization(task: Task, settings: RigSettings):
     return (goal, *kinematics.position_map(u_goal, settings.servo, settings.arm))
 
 
-def kinematic_prior(task: Task, settings: RigSettings, fraction: float):
+def kinematic_prior(task: Task, settings: RigSettings, fraction: float, form: str = "linearized"):
     """The GP's prior mean of a step ``x_t - x_{t-1}`` at ``(x_{t-1}, u_{t-1})`` (camera frame):
-    ``fraction * (k(u) - x)``, ``k(u) = R^T (P u + q - c)`` where the kinematics linearized at
-    the target's pose (``kinematics.position_map``) put the block for pulses u, seen from the
-    camera at c with axes R. As (W, w) with W (3, 3 + 4); None for ``fraction`` 0."""
+    ``fraction * (k(u) - x)``, ``k(u) = R^T (p(u) - c)`` where the kinematics put the block for
+    pulses u, seen from the camera at c with axes R. ``form``: ``"linearized"``, p linearized
+    at the target's pose (``kinematics.position_map``), as (W, w) with W (3, 3 + 4);
+    ``"exact"``, the whole forward kinematics as sines of the pulses
+    (``kinematics.forward_sinusoids``), as (W, w, B, Omega, phi) (``learner.gp.Mean``), whose
+    moments at a Gaussian input are as exact as the GP's. None for ``fraction`` 0."""
     if not fraction:
         return None
-    _, P, q = target_linearization(task, settings)
     R, c = kinematics.camera_pose(settings.camera.model_dump())
+    if form == "exact":
+        o, B, Omega, phi = kinematics.forward_sinusoids(settings.servo, settings.arm)
+        W = fraction * np.hstack([-np.eye(3), np.zeros((3, 4))])
+        freq = np.hstack([np.zeros((len(Omega), 3)), Omega])
+        return W, fraction * R.T @ (o - c), fraction * R.T @ B, freq, phi
+    _, P, q = target_linearization(task, settings)
     W = fraction * np.hstack([-np.eye(3), R.T @ P])
     return W, fraction * R.T @ (q - c)
 

@@ -250,6 +250,13 @@ class EpisodeSettings(_Settings):
         "differs; where no trial went, the model then predicts what the kinematics say rather "
         "than no motion; 0: a zero prior mean, as the paper",
     )
+    kinematic_prior_form: Literal["linearized", "exact"] = Field(
+        "linearized",
+        description="the kinematics of the dynamics model's prior mean (kinematic_prior > 0): "
+        "'linearized' at the target's pose, a few centimetres off far from it; 'exact', the "
+        "whole forward kinematics (a sum of sines of the pulses, whose moments under the "
+        "predicted spread are closed-form), right wherever the servos hold their pose",
+    )
     aim_clearance: float = Field(
         0.01,
         ge=0,

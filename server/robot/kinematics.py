@@ -82,6 +82,35 @@ def forward(q_deg: ArrayLike, arm: ArmGeometry) -> np.ndarray:
     return np.stack([r * np.cos(q[..., 0]), r * np.sin(q[..., 0]), z], -1)
 
 
+def forward_sinusoids(
+    servo: ServoModel, arm: ArmGeometry
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(o, B, Omega, phi): ``forward`` as a sum of sines of the pulses u (ms), exactly,
+    ``p(u) = o + B sin(Omega u + phi)``. With each link's angle from the vertical a_i and the
+    base's yaw q_0, all linear in u: ``x = sum_i L_i (sin(a_i + q_0) + sin(a_i - q_0)) / 2``,
+    ``y = sum_i L_i (cos(a_i - q_0) - cos(a_i + q_0)) / 2``, ``z = h + sum_i L_i cos a_i``;
+    five sines per link (a cosine is a sine a quarter turn on). B (3, 15), Omega (15, 4)."""
+    k = np.deg2rad(1000.0 / servo.us_per_degree)  # radians per ms
+    yaw = np.array([k, 0, 0, 0]), -k * servo.centre
+    lengths = (arm.upper_arm, arm.forearm, arm.wrist_to_block)
+    B, Omega, phi = [], [], []
+    for i, length in enumerate(lengths):  # a_i = q_1 + ... + q_{i+1} + i pi / 2
+        g = np.array([0.0, *(k * (j <= i) for j in range(3))])
+        a = g, -k * servo.centre * (i + 1) + i * np.pi / 2
+        half = length / 2
+        for sign, shift, amp in (
+            (1, 0.0, (half, 0.0, 0.0)),  # sin(a + q0)
+            (-1, 0.0, (half, 0.0, 0.0)),  # sin(a - q0)
+            (-1, np.pi / 2, (0.0, half, 0.0)),  # cos(a - q0)
+            (1, np.pi / 2, (0.0, -half, 0.0)),  # cos(a + q0)
+            (0, np.pi / 2, (0.0, 0.0, length)),  # cos a
+        ):
+            Omega.append(a[0] + sign * yaw[0])
+            phi.append(a[1] + sign * yaw[1] + shift)
+            B.append(amp)
+    return np.array([0.0, 0.0, arm.base_height]), np.array(B).T, np.array(Omega), np.array(phi)
+
+
 def inverse(p: ArrayLike, arm: ArmGeometry) -> np.ndarray:
     """Joint angles (degrees) that put the block centre at ``p`` with the wrist pointing
     straight down, elbow up. Raises ValueError when ``p`` is out of reach."""

@@ -23,12 +23,18 @@ def central_differences(f, x, h=1e-6):
     return g
 
 
-def _arm_like_model(rng, n=40, prior=False):
+def _arm_like_model(rng, n=40, prior=None):
     """A GP on (x, u) -> dx with the arm's shape: D = 3 state, U = 4 servos (ms); ``prior``:
-    with a linear prior mean, a step towards a point linear in u, as the kinematic prior."""
+    "linear", a linear prior mean, a step towards a point linear in u, as the kinematic prior
+    linearized; "sines", a step towards a point that is a sum of sines of u, as the exact one."""
     X = np.hstack([0.05 * rng.standard_normal((n, 3)), 1.5 + 0.3 * rng.standard_normal((n, 4))])
     Y = 0.1 * np.tanh(X[:, 3:6] - 1.5) - 0.3 * X[:, :3] + 0.005 * rng.standard_normal((n, 3))
-    mean = (np.hstack([-np.eye(3), 0.05 * np.ones((3, 4))]), -0.3 * np.ones(3)) if prior else None
+    mean = None
+    if prior:
+        mean = (np.hstack([-np.eye(3), 0.05 * np.ones((3, 4))]), -0.3 * np.ones(3))
+    if prior == "sines":
+        freq = np.hstack([np.zeros((5, 3)), 1.5 * rng.standard_normal((5, 4))])
+        mean += (0.05 * rng.standard_normal((3, 5)), freq, rng.uniform(-np.pi, np.pi, 5))
     return GP.fit(X, Y, maxiter=100, mean=mean)
 
 
@@ -43,11 +49,14 @@ def _arm_like_model(rng, n=40, prior=False):
         "linear-cut",
         "linear-level",
         "linear-prior",
+        "linear-prior-sines",
     ],
 )
 def test_policy_gradient_matches_finite_differences(kind):
     rng = np.random.default_rng(0)
-    gp = _arm_like_model(rng, prior=kind == "linear-prior")
+    gp = _arm_like_model(
+        rng, prior={"linear-prior": "linear", "linear-prior-sines": "sines"}.get(kind)
+    )
     m0, S0 = np.zeros(3), (0.01**2) * np.eye(3)
     lo, hi = 0.75 * np.ones(4), 2.25 * np.ones(4)
     if kind == "linear-level":  # three outputs, the fourth control follows: u3 = 4.5 - u1 - u2
@@ -82,11 +91,13 @@ def test_policy_gradient_matches_finite_differences(kind):
     _, g = objective_and_grad(
         *args, jnp.asarray(x), policy.bounds, gp.mm_arrays(), cost.arrays, m0, S0, cut
     )
-    # J is a sum of ~1e-12-accurate terms: not 1e-6. With the prior mean J's rounding is
-    # larger (finite differences at 1e-4 are off by 5e-6 of the largest element, at 1e-3 by
-    # 3e-6, at 1e-5 by 1.4e-4): h = 1e-3, to 1e-5 of the largest
-    prior = kind == "linear-prior"
-    fd = central_differences(J, x, h=1e-3 if prior else 1e-4)
+    # J is a sum of ~1e-12-accurate terms: not 1e-6. With the linear prior mean J's rounding
+    # is larger (finite differences at 1e-4 are off by 5e-6 of the largest element, at 1e-3 by
+    # 3e-6, at 1e-5 by 1.4e-4): h = 1e-3, to 1e-5 of the largest. With the sines J curves more
+    # (at 1e-3 the differences' truncation, O(h^2), is 4e-4 of an element, at 3e-4 4e-5):
+    # h = 1e-4
+    prior = kind.startswith("linear-prior")
+    fd = central_differences(J, x, h=1e-3 if kind == "linear-prior" else 1e-4)
     atol = (1e-5 if prior else 1e-6) * np.abs(fd).max()
     np.testing.assert_allclose(np.asarray(g), fd, rtol=1e-5, atol=atol)
     assert np.abs(fd).max() > 1e-4  # the test point is not flat

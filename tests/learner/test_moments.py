@@ -203,6 +203,65 @@ def test_a_linear_prior_mean_adds_its_exact_moments(sparse, rank):
         np.testing.assert_allclose(M, W @ m + w + GP(X, Y, lh).moments(m, s)[0], atol=1e-12)
 
 
+def _sinusoidal_mean(rng, E, D, K, scale=1.0):
+    return (
+        rng.standard_normal((E, D)),
+        rng.standard_normal(E),
+        rng.standard_normal((E, K)),
+        scale * rng.standard_normal((K, D)),
+        rng.uniform(-np.pi, np.pi, K),
+    )
+
+
+@pytest.mark.parametrize("rank", [4, 2, 0])
+def test_a_sinusoidal_prior_mean_has_its_exact_moments(rank):
+    """``h(x) = W x + w + B sin(Omega x + phi)`` alone (targets on h: the zero-mean part's
+    posterior mean is zero, its variance remains): its closed-form moments
+    (``moments._prior_moments``) against Monte Carlo, wide inputs where the sines are far
+    from linear."""
+    rng = np.random.default_rng(41 + rank)
+    D, E, K, n = 4, 3, 6, 30
+    mean = _sinusoidal_mean(rng, E, D, K)
+    X = rng.standard_normal((n, D))
+    gp = GP(X, np.zeros((n, E)), random_log_hyp(rng, D, E), mean=mean)
+    m = 0.3 * rng.standard_normal(D)
+    s, F = random_cov(rng, D, rank, scale=1.0)
+    assert_moments_close(gp.moments(m, s), mc_gp_moments(gp, m, F, rng), s)
+
+
+@pytest.mark.parametrize("sparse", [False, True])
+def test_a_sinusoidal_prior_mean_with_the_gp_matches_monte_carlo(sparse):
+    """The prior plus a fitted zero-mean part (``cov[h, g]`` as ``E[dh/dx] cov[x, g]``, exact
+    for jointly Gaussian x and g) against Monte Carlo of the model's own predictions, at the
+    input spreads of a rollout (a few per cent of the sines' period)."""
+    rng = np.random.default_rng(43 + sparse)
+    D, E, K, n = 4, 3, 6, 40
+    X, Y = random_gp_data(rng, n, D, E)
+    mean = _sinusoidal_mean(rng, E, D, K)
+    lh = random_log_hyp(rng, D, E)
+    gp = (
+        SparseGP(X, Y, lh, X[rng.choice(n, 12, replace=False)], mean=mean)
+        if sparse
+        else GP(X, Y, lh, mean=mean)
+    )
+    m = 0.3 * rng.standard_normal(D)
+    s, F = random_cov(rng, D, D, scale=0.1)
+    assert_moments_close(gp.moments(m, s), mc_gp_moments(gp, m, F, rng), s)
+
+
+def test_a_linear_prior_is_a_sinusoidal_one_without_sines():
+    rng = np.random.default_rng(47)
+    D, E, n = 4, 3, 30
+    X, Y = random_gp_data(rng, n, D, E)
+    W, w, B, Omega, phi = _sinusoidal_mean(rng, E, D, 5)
+    lh = random_log_hyp(rng, D, E)
+    m, (s, _) = 0.3 * rng.standard_normal(D), random_cov(rng, D, D, scale=0.5)
+    linear = GP(X, Y, lh, mean=(W, w)).moments(m, s)
+    zero_amp = GP(X, Y, lh, mean=(W, w, 0 * B, Omega, phi)).moments(m, s)
+    for a, b in zip(linear, zero_amp):
+        np.testing.assert_allclose(a, b, atol=1e-12)
+
+
 def test_far_from_the_data_a_fitted_model_predicts_its_prior_mean():
     """Fitted on the targets less the prior (``GP.fit(..., mean=)``), the model predicts the
     data where they are and the prior mean where no data are."""
@@ -220,3 +279,27 @@ def test_far_from_the_data_a_fitted_model_predicts_its_prior_mean():
     np.testing.assert_allclose(gp.predict(far)[0], far @ W.T + w, atol=1e-6)
     without = GP.fit(X, Y, maxiter=100).predict(far)[0]  # a zero mean knows no trend there
     assert np.min(np.abs(without - far @ W.T - w)) > 1.0
+
+
+@pytest.mark.parametrize("kind", ["linear", "sines"])
+def test_the_learner_keeps_its_prior_mean_through_save_and_load(tmp_path, kind):
+    from learner import Cost, Learner, LinearPolicy
+    from learner.cost import block_widths
+
+    rng = np.random.default_rng(53)
+    W, w, *sines = _sinusoidal_mean(rng, 3, 7, 4, scale=0.3)
+    prior = (W, w) if kind == "linear" else (W, w, *sines)
+    policy = LinearPolicy(rng.standard_normal((4, 3)), np.zeros(4), [0.75] * 4, [2.25] * 4)
+    learner = Learner(
+        policy, Cost([0.02, 0, 0], block_widths(0.04)), np.zeros(3), 1e-4 * np.eye(3), prior=prior
+    )
+    for _ in range(2):
+        learner.add_trial(0.02 * rng.standard_normal((6, 3)), rng.uniform(1, 2, (5, 4)))
+    learner.fit_model()
+    learner.save(tmp_path / "learner.npz")
+    loaded = Learner.load(tmp_path / "learner.npz")
+    assert len(loaded.prior) == len(prior)
+    for a, b in zip(loaded.prior, prior):
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(loaded.predict(), learner.predict()):
+        np.testing.assert_allclose(a, b, atol=1e-12)

@@ -347,6 +347,38 @@ def test_the_kinematic_prior_steps_the_block_to_where_the_simulated_arm_holds_it
         assert x0 + step == pytest.approx(x1, abs=0.002)
 
 
+def test_the_exact_kinematic_prior_steps_the_block_where_the_arm_holds_it_far_from_the_target():
+    """``kinematic_prior(..., form="exact")``: the whole forward kinematics as sines. From B3's
+    setup-1 start (24 cm above its target) to poses near the target and back, the simulated
+    arm (stiff servos) moves the held block by the exact prior's step to 2 mm (0.5-0.7), where
+    the prior linearized at the target is 10 cm off; as the learner evaluates it
+    (``learner.gp.prior_mean``)."""
+    from learner.gp import prior_mean
+    from server.pilco_rig import kinematic_prior
+
+    task = Task(3, 1)
+    exact = kinematic_prior(task, STIFF, 1.0, "exact")
+    linear = kinematic_prior(task, STIFF, 1.0)
+    goal = task.target_position(STIFF)
+    start = task.start_pulses(STIFF)
+    near = kinematics.degrees_to_pulses(
+        kinematics.inverse(goal + [0.01, 0, 0.02], STIFF.arm), STIFF.servo
+    )
+    errors = {"exact": [], "linearized": []}
+    with SimRobot(STIFF, seed=0) as robot:
+        for u0, u1 in ((start, near), (near, start), (start, start + [0.1, -0.1, 0.1, 0])):
+            for u in (u0, u1):
+                robot.arm.move_to(u, 1.0)
+                robot.clock.sleep_until(robot.clock.now() + 1.0)
+                if u is u0:
+                    x0 = robot.true_state()
+            z = np.concatenate([x0, u1])[None]
+            for name, prior in (("exact", exact), ("linearized", linear)):
+                errors[name].append(np.abs(x0 + prior_mean(prior, z)[0] - robot.true_state()).max())
+    assert max(errors["exact"]) < 0.002
+    assert max(errors["linearized"]) > 0.05
+
+
 def test_the_rest_pose_does_not_scatter_a_tall_tower_before_the_first_trial():
     """At the rest pose the held block overlaps a tower of three or more; until the tower is
     first rebuilt (at the start pose) the arm passes through it, after that it is solid."""
