@@ -126,7 +126,9 @@ def next_trial(run: HeadlessRun) -> TrialReport:
         prediction = improve(learner)
         predicted = float(np.sum(prediction[2]))
         policy = learner.policy
-    record = trial(robot, run.tracker, run.task, run.episode, policy, rng=run.rng)
+    record = trial(
+        robot, run.tracker, run.task, run.episode, policy, rng=run.rng, model=learner.model
+    )
     calibration: dict = {}
     if prediction is not None:
         means, covs, _ = prediction

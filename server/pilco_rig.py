@@ -235,9 +235,18 @@ def trial(
     rng: np.random.Generator | None = None,
     stop=None,
     on_step: Callable | None = None,
+    model=None,
 ) -> TrialRecord:
     """One trial from the task's start pose: ``policy=None`` is the random trial. The
-    simulation's ground truth is recorded where the rig has it."""
+    simulation's ground truth is recorded where the rig has it. ``model``: the dynamics model
+    (``learner.model``, a GP on (x, u) -> x' - x) whose mean the policy acts on where the block
+    is lost, with ``episode.when_lost = "model"``."""
+    estimate = None
+    if model is not None and policy is not None and episode.when_lost == "model":
+
+        def estimate(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+            return x + model.predict(np.concatenate([x, u])[None])[0][0]
+
     return run_trial(
         rig.arm,
         rig.camera,
@@ -251,6 +260,7 @@ def trial(
         stop=stop,
         truth=rig if rig.ground_truth else None,
         on_step=on_step,
+        estimate=estimate,
     )
 
 

@@ -605,6 +605,7 @@ class Worker:
             rng=self.rng,
             stop=self.stop,
             on_step=on_step,
+            model=self.learner.model if policy is not None else None,
         )
         self._commit_trial(job, record, t_start, prediction)
         if self.leaving:

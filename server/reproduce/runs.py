@@ -83,7 +83,16 @@ class _Session:
         from ..pilco_rig import trial
 
         run = self.run
-        return trial(run.robot, run.tracker, run.task, run.episode, policy, kind=kind, rng=run.rng)
+        return trial(
+            run.robot,
+            run.tracker,
+            run.task,
+            run.episode,
+            policy,
+            kind=kind,
+            rng=run.rng,
+            model=run.learner.model,
+        )
 
     def learn(self) -> dict:
         """One learning iteration: fit, improve, one training trial (added to the data), with

@@ -257,6 +257,13 @@ class EpisodeSettings(_Settings):
         "whole forward kinematics (a sum of sines of the pulses, whose moments under the "
         "predicted spread are closed-form), right wherever the servos hold their pose",
     )
+    when_lost: Literal["hold", "model"] = Field(
+        "hold",
+        description="what a policy trial does while the tracker has lost the block: 'hold', "
+        "the arm holds its last command (a pose that hides the block from the camera then "
+        "hides it to the end); 'model', the policy acts on the dynamics model's estimate, "
+        "one step on from the last state it acted on under the last command (dead reckoning)",
+    )
     aim_clearance: float = Field(
         0.01,
         ge=0,

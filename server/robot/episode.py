@@ -5,7 +5,10 @@ let the block settle, and return everything that happened, with the times it rea
 A random trial (the paper's first) applies a random walk of pulse widths from the start pose,
 within the servo limits; it needs no state, so it goes on while the block is hidden. When the
 tracker loses the block in a policy trial the arm holds its last command (the policy has no
-state to act on). A lost step's state is NaN; the learner drops such steps. A
+state to act on), or, given an ``estimate`` of the next state from a state and a command (the
+dynamics model's, ``EpisodeSettings.when_lost``), the policy acts on that estimate from the
+last state it acted on (dead reckoning). A lost step's state is NaN either way; the learner
+drops such steps. A
 stop request (anything with ``is_set()``) ends the trial within one control period with the arm
 holding its pose and the state at that moment recorded; the trial is then marked incomplete
 but kept.
@@ -84,13 +87,16 @@ def run_trial(
     stop: Stop | None = None,
     truth: GroundTruth | None = None,
     on_step: Callable[[int, Frame, Observation], object] | None = None,
+    estimate: Callable[[np.ndarray, np.ndarray], np.ndarray] | None = None,
 ) -> TrialRecord:
     """Run one trial. ``policy=None`` is a random trial. ``truth`` (optional) is a simulation
     that knows ``true_state(frame)``, ``collisions_since(t)``, ``deposit_success()``,
     ``tower_displaced()`` and ``block_tilt()``.
     The simulation's tower is rebuilt at the start pose, before x_0 is observed.
     ``stop`` is anything with ``is_set()`` (a ``threading.Event``, a ``safety.Flag``);
-    ``on_step(k, frame, observation)`` is called after each observation (live views)."""
+    ``on_step(k, frame, observation)`` is called after each observation (live views);
+    ``estimate(x, u)``: the state one step after x under command u (the controls the model
+    learns from, ``settings.model_controls``), for the steps where the block is lost."""
     kind = kind or ("random" if policy is None else "policy")
     blind = policy is None  # the random walk needs no state: it goes on while the block is lost
     if policy is None:
@@ -104,6 +110,7 @@ def run_trial(
     states, s_times, trues, controls, wanted, c_times, lost = [], [], [], [], [], [], []
     complete = True
     clamped = 0
+    acted = None  # the state the policy last acted on
     try:
         arm.close_gripper()
         arm.move_to(start_pulses, settings.ramp)
@@ -138,11 +145,16 @@ def run_trial(
         if k == T or not complete:
             break
         try:
-            if obs.position is not None or blind:
-                x = obs.position if obs.position is not None else np.full(3, np.nan)
+            x = obs.position
+            if x is None and not blind and estimate is not None and acted is not None:
+                last = wanted if settings.model_controls == "wanted" else controls
+                x = np.asarray(estimate(acted, np.asarray(last[-1])), float)  # dead reckoning
+            if x is not None or blind:
+                x = x if x is not None else np.full(3, np.nan)
                 w = np.asarray(policy(x), float)
                 u = arm.send(w, settings.command_duration)
                 clamped += int(np.max(np.abs(np.asarray(u) - w)) > 1e-9)
+                acted = x
             else:  # hold: there is no state to act on (move_to has set last_command)
                 assert arm.last_command is not None
                 w = np.array(arm.last_command, float)

@@ -39,6 +39,7 @@ def run_sweep_job(
                 run.learner.policy,
                 kind="test",
                 rng=run.rng,
+                model=run.learner.model,
             )
             which = run.episode.model_controls
             tests.append(outcome(rec, run.learner, run.true_target, which).as_dict())

@@ -102,6 +102,67 @@ def test_the_random_walk_goes_on_while_the_block_is_hidden():
     assert np.all(moves > 0)  # every command after the block was lost is a new one
 
 
+class _HidingTracker:
+    """The real tracker, but the block counts as hidden (as behind the hand) at some steps."""
+
+    def __init__(self, tracker, hidden):
+        self.tracker, self.hidden, self.step = tracker, set(hidden), 0
+
+    def forget(self):
+        self.step = 0
+        self.tracker.forget()
+
+    def track(self, frame):
+        from server.robot.tracker import Observation
+
+        obs = self.tracker.track(frame)
+        self.step += 1
+        if self.step - 1 in self.hidden:
+            return Observation(False, None, None, 0, frame.timestamp, "hidden (test)")
+        return obs
+
+
+@pytest.mark.parametrize("when_lost", ["hold", "model"])
+def test_a_policy_trial_acts_on_the_models_estimate_while_the_block_is_hidden(seeded, when_lost):
+    """Where the block is lost, ``when_lost = "model"`` has the policy act on the estimate
+    one step on from the last state acted on (dead reckoning; here the arm's exact kinematics
+    as the model), so the commands go on and the estimate follows the block, nearer the
+    simulation's truth than the last tracked state; ``"hold"`` holds the last command. The
+    policy walks the pulses 0.04 ms a step whatever the state, and records what it got."""
+    from learner.gp import prior_mean
+    from server.pilco_rig import kinematic_prior, trial
+
+    sim, tracker, start = seeded
+    task = Task(2, 1)
+    prior = kinematic_prior(task, sim.settings, 1.0, "exact")
+
+    class Kinematics:  # a dynamics model whose mean step is the exact kinematics
+        def predict(self, z):
+            return prior_mean(prior, z), np.zeros((len(z), 3))
+
+    seen, step = [], np.array([0.04, 0.04, 0.04, -0.04])
+
+    def policy(x):
+        seen.append(np.array(x))
+        return start + step * len(seen)
+
+    ep = EpisodeSettings(when_lost=when_lost)
+    hiding = _HidingTracker(tracker, hidden=(3, 4, 5))
+    rec = trial(sim, hiding, task, ep, policy, model=Kinematics())
+    assert [k for k in range(len(rec.states)) if np.isnan(rec.states[k]).any()] == [3, 4, 5]
+    if when_lost == "hold":
+        assert len(seen) == ep.horizon - 3
+        np.testing.assert_allclose(rec.controls[3:6], [start + 3 * step] * 3)
+        return
+    assert len(seen) == ep.horizon
+    np.testing.assert_allclose(rec.controls, start + step * np.arange(1, 11)[:, None])
+    for k in (3, 4, 5):  # acted on the estimate, near where the block truly was (0.5-2.7
+        # cm: the servos' sag and landing error), the last tracked state 5-10 cm behind it
+        off = np.linalg.norm(seen[k] - rec.true_states[k])
+        stale = np.linalg.norm(rec.states[2] - rec.true_states[k])
+        assert off < 0.03 and off < stale / 2
+
+
 def test_a_session_stored_before_the_aim_coordinate_resumes_with_the_cost_it_had():
     """The worker reads a stored session's episode with ``EpisodeSettings.from_snapshot``: a
     snapshot without the aim settings (stored before they existed) keeps the cost of the
