@@ -151,7 +151,7 @@ def target_linearization(task: Task, settings: RigSettings):
     return (goal, *kinematics.position_map(u_goal, settings.servo, settings.arm))
 
 
-def kinematic_prior(task: Task, settings: RigSettings, fraction: float, form: str = "linearized"):
+def kinematic_prior(task: Task, settings: RigSettings, fraction: float, form: str):
     """The GP's prior mean of a step ``x_t - x_{t-1}`` at ``(x_{t-1}, u_{t-1})`` (camera frame):
     ``fraction * (k(u) - x)``, ``k(u) = R^T (p(u) - c)`` where the kinematics put the block for
     pulses u, seen from the camera at c with axes R. ``form``: ``"linearized"``, p linearized

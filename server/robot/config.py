@@ -191,6 +191,7 @@ class EpisodeSettings(_Settings):
         "exploration": 0.0,
         "model_controls": "sent",
         "wrist": "free",
+        "kinematic_prior_form": "linearized",
     }
 
     @classmethod
@@ -245,17 +246,18 @@ class EpisodeSettings(_Settings):
         ge=0,
         le=1,
         description="the dynamics model's prior mean from the arm's kinematics: a step moves "
-        "the block this fraction of the way to where the kinematics (linearized at the "
-        "target's pose, in the camera's frame) put it for the command, and the GP learns what "
-        "differs; where no trial went, the model then predicts what the kinematics say rather "
-        "than no motion; 0: a zero prior mean, as the paper",
+        "the block this fraction of the way to where the kinematics (kinematic_prior_form, in "
+        "the camera's frame) put it for the command, and the GP learns what differs; where no "
+        "trial went, the model then predicts what the kinematics say rather than no motion; "
+        "0: a zero prior mean, as the paper",
     )
     kinematic_prior_form: Literal["linearized", "exact"] = Field(
-        "linearized",
+        "exact",
         description="the kinematics of the dynamics model's prior mean (kinematic_prior > 0): "
-        "'linearized' at the target's pose, a few centimetres off far from it; 'exact', the "
-        "whole forward kinematics (a sum of sines of the pulses, whose moments under the "
-        "predicted spread are closed-form), right wherever the servos hold their pose",
+        "'exact', the whole forward kinematics (a sum of sines of the pulses, whose moments "
+        "under the predicted spread are closed-form), right wherever the servos hold their "
+        "pose; 'linearized' at the target's pose, centimetres off far from it (sessions "
+        "stored before the choice existed; docs/experiments.md, the fourteenth sweep)",
     )
     when_lost: Literal["hold", "model"] = Field(
         "hold",

@@ -330,8 +330,8 @@ def test_the_kinematic_prior_steps_the_block_to_where_the_simulated_arm_holds_it
     from server.pilco_rig import kinematic_prior
 
     task = Task(3, 1)
-    assert kinematic_prior(task, STIFF, 0.0) is None
-    W, w = kinematic_prior(task, STIFF, 1.0)
+    assert kinematic_prior(task, STIFF, 0.0, "linearized") is None
+    W, w = kinematic_prior(task, STIFF, 1.0, "linearized")
     assert W.shape == (3, 7)
     goal = task.target_position(STIFF)
     with SimRobot(STIFF, seed=0) as robot:
@@ -358,7 +358,7 @@ def test_the_exact_kinematic_prior_steps_the_block_where_the_arm_holds_it_far_fr
 
     task = Task(3, 1)
     exact = kinematic_prior(task, STIFF, 1.0, "exact")
-    linear = kinematic_prior(task, STIFF, 1.0)
+    linear = kinematic_prior(task, STIFF, 1.0, "linearized")
     goal = task.target_position(STIFF)
     start = task.start_pulses(STIFF)
     near = kinematics.degrees_to_pulses(
