@@ -121,7 +121,8 @@ def make_learner(
     config: LearnerConfig | None = None,
 ) -> Learner:
     """The learner of a task: the holding policy (``initial_policy``), the saturating cost
-    around ``target`` with the tower's penalty per obstacle centre (``cost_field.penalties``),
+    around ``target`` with the tower's penalties at the obstacle centres, of the shape
+    ``episode.tower_penalty`` (``cost_field.penalties``),
     charged also at ``episode.path_points`` evenly spaced points of each move, and, with
     ``episode.tilt_scale`` > 0, the held block's tilt as a costed coordinate of the controls,
     and the search's optimism ``episode.exploration``; p(x_0) = N(x0, (edge/4)^2 I). With
@@ -130,7 +131,7 @@ def make_learner(
     does (``learner.trajectory.StepLimit``); with ``episode.kinematic_prior`` > 0 the model's
     prior mean is the kinematics' (``kinematic_prior``)."""
     edge = settings.block.edge
-    obstacles = penalties(obstacle_centres, edge)
+    obstacles = penalties(obstacle_centres, edge, episode.tower_penalty, target)
     policy = initial_policy(task, settings, episode, x0, target, seed)
     config = config or default_learner_config(episode, seed)
     controls = control_coordinates(task, settings, episode)

@@ -442,8 +442,10 @@ class SceneView:
         """The cost function: a slice at the target's height, and optionally a cloud."""
         from .cost_field import cost_at
 
+        shape = row.config.get("episode", {}).get("tower_penalty", "centres")
+
         def cost(points):
-            return cost_at((points - c) @ R, row.target, edge, row.obstacles or [])
+            return cost_at((points - c) @ R, row.target, edge, row.obstacles or [], shape)
 
         sc = self.server.scene
         half, n = 0.15, 121

@@ -44,8 +44,12 @@ def _fig5b(out: Path, plt) -> None:
     target = task.target_position(settings)
     centres = [(o - c) @ R for o in task.obstacles(settings)]
 
+    plan = out / "plan.json"
+    stored = json.loads(plan.read_text()).get("settings", {}) if plan.exists() else {}
+    shape = stored.get("episode", {}).get("tower_penalty", "centres")
+
     def cost(points):
-        return cost_at(points, (target - c) @ R, edge, centres)
+        return cost_at(points, (target - c) @ R, edge, centres, shape)
 
     xs = np.linspace(target[0] - 0.12, target[0] + 0.12, 121)
     zs = np.linspace(0.0, target[2] + 0.12, 121)

@@ -320,6 +320,14 @@ class EpisodeSettings(_Settings):
         "the predictions cut the policy's outputs to max_step as the driver does "
         "(learner/trajectory.py, StepLimit)",
     )
+    tower_penalty: Literal["centres", "rim"] = Field(
+        "centres",
+        description="the shape of the tower's penalties (server/cost_field.py): centres, one "
+        "Gaussian per tower block on its centre (RSS 2011 Sec. V-C), which prices a held "
+        "block touching the top block no higher than the placement; rim, the top block's "
+        "replaced by Gaussians around its axis where the held block's centre is when it or a "
+        "finger touches the top block from the side",
+    )
     tower_penalties: bool | None = Field(
         None,
         description="headless runs (run, sweep): the tower's Gaussian penalties in the cost "

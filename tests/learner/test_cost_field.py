@@ -2,18 +2,52 @@
 point: the same saturating terms and the same tower penalties, against ``learner.Cost``."""
 
 import numpy as np
+import pytest
 
 from learner import Cost, block_widths
-from server.cost_field import cost_at, penalties
+from server.cost_field import RIM_POINTS, cost_at, penalties
 
 
-def test_cost_field_is_the_learners_cost_at_points():
+@pytest.mark.parametrize("shape", ["centres", "rim"])
+def test_cost_field_is_the_learners_cost_at_points(shape):
     rng = np.random.default_rng(0)
     edge, target = 0.04, np.array([0.02, -0.05, 1.1])
-    centres = [target + [0, 0.04, 0], target + [0, 0.08, 0]]
-    cost = Cost(target, block_widths(edge), penalties(centres, edge))
+    centres = [target + [0, 0.08, 0], target + [0, 0.04, 0]]  # the top block last; up is -y
+    obstacles = penalties(centres, edge, shape, target)
+    assert len(obstacles) == {"centres": 2, "rim": 1 + RIM_POINTS}[shape]
+    cost = Cost(target, block_widths(edge), obstacles)
     points = target + rng.normal(0, 0.05, (200, 3))
     np.testing.assert_allclose(
-        cost_at(points, target, edge, centres), cost(points), rtol=1e-12, atol=1e-12
+        cost_at(points, target, edge, centres, shape), cost(points), rtol=1e-12, atol=1e-12
     )
     assert cost_at(target, target, edge) == 0.0  # at the target, no obstacles: no cost
+
+
+def test_the_rim_lies_around_the_top_blocks_axis_below_the_target():
+    edge, target = 0.04, np.array([0.02, -0.05, 1.1])
+    top = target + [0, 0.04, 0]  # up is -y
+    rim = [c for c, _, _ in penalties([top], edge, "rim", target)]
+    rel = np.array(rim) - top
+    np.testing.assert_allclose(-rel[:, 1], 0.75 * edge)  # 3/4 of an edge up
+    np.testing.assert_allclose(np.hypot(rel[:, 0], rel[:, 2]), 1.2 * edge)
+    with pytest.raises(ValueError, match="target"):
+        penalties([top], edge, "rim")
+
+
+def test_the_apis_step_costs_use_the_sessions_penalty_shape():
+    from types import SimpleNamespace
+
+    from server.api.routes.trials import step_costs
+
+    edge, target = 0.04, [0.02, -0.05, 1.1]
+    top = [0.02, -0.01, 1.1]
+    graze = [0.068, -0.02, 1.1]  # beside the top block, under the target's height
+    for shape in ("centres", "rim"):
+        row = SimpleNamespace(
+            target=target, obstacles=[top], config={"episode": {"tower_penalty": shape}}
+        )
+        got = step_costs(row, [graze, None, target])
+        assert got[1] is None
+        np.testing.assert_allclose(got[0::2], cost_at([graze, target], target, edge, [top], shape))
+    old = SimpleNamespace(target=target, obstacles=[top], config={})  # stored before the setting
+    assert step_costs(old, [graze]) == [float(cost_at(graze, target, edge, [top]))]

@@ -465,3 +465,67 @@ def test_setup_two_starts_with_the_block_in_the_air():
 
     assert heights(RigSettings()).min() > 0.004  # the block's bottom above the table's top
     assert np.median(heights(RigSettings(start_clearance=0.012))) < 0.001  # on the table
+
+
+def _side_contacts(task: Task, heights, directions) -> list[np.ndarray]:
+    """Where the held block's centre is (arm frame) at the first contact with the tower's top
+    block when the stiff arm carries it slowly towards the tower's axis from the side, level,
+    ``h`` block edges above the top block's centre, from each horizontal ``direction``."""
+    settings = STIFF
+    edge = settings.block.edge
+    top = task.obstacles(settings)[-1]
+    onsets = []
+    with SimRobot(settings, n_tower=task.n_tower, seed=0) as robot:
+        for h in heights:
+            for d in directions:
+                d = np.asarray(d, float) / np.linalg.norm(d)
+                far = top + np.r_[2.0 * edge * d, h * edge]
+                near = top + np.r_[0.6 * edge * d, h * edge]
+                q = [kinematics.inverse(p, settings.arm) for p in (far + [0, 0, edge], far, near)]
+                pulses = [kinematics.degrees_to_pulses(qi, settings.servo) for qi in q]
+                robot.arm.move_to(pulses[0], 1.0)  # above, then down beside the tower
+                robot.rebuild_tower()
+                robot.arm.move_to(pulses[1], 1.0)
+                robot.clock.sleep_until(robot.clock.now() + 0.5)
+                t0 = robot.clock.now()
+                assert robot.collisions_since(t0) == 0
+                robot.arm.send(pulses[2], 3.0)  # slowly in, until it touches
+                while robot.collisions_since(t0) == 0 and robot.clock.now() < t0 + 3.5:
+                    robot.clock.sleep_until(robot.clock.now() + 0.01)
+                assert robot.collisions_since(t0) >= 1, (h, d)
+                onsets.append(robot.world.block_centre())
+    return onsets
+
+
+def test_the_rim_penalty_prices_a_side_contact_above_the_placement_and_the_papers_cannot():
+    """Ground truth of where a held block (or a finger) first touches the top block from the
+    side, in the band below the target's height: the paper's penalties (one Gaussian on the
+    block's centre) charge every such contact at most what they charge at the target, one
+    edge above the top block's centre; the rim's (``cost_field``, ``tower_penalty = "rim"``)
+    charge each of them more, in the camera's frame as in the arm's."""
+    from server.cost_field import cost_at
+
+    task = Task(2, 1)  # one tower block: the top block's penalty alone
+    settings = STIFF
+    edge, target = settings.block.edge, task.target_position(settings)
+    centres = task.obstacles(settings)
+    radial = np.asarray(settings.tower.position) / np.linalg.norm(settings.tower.position)
+    tangential = np.array([-radial[1], radial[0]])
+    onsets = _side_contacts(task, (0.45, 0.8), (-radial, tangential, -tangential))
+    top = centres[-1]
+    for p in onsets:  # beside the top block (an edge may graze it), below the target's height
+        assert np.linalg.norm((p - top)[:2]) > 0.6 * edge and (p - top)[2] < edge
+
+    def penalty(p, shape, to):
+        z, cs = to(target), [to(c) for c in centres]
+        return float(cost_at(to(p), z, edge, cs, shape) - cost_at(to(p), z, edge))
+
+    with SimRobot(settings, n_tower=1, seed=0) as robot:
+        for to in (
+            lambda p: np.asarray(p, float),
+            robot.to_camera,
+        ):  # the arm's frame, the camera's
+            at_target = {s: penalty(target, s, to) for s in ("centres", "rim")}
+            for p in onsets:
+                assert penalty(p, "centres", to) <= at_target["centres"] + 1e-9
+                assert penalty(p, "rim", to) > 2 * at_target["rim"]

@@ -54,8 +54,10 @@ def step_costs(row: SessionRow, states: list) -> list[float | None]:
     if row.target is None:
         return [None] * len(states)
     edge = row.config.get("sim", {}).get("block", {}).get("edge", 0.04)
+    shape = row.config.get("episode", {}).get("tower_penalty", "centres")
+    obstacles = row.obstacles or []
     return [
-        None if x is None or None in x else float(cost_at(x, row.target, edge, row.obstacles or []))
+        None if x is None or None in x else float(cost_at(x, row.target, edge, obstacles, shape))
         for x in states
     ]
 
