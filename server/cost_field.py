@@ -47,8 +47,9 @@ def _rim(top: np.ndarray, target: np.ndarray, edge: float) -> list[np.ndarray]:
 
 
 def penalty_spots(centres, edge: float, shape: str = "centres", target=None):
-    """``(centre, std)`` of each Gaussian penalty for the tower blocks at ``centres`` (the top
-    block last), in the frame of ``centres`` and ``target``."""
+    """``(centre, std)`` of each Gaussian penalty for the tower blocks at ``centres``, in the
+    frame of ``centres`` and ``target``. The rim's top block is the one nearest the target
+    (the target rests on it), in whatever order the centres come (an operator lists them)."""
     centres = [np.asarray(c, float) for c in centres]
     if shape not in SHAPES:
         raise ValueError(f"tower penalty shape {shape!r}: one of {SHAPES}")
@@ -56,8 +57,10 @@ def penalty_spots(centres, edge: float, shape: str = "centres", target=None):
         return [(c, PENALTY_STD * edge) for c in centres]
     if target is None:
         raise ValueError("the rim penalty needs the target, which says where up is")
-    rim = _rim(centres[-1], np.asarray(target, float), edge)
-    return [(c, PENALTY_STD * edge) for c in centres[:-1]] + [(p, RIM_STD * edge) for p in rim]
+    target = np.asarray(target, float)
+    top = int(np.argmin([np.linalg.norm(c - target) for c in centres]))
+    rim = [(p, RIM_STD * edge) for p in _rim(centres[top], target, edge)]
+    return [(c, PENALTY_STD * edge) for j, c in enumerate(centres) if j != top] + rim
 
 
 def penalties(centres, edge: float, shape: str = "centres", target=None) -> list[Penalty]:

@@ -32,6 +32,11 @@ def test_the_rim_lies_around_the_top_blocks_axis_below_the_target():
     np.testing.assert_allclose(np.hypot(rel[:, 0], rel[:, 2]), 1.2 * edge)
     with pytest.raises(ValueError, match="target"):
         penalties([top], edge, "rim")
+    below = top + [0, 0.04, 0]  # the rim goes round the block the target rests on, first or last
+    for centres in ([below, top], [top, below]):
+        got = [c for c, _, _ in penalties(centres, edge, "rim", target)]
+        np.testing.assert_allclose(got[0], below)
+        np.testing.assert_allclose(got[1:], rim)
 
 
 def test_the_apis_step_costs_use_the_sessions_penalty_shape():
