@@ -441,8 +441,9 @@ class SceneView:
     def _draw_cost(self, row, edge, target, R, c, show) -> None:
         """The cost function: a slice at the target's height, and optionally a cloud."""
         from .cost_field import cost_at
+        from .robot.config import EpisodeSettings
 
-        shape = row.config.get("episode", {}).get("tower_penalty", "centres")
+        shape = EpisodeSettings.from_snapshot(row.config.get("episode", {})).tower_penalty
 
         def cost(points):
             return cost_at((points - c) @ R, row.target, edge, row.obstacles or [], shape)

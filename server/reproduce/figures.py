@@ -32,7 +32,7 @@ def _fig5b(out: Path, plt) -> None:
     """The cost over the slice through the target (x-z plane of the arm frame, setup 2, B4),
     with the tower's penalties, and the last training trajectory of a with-obstacles run."""
     from ..cost_field import cost_at
-    from ..robot.config import RigSettings
+    from ..robot.config import EpisodeSettings, RigSettings
     from ..robot.kinematics import camera_pose
     from ..robot.tasks import Task
 
@@ -46,7 +46,7 @@ def _fig5b(out: Path, plt) -> None:
 
     plan = out / "plan.json"
     stored = json.loads(plan.read_text()).get("settings", {}) if plan.exists() else {}
-    shape = stored.get("episode", {}).get("tower_penalty", "centres")
+    shape = EpisodeSettings.from_snapshot(stored.get("episode", {})).tower_penalty
 
     def cost(points):
         return cost_at(points, (target - c) @ R, edge, centres, shape)

@@ -521,10 +521,8 @@ def test_the_rim_penalty_prices_a_side_contact_above_the_placement_and_the_paper
         return float(cost_at(to(p), z, edge, cs, shape) - cost_at(to(p), z, edge))
 
     with SimRobot(settings, n_tower=1, seed=0) as robot:
-        for to in (
-            lambda p: np.asarray(p, float),
-            robot.to_camera,
-        ):  # the arm's frame, the camera's
+        arm_frame = lambda p: np.asarray(p, float)  # noqa: E731
+        for to in (arm_frame, robot.to_camera):
             at_target = {s: penalty(target, s, to) for s in ("centres", "rim")}
             for p in onsets:
                 assert penalty(p, "centres", to) <= at_target["centres"] + 1e-9

@@ -11,6 +11,7 @@ from sqlmodel import Session, select
 
 from ...cost_field import cost_at
 from ...db import EventRow, ModelSnapshotRow, PolicySnapshotRow, PredictionRow, SessionRow, TrialRow
+from ...robot.config import EpisodeSettings
 from .. import schemas
 from ..deps import DB, Ctx, DBInt, Row, active_job, auth
 
@@ -54,7 +55,7 @@ def step_costs(row: SessionRow, states: list) -> list[float | None]:
     if row.target is None:
         return [None] * len(states)
     edge = row.config.get("sim", {}).get("block", {}).get("edge", 0.04)
-    shape = row.config.get("episode", {}).get("tower_penalty", "centres")
+    shape = EpisodeSettings.from_snapshot(row.config.get("episode", {})).tower_penalty
     obstacles = row.obstacles or []
     return [
         None if x is None or None in x else float(cost_at(x, row.target, edge, obstacles, shape))
