@@ -34,6 +34,7 @@ from .pilco_rig import (
 from .robot.config import EpisodeSettings, RigSettings, TrackerSettings
 from .robot.episode import TrialRecord
 from .robot.sim import SimRobot
+from .robot.survey import CameraPose, run_survey
 from .robot.tasks import Task
 from .robot.tracker import Tracker
 
@@ -92,6 +93,7 @@ class HeadlessRun:
     true_target: np.ndarray
     trials: list[TrialRecord] = field(default_factory=list)
     reports: list[TrialReport] = field(default_factory=list)
+    survey: dict | None = None  # the camera survey's report (episode.prior_camera = "survey")
 
 
 def start_run(
@@ -107,13 +109,21 @@ def start_run(
     robot = SimRobot(settings, task.n_tower, seed).__enter__()
     tracker = Tracker(settings.block.edge, TrackerSettings())
     x0, target = capture_start_and_target(robot, task, tracker, episode)
+    survey = None
+    if episode.prior_camera == "survey":  # as the real arm would: the tracker is seeded
+        rig, ep = robot, episode
+        survey = run_survey(
+            rig.arm, rig.camera, rig.clock, tracker, task, settings, ep.ramp, ep.observe
+        )
     if obstacles is None:
         obstacles = episode.tower_penalties
     use_obstacles = task.setup == 2 if obstacles is None else obstacles
     centres = [robot.to_camera(c) for c in task.obstacles(settings)] if use_obstacles else []
-    learner = make_learner(task, settings, x0, target, centres, seed, episode, config)
+    camera = None if survey is None else survey.pose
+    learner = make_learner(task, settings, x0, target, centres, seed, episode, config, camera)
     run = HeadlessRun(task, learner, robot, target, robot.target_state())
     run.tracker, run.episode, run.rng = tracker, episode, np.random.default_rng(seed)
+    run.survey = None if survey is None else survey.report(CameraPose.of_settings(settings))
     return run
 
 
@@ -184,6 +194,7 @@ def save_run(run: HeadlessRun, out: Path) -> Path:
                 "target": run.target.tolist(),
                 "true_target": run.true_target.tolist(),
                 "settings": run.robot.settings.model_dump(),
+                "camera_survey": run.survey,
                 "trials": trials,
                 "reports": [vars(r) for r in run.reports],
             },

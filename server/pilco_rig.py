@@ -35,6 +35,7 @@ from .forecast import Forecast, Tower, forecast
 from .robot import kinematics
 from .robot.config import EpisodeSettings, RigSettings
 from .robot.episode import TrialRecord, run_trial
+from .robot.survey import CameraPose
 from .robot.tasks import Task
 from .robot.tracker import Tracker
 
@@ -119,6 +120,7 @@ def make_learner(
     seed: int,
     episode: EpisodeSettings,
     config: LearnerConfig | None = None,
+    camera: CameraPose | None = None,
 ) -> Learner:
     """The learner of a task: the holding policy (``initial_policy``), the saturating cost
     around ``target`` with the tower's penalties at the obstacle centres, of the shape
@@ -129,7 +131,8 @@ def make_learner(
     ``episode.model_controls = "cut"`` the predictions cut the policy's outputs to
     ``limits.max_step`` from the last command, from the start pose's pulses on, as the driver
     does (``learner.trajectory.StepLimit``); with ``episode.kinematic_prior`` > 0 the model's
-    prior mean is the kinematics' (``kinematic_prior``)."""
+    prior mean is the kinematics' (``kinematic_prior``), seen from ``camera`` (default: the
+    pose ``settings.camera`` states)."""
     edge = settings.block.edge
     obstacles = penalties(obstacle_centres, edge, episode.tower_penalty, target)
     policy = initial_policy(task, settings, episode, x0, target, seed)
@@ -140,7 +143,9 @@ def make_learner(
     cut = None
     if episode.model_controls == "cut":
         cut = StepLimit.of(task.start_pulses(settings), settings.limits.max_step)
-    prior = kinematic_prior(task, settings, episode.kinematic_prior, episode.kinematic_prior_form)
+    prior = kinematic_prior(
+        task, settings, episode.kinematic_prior, episode.kinematic_prior_form, camera
+    )
     return Learner(policy, cost, x0, start_covariance(edge), config, cut, prior)
 
 
@@ -152,7 +157,13 @@ def target_linearization(task: Task, settings: RigSettings):
     return (goal, *kinematics.position_map(u_goal, settings.servo, settings.arm))
 
 
-def kinematic_prior(task: Task, settings: RigSettings, fraction: float, form: str):
+def kinematic_prior(
+    task: Task,
+    settings: RigSettings,
+    fraction: float,
+    form: str,
+    camera: CameraPose | None = None,
+):
     """The GP's prior mean of a step ``x_t - x_{t-1}`` at ``(x_{t-1}, u_{t-1})`` (camera frame):
     ``fraction * (k(u) - x)``, ``k(u) = R^T (p(u) - c)`` where the kinematics put the block for
     pulses u, seen from the camera at c with axes R. ``form``: ``"linearized"``, p linearized
@@ -162,7 +173,8 @@ def kinematic_prior(task: Task, settings: RigSettings, fraction: float, form: st
     moments at a Gaussian input are as exact as the GP's. None for ``fraction`` 0."""
     if not fraction:
         return None
-    R, c = kinematics.camera_pose(settings.camera.model_dump())
+    pose = camera or CameraPose.of_settings(settings)
+    R, c = pose.rotation, pose.centre
     if form == "exact":
         o, B, Omega, phi = kinematics.forward_sinusoids(settings.servo, settings.arm)
         W = fraction * np.hstack([-np.eye(3), np.zeros((3, 4))])

@@ -33,6 +33,7 @@ class Action(StrEnum):
     learn = "learn"
     test = "test"
     move = "move"
+    survey = "survey"
     confirm_limits = "confirm_limits"
     target = "target"
     stop = "stop"
@@ -56,6 +57,10 @@ class Facts:
     has_data: bool  # trials of this session or of its transfer sources
     last_job_interrupted: bool = False
     top_block: bool = False
+    needs_survey: bool = False  # the kinematic prior takes the camera's pose from a survey
+
+
+NOT_SEEDED = "the tracker is not seeded: seed the tracker by clicking the block"
 
 
 def blocked(action: Action, f: Facts) -> str | None:
@@ -92,15 +97,22 @@ def blocked(action: Action, f: Facts) -> str | None:
         )
     if action == Action.move:
         return None
+    if action == Action.survey:  # the arm carries the held block, the tracker follows it
+        return None if f.seeded else NOT_SEEDED
     if f.real and not f.target:  # the operator's first step on the real arm
         return (
             "measure the target first: put the block on the tower's top, press 'measure "
             "target' and click it (POST .../target), or give 'target'"
         )
     if not f.seeded:
-        return "the tracker is not seeded: seed the tracker by clicking the block"
+        return NOT_SEEDED
     if action == Action.capture:
-        return None
+        return (
+            "survey the camera first (POST .../camera/survey): the session's kinematic prior "
+            "sees the arm through the pose a survey measures"
+            if f.needs_survey
+            else None
+        )
     if not f.captured:
         return "capture the start state and the target first"
     if action in (Action.learn, Action.test) and not f.has_data:

@@ -18,7 +18,7 @@ import numpy as np
 from sqlmodel import Session, select
 
 from .db import PredictionRow, SessionRow, TrialRow
-from .robot.kinematics import camera_pose
+from .session_camera import camera_of
 
 CHI2_3_95 = 7.814727903251178  # 95% quantile of chi^2 with 3 degrees of freedom
 TABLE = ((0.2, 0.0, -0.01), (1.2, 1.0, 0.02))  # centre, dimensions (al5d.xml)
@@ -276,7 +276,8 @@ class SceneView:
         from .robot.tasks import Task
 
         settings = RigSettings.from_snapshot(row.config.get("sim", {}))
-        R, c = camera_pose(settings.camera.model_dump())
+        pose = camera_of(row.config)  # the survey's, where the session made one
+        R, c = pose.rotation, pose.centre
         task = Task(row.block, row.setup)
         show = {k: v.value for k, v in self.layers.items()}
         chosen = (

@@ -32,12 +32,18 @@ from . import pilco_rig
 from .robot.base import EStopped
 from .rules import Action, Facts, blocked
 from .safety import SafetyLine, Watchdog
+from .session_camera import camera_of, needs_survey
 from .transport import Reply
 from .transport import error as _error
 
 #: Seconds between an idle worker's looks for queued jobs the service did not wake it for.
 CLAIM_EVERY = 1.0
-MOVES = {"move": Action.move, "approach": Action.confirm_limits, "capture": Action.capture}
+MOVES = {
+    "move": Action.move,
+    "approach": Action.confirm_limits,
+    "capture": Action.capture,
+    "survey": Action.survey,
+}
 
 
 class JobCancelled(Exception):
@@ -155,6 +161,7 @@ class Worker:
             row.seed,
             self.episode,
             config,
+            camera_of(row.config),
         )
 
     def _warm(self) -> None:
@@ -264,6 +271,8 @@ class Worker:
                 return self._seed(int(args["u"]), int(args["v"]))
             if kind == "capture":
                 return self._capture(args)
+            if kind == "survey":
+                return self._survey()
             if kind == "approach":  # the web process stores the confirmation after this
                 return Reply(True, {"sent": self._approach()})
             if kind == "move":
@@ -292,6 +301,7 @@ class Worker:
             target=row.target is not None or args.get("target") is not None,
             captured=True,
             has_data=True,
+            needs_survey=needs_survey(row.config),
         )
 
     def _cut(self) -> Reply:
@@ -439,6 +449,40 @@ class Worker:
         return Reply(
             True, {"start_state": x0.tolist(), "target": target.tolist(), "obstacles": centres}
         )
+
+    def _survey(self) -> Reply:
+        """The camera's pose in the arm's frame, measured by carrying the held block through
+        the survey's poses (``robot/survey.py``; ``stop`` ends it between poses, e-stop in the
+        driver). Stored in the session's config (``camera_pose``) only once it is fitted; a
+        captured session's learner is built again on it."""
+        from .robot.survey import CameraPose, run_survey
+
+        r, ep = self.robot, self.episode
+        self.stop.clear()  # a stop sent before the survey is not for it
+        r.arm.close_gripper()
+        try:
+            survey = run_survey(
+                r.arm,
+                r.camera,
+                r.clock,
+                self.tracker,
+                self.task,
+                self.settings,
+                ep.ramp,
+                ep.observe,
+                stop=self.stop.is_set,
+            )
+        except (ValueError, InterruptedError) as e:  # too few poses seen, or stopped
+            return _error(409, f"survey: {e}")
+        report = survey.report(CameraPose.of_settings(self.settings))
+        row = self.store.session()
+        self.store.update(config={**row.config, "camera_pose": report})
+        short = {k: v for k, v in report.items() if k != "residuals_m"}
+        self.store.event("camera_survey", **short)
+        if row.start_state is not None and row.target is not None:
+            self.learner = self._rebuild_learner(self.store.session())
+            self._warm()
+        return Reply(True, report)
 
     # -- jobs --------------------------------------------------------------------------------
     def _run_job(self, job) -> None:

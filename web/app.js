@@ -187,7 +187,7 @@ function reasons() {
   const s = state.session;
   if (!s) return { all: "create or open a session" };
   const b = s.blocked;
-  return { capture: b.capture, random: b.random_trial, learn: b.learn, test: b.test, stop: b.stop,
+  return { survey: b.survey, capture: b.capture, random: b.random_trial, learn: b.learn, test: b.test, stop: b.stop,
     cancel: b.cancel, resume: b.resume, transfer: b.transfer };
 }
 
@@ -201,7 +201,7 @@ function render() {
   $("session-info").textContent = s ? `${s.task.block}, setup ${s.task.setup}, seed ${s.seed}, ` +
     `${s.trials} trials${s.estop ? " — E-STOP" : ""}` : "";
   const why = reasons();
-  const ids = ["capture", "random", "learn", "test", "stop", "cancel", "resume", "transfer"];
+  const ids = ["survey", "capture", "random", "learn", "test", "stop", "cancel", "resume", "transfer"];
   const shown = [];
   for (const id of ids) {
     const r = why.all || why[id];
@@ -565,6 +565,11 @@ $("target-mode").addEventListener("click", () => {
   state.clickMode = "target";
   tracker("click the block on the tower's top to measure the target");
 });
+$("survey").addEventListener("click", () => act("camera survey", async () => {
+  const r = await api("POST", `/api/sessions/${state.sid}/camera/survey`);
+  log(`camera surveyed at ${r.poses} poses: residual ${(100 * r.rms_residual_m).toFixed(1)} cm rms, ` +
+    `${r.from_settings_deg.toFixed(1)} deg and ${(100 * r.from_settings_m).toFixed(1)} cm from the settings' pose`);
+}));
 $("capture").addEventListener("click", () => act("capture", async () => {
   let body = state.obstacles === "on" ? { obstacles: true } : state.obstacles === "off" ? { obstacles: false } : {};
   if (state.detected) body = { obstacles: state.detected.filter((o) => o.use).map((o) => o.center) };

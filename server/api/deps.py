@@ -17,6 +17,7 @@ from ..db import JobRow, SessionRow, TrialRow
 from ..manager import Manager, WorkerGone
 from ..robot.lynx import LynxCalibration
 from ..rules import ACTIVE, Action, Facts, blocked, reasons
+from ..session_camera import needs_survey
 from ..settings import ServiceSettings
 from . import schemas
 
@@ -136,6 +137,7 @@ def facts(d: Session, row: SessionRow, **given) -> Facts:
         has_data=has_data(d, row),
         last_job_interrupted=last is not None and last.status == "interrupted",
         top_block=row.block >= 6,
+        needs_survey=needs_survey(row.config),
     )
     return Facts(**{**known, **given})
 

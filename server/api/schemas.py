@@ -59,8 +59,17 @@ class TaskIn(_In):
 
 
 class EpisodeIn(_In):
+    """What a session may choose of its episode (server/robot/config.py, EpisodeSettings,
+    documents each field); unset: the default. The last five are the protocol of
+    docs/reproduction.md that adds the kinematics to the paper's learner."""
+
     horizon: int = Field(10, ge=1, le=100, description="control steps per trial")
     rate: float = Field(2.0, gt=0, le=50, description="control rate (Hz)")
+    kinematic_prior: float | None = Field(None, ge=0, le=1)
+    path_points: int | None = Field(None, ge=0, le=8)
+    tower_penalty: Literal["centres", "rim"] | None = None
+    prior_camera: Literal["settings", "survey"] | None = None
+    when_lost: Literal["hold", "model"] | None = None
 
 
 class HardwareIn(_In):
@@ -168,6 +177,32 @@ class CapturePublic(BaseModel):
     start_state: list[float]
     target: list[float]
     obstacles: list[list[float]]
+
+
+class CameraPosePublic(BaseModel):
+    """The camera's pose in the arm's frame: ``p_arm = rotation @ x_cam + centre``."""
+
+    source: Literal["survey", "settings"] = Field(
+        description="'survey': measured by POST .../camera/survey; 'settings': as "
+        "CameraSettings states it"
+    )
+    rotation: list[list[float]] = Field(description="the camera's x, y, z axes as columns")
+    centre: list[float] = Field(description="the camera's centre (m)")
+    poses: int | None = Field(None, description="survey: the poses the fit rests on")
+    lost: int | None = Field(None, description="survey: poses where the block was not seen")
+    rms_residual_m: float | None = Field(
+        None,
+        description="survey: the fit's rms distance between the kinematics' and the "
+        "tracked block centres",
+    )
+    max_residual_m: float | None = None
+    residuals_m: list[float] | None = None
+    from_settings_deg: float | None = Field(
+        None, description="survey: the angle between the fitted and the settings' axes"
+    )
+    from_settings_m: float | None = Field(
+        None, description="survey: the distance between the fitted and the settings' centres"
+    )
 
 
 class JobCreate(_In):

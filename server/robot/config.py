@@ -259,6 +259,14 @@ class EpisodeSettings(_Settings):
         "pose; 'linearized' at the target's pose, centimetres off far from it (sessions "
         "stored before the choice existed; docs/experiments.md, the fourteenth sweep)",
     )
+    prior_camera: Literal["settings", "survey"] = Field(
+        "settings",
+        description="the camera pose (in the arm's frame) the kinematic prior sees the "
+        "kinematics through: 'settings', CameraSettings' position and look_at (exact in the "
+        "simulation, typed by hand on the real arm); 'survey', the pose a survey of the arm "
+        "measured (POST .../camera/survey, server/robot/survey.py), which the session then "
+        "needs before its capture",
+    )
     when_lost: Literal["hold", "model"] = Field(
         "hold",
         description="what a policy trial does while the tracker has lost the block: 'hold', "

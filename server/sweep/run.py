@@ -62,4 +62,5 @@ def run_sweep_job(
         "test_tower_displaced": [t["tower_displaced"] for t in tests],
         "test_tilt_deg": [t["tilt_deg"] for t in tests],
         "seconds": time.perf_counter() - t0,
+        **({"camera_survey": run.survey} if run.survey else {}),
     }

@@ -128,3 +128,21 @@ def test_estop_cuts_a_capture(service):
     assert cap["response"].status_code == 409 and "held" in cap["response"].json()
     row = c.get(f"/api/sessions/{sid}").json()
     assert row["start_state"] is None and row["estop"]  # nothing stored by the cut capture
+
+
+def test_estop_cuts_a_camera_survey(service):
+    c = service.client
+    sid = c.post("/api/sessions", json={"driver": "sim", "realtime": True}).json()["id"]
+    pixel = c.get(f"/api/sessions/{sid}/tracker/suggest").json()
+    assert c.post(f"/api/sessions/{sid}/tracker/seed", json=pixel).status_code == 200
+    th, cut = in_thread(lambda: c.post(f"/api/sessions/{sid}/camera/survey"))
+    time.sleep(2.5)  # past the ramp to the start pose, between the survey's poses
+    body, _ = estop(service, sid)
+    assert body["held"] and body["held_after_s"] <= HOLD_WITHIN, body
+    th.join(10)
+    assert cut["response"].status_code == 409 and "held" in cut["response"].json()
+    assert cut["seconds"] < 4  # not the whole survey (a minute at the wall clock's pace)
+    assert c.get(f"/api/sessions/{sid}/camera/pose").json()["source"] == "settings"
+    assert not any(
+        e["kind"] == "camera_survey" for e in c.get(f"/api/sessions/{sid}/events").json()
+    )

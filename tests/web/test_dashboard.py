@@ -40,6 +40,8 @@ def test_operator_path_in_the_browser(service, page):
     expect(page.locator("#tracker-status")).to_contain_text("tracking")
     shot(page, "1-seeded")
 
+    page.click("#survey")  # the arm carries the block through the survey and back
+    expect(page.locator("#log")).to_contain_text("camera surveyed at", timeout=60_000)
     page.click("#capture")
     expect(page.locator("#random")).to_be_enabled(timeout=60_000)
     page.click("#random")

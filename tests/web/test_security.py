@@ -22,7 +22,8 @@ window.report = {opened: false, messages: 0, done: false};
   const posts = ["sessions/%(sid)d/estop/clear", "sessions/%(sid)d/resume",
                  "sessions/%(sid)d/capture", "sessions/%(sid)d/limits/confirm",
                  "sessions/%(sid)d/stop", "sessions/%(other)d/estop", "jobs/%(job)d/cancel",
-                 "sessions/%(sid)d/tracker/suggest", "sessions/%(other)d/obstacles/detect"];
+                 "sessions/%(sid)d/tracker/suggest", "sessions/%(other)d/obstacles/detect",
+                 "sessions/%(sid)d/camera/survey"];
   for (const p of posts) {
     try { await fetch(`${api}/${p}`, {method: "POST", mode: "no-cors"}); } catch (e) {}
     try { await fetch(`${api}/${p}`, {method: "POST", mode: "no-cors",

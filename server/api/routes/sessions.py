@@ -42,7 +42,7 @@ OWNED = (EventRow, JobRow, PredictionRow, ModelSnapshotRow, PolicySnapshotRow, T
 def create_session(body: schemas.SessionCreate, ctx: Ctx, d: DB):
     from ...robot.config import EpisodeSettings, RigSettings, TrackerSettings
 
-    episode = EpisodeSettings(horizon=body.episode.horizon, rate=body.episode.rate)
+    episode = EpisodeSettings(**body.episode.model_dump(exclude_none=True))
     config = {
         "sim": RigSettings().model_dump(mode="json"),
         "episode": episode.model_dump(mode="json"),

@@ -1,11 +1,12 @@
-"""The tracker: seed it by a click, the block's pixel (simulation), capture start and target,
-measure the target (real arm)."""
+"""The tracker: seed it by a click, the block's pixel (simulation), the camera's pose by a
+survey of the arm, capture start and target, measure the target (real arm)."""
 
 from __future__ import annotations
 
 from fastapi import APIRouter, Depends, HTTPException
 
 from ...rules import Action
+from ...session_camera import camera_of
 from .. import schemas
 from ..deps import DB, Ctx, Row, ask, auth, refuse_if_blocked
 
@@ -30,6 +31,25 @@ def suggest_pixel(row: Row, ctx: Ctx):
     if row.driver != "sim":
         raise HTTPException(409, "only the simulation knows where the block is")
     return ask(ctx, row.id, "suggest")
+
+
+@router.post("/camera/survey", response_model=schemas.CameraPosePublic)
+def survey_camera(row: Row, ctx: Ctx, d: DB):
+    """Measure the camera's pose in the arm's frame: the arm carries the held block from the
+    start pose through poses clear of the tower and back while the tracker follows it
+    (server/robot/survey.py); stored as the session's pose once fitted. The kinematic prior
+    and the 3-D view see the arm through it."""
+    refuse_if_blocked(Action.survey, d, row)
+    return {"source": "survey", **ask(ctx, row.id, "survey", timeout=300)}
+
+
+@router.get("/camera/pose", response_model=schemas.CameraPosePublic)
+def camera_pose(row: Row):
+    """The pose the session sees the arm through: its survey's, else the settings'."""
+    stored = row.config.get("camera_pose")
+    if stored:
+        return {"source": "survey", **stored}
+    return {"source": "settings", **camera_of(row.config).as_dict()}
 
 
 @router.post("/capture", response_model=schemas.CapturePublic)
