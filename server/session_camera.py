@@ -17,8 +17,10 @@ def camera_of(config: dict) -> CameraPose:
     return CameraPose.of_settings(RigSettings.from_snapshot(config.get("sim", {})))
 
 
-def needs_survey(config: dict) -> bool:
-    """The session's kinematic prior takes the camera's pose from a survey, and none is made."""
+def needs_survey(config: dict, real: bool) -> bool:
+    """The session's kinematic prior takes the camera's pose from a survey, and none is made:
+    on the real arm always (its ``CameraSettings`` are typed by hand), in the simulation with
+    ``episode.prior_camera = "survey"``."""
     episode = EpisodeSettings.from_snapshot(config.get("episode", {}))
-    wants = episode.prior_camera == "survey" and episode.kinematic_prior > 0
+    wants = episode.kinematic_prior > 0 and (real or episode.prior_camera == "survey")
     return wants and not config.get("camera_pose")

@@ -301,7 +301,7 @@ class Worker:
             target=row.target is not None or args.get("target") is not None,
             captured=True,
             has_data=True,
-            needs_survey=needs_survey(row.config),
+            needs_survey=needs_survey(row.config, not self.robot.ground_truth),
         )
 
     def _cut(self) -> Reply:

@@ -201,7 +201,7 @@ function render() {
   $("session-info").textContent = s ? `${s.task.block}, setup ${s.task.setup}, seed ${s.seed}, ` +
     `${s.trials} trials${s.estop ? " — E-STOP" : ""}` : "";
   const why = reasons();
-  const ids = ["survey", "capture", "random", "learn", "test", "stop", "cancel", "resume", "transfer"];
+  const ids = ["capture", "survey", "random", "learn", "test", "stop", "cancel", "resume", "transfer"];
   const shown = [];
   for (const id of ids) {
     const r = why.all || why[id];
@@ -549,7 +549,8 @@ $("create-form").addEventListener("submit", (ev) => {
   act("create", async () => {
     const s = await api("POST", "/api/sessions", { driver: f.get("driver"),
       task: { block: f.get("block"), setup: Number(f.get("setup")) }, seed: Number(f.get("seed")),
-      realtime: f.get("driver") === "sim" && f.get("realtime") === "on" });
+      realtime: f.get("driver") === "sim" && f.get("realtime") === "on",
+      episode: f.get("prior") === "paper" ? { kinematic_prior: 0 } : {} });
     state.obstacles = f.get("obstacles");
     log(`session ${s.id} created`);
     await loadSessions(s.id);

@@ -137,7 +137,7 @@ def facts(d: Session, row: SessionRow, **given) -> Facts:
         has_data=has_data(d, row),
         last_job_interrupted=last is not None and last.status == "interrupted",
         top_block=row.block >= 6,
-        needs_survey=needs_survey(row.config),
+        needs_survey=needs_survey(row.config, row.driver != "sim"),
     )
     return Facts(**{**known, **given})
 

@@ -192,6 +192,8 @@ class EpisodeSettings(_Settings):
         "model_controls": "sent",
         "wrist": "free",
         "kinematic_prior_form": "linearized",
+        "kinematic_prior": 0.0,
+        "tower_penalty": "centres",
     }
 
     @classmethod
@@ -242,14 +244,15 @@ class EpisodeSettings(_Settings):
         "(docs/experiments.md, the eleventh sweep)",
     )
     kinematic_prior: float = Field(
-        0.0,
+        1.0,
         ge=0,
         le=1,
         description="the dynamics model's prior mean from the arm's kinematics: a step moves "
         "the block this fraction of the way to where the kinematics (kinematic_prior_form, in "
         "the camera's frame) put it for the command, and the GP learns what differs; where no "
-        "trial went, the model then predicts what the kinematics say rather than no motion; "
-        "0: a zero prior mean, as the paper",
+        "trial went, the model then predicts what the kinematics say rather than no motion "
+        "(docs/reproduction.md: every block learned in one or two trials); 0: a zero prior "
+        "mean, as the paper",
     )
     kinematic_prior_form: Literal["linearized", "exact"] = Field(
         "exact",
@@ -263,9 +266,9 @@ class EpisodeSettings(_Settings):
         "settings",
         description="the camera pose (in the arm's frame) the kinematic prior sees the "
         "kinematics through: 'settings', CameraSettings' position and look_at (exact in the "
-        "simulation, typed by hand on the real arm); 'survey', the pose a survey of the arm "
-        "measured (POST .../camera/survey, server/robot/survey.py), which the session then "
-        "needs before its capture",
+        "simulation); 'survey', the pose a survey of the arm measured (POST "
+        ".../camera/survey, server/robot/survey.py), which the session then needs before its "
+        "capture. The real arm always takes a survey's: its settings are typed by hand",
     )
     when_lost: Literal["hold", "model"] = Field(
         "hold",
@@ -282,7 +285,7 @@ class EpisodeSettings(_Settings):
         "drops when released",
     )
     path_points: int = Field(
-        0,
+        2,
         ge=0,
         le=8,
         description="the tower's penalties are also charged at this many evenly spaced points "
@@ -329,12 +332,13 @@ class EpisodeSettings(_Settings):
         "(learner/trajectory.py, StepLimit)",
     )
     tower_penalty: Literal["centres", "rim"] = Field(
-        "centres",
+        "rim",
         description="the shape of the tower's penalties (server/cost_field.py): centres, one "
         "Gaussian per tower block on its centre (RSS 2011 Sec. V-C), which prices a held "
         "block touching the top block no higher than the placement; rim, the top block's "
         "replaced by Gaussians around its axis where the held block's centre is when it or a "
-        "finger touches the top block from the side",
+        "finger touches the top block from the side (the default: setup 2's training "
+        "collisions 54% -> 16%, docs/reproduction.md)",
     )
     tower_penalties: bool | None = Field(
         None,

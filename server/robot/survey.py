@@ -34,11 +34,18 @@ from .tracker import Tracker
 #: Distance kept between the tower's blocks and the arm's links (m), beyond the held block's
 #: half-diagonal for the hand and the block.
 MARGIN = 0.025
+#: How far below the kinematics the servos may hold the block (m): 1-2 cm on the simulated
+#: arm, the most at full reach.
+SAG = 0.02
 #: Samples of each link and of each move that ``clear`` checks.
 LINK_SAMPLES, MOVE_SAMPLES = 8, 24
 #: Fewest tracked poses a fit accepts: six points in general position over-determine the six
 #: parameters of a rigid transform by a factor three.
 MIN_POSES = 6
+#: Largest rms residual a fit is accepted with (m). The simulated arm's sag and landing error
+#: leave 0.8-2.1 cm (50 surveys); a tracker that follows something else than the held block,
+#: or a camera that moved, leaves the size of the survey's box.
+MAX_RMS = 0.035
 
 
 @dataclass(frozen=True)
@@ -90,26 +97,32 @@ def fit_pose(arm_points: ArrayLike, camera_points: ArrayLike) -> CameraPose:
 
 
 def clear(pulses: ArrayLike, task: Task, settings: RigSettings) -> bool:
-    """The arm at ``pulses`` (..., 4) keeps ``MARGIN`` from the tower's blocks and the table:
-    every link sampled, the hand and the held block with the block's half-diagonal more."""
+    """The arm at ``pulses`` (..., 4) keeps ``MARGIN`` from the tower's blocks: every link
+    sampled, the hand and the held block with the block's half-diagonal more, where the
+    kinematics put them and ``SAG`` lower (the servos sag under the arm's weight); the held
+    block stays off the table by ``SAG``."""
     q = kinematics.pulses_to_degrees(np.atleast_2d(pulses), settings.servo)
     e = settings.block.edge
-    tx, ty = settings.tower.position
-    top = task.n_tower * e
     s = np.linspace(0, 1, LINK_SAMPLES)[:, None]
     for pose in q:
         pts = kinematics.chain(pose, settings.arm)  # base, shoulder, elbow, wrist, block
+        if pts[-1, 2] - SAG < e / 2:  # the table: what start_clearance keeps at the start
+            return False
         for i, (a, b) in enumerate(itertools.pairwise(pts[1:])):
             reach = MARGIN + (e / np.sqrt(2) if i == 2 else 0.0)  # wrist to block: the hand
             along = a + s * (b - a)
-            out = np.maximum(np.abs(along[:, :2] - (tx, ty)) - e / 2, 0.0)
-            above = np.maximum(along[:, 2] - top, 0.0)
-            gap = np.hypot(np.hypot(out[:, 0], out[:, 1]), above)
-            if np.any(gap < reach):
-                return False
-        if pts[-1, 2] < e / 2 + MARGIN:
-            return False
+            for drop in (0.0, SAG):
+                if np.any(_gap(along - (0, 0, drop), task, settings) < reach):
+                    return False
     return True
+
+
+def _gap(points: np.ndarray, task: Task, settings: RigSettings) -> np.ndarray:
+    """The distance of each point (n, 3) from the tower's box (0 inside)."""
+    e = settings.block.edge
+    out = np.maximum(np.abs(points[:, :2] - settings.tower.position) - e / 2, 0.0)
+    above = np.maximum(points[:, 2] - task.n_tower * e, 0.0)
+    return np.hypot(np.hypot(out[:, 0], out[:, 1]), above)
 
 
 def _pulses(p: np.ndarray, settings: RigSettings) -> np.ndarray | None:
@@ -122,13 +135,15 @@ def _pulses(p: np.ndarray, settings: RigSettings) -> np.ndarray | None:
     return u if np.all(u >= lim.u_min) and np.all(u <= lim.u_max) else None
 
 
-def survey_points(task: Task, settings: RigSettings, per_axis: int = 3) -> list[np.ndarray]:
+def survey_points(
+    task: Task, settings: RigSettings, per_axis: int = 4, wider: float = 2.0, above: float = 3.0
+) -> list[np.ndarray]:
     """Block centres (arm frame) on a grid over the box spanned by the start and the target,
-    one edge wider on every side and two edges above the higher: those the arm reaches within
-    its limits and holds clear of the tower."""
+    ``wider`` edges wider on every side and ``above`` edges above the higher: those the arm
+    reaches within its limits and holds clear of the tower."""
     e = settings.block.edge
     s, t = task.start_position(settings), task.target_position(settings)
-    lo, hi = np.minimum(s, t) - e, np.maximum(s, t) + (e, e, 2 * e)
+    lo, hi = np.minimum(s, t) - wider * e, np.maximum(s, t) + (wider * e, wider * e, above * e)
     lo[2] = max(lo[2], e / 2 + settings.start_clearance)
     grid = itertools.product(*(np.linspace(lo[i], hi[i], per_axis) for i in range(3)))
     out = []
@@ -214,11 +229,21 @@ class Survey:
 
 
 def fit_survey(arm_points: ArrayLike, camera_points: ArrayLike, lost: int = 0) -> Survey:
+    """The fit of the survey's pairs; ValueError with fewer than ``MIN_POSES`` of them or an
+    rms residual above ``MAX_RMS``."""
     p, x = np.asarray(arm_points, float), np.asarray(camera_points, float)
     if len(p) < MIN_POSES:
         raise ValueError(f"the tracker found the block at {len(p)} poses; a fit needs {MIN_POSES}")
     pose = fit_pose(p, x)
-    return Survey(pose, p, x, np.linalg.norm(pose.to_arm(x) - p, axis=1), lost)
+    found = Survey(pose, p, x, np.linalg.norm(pose.to_arm(x) - p, axis=1), lost)
+    rms = float(np.sqrt(np.mean(found.residuals**2)))
+    if rms > MAX_RMS:
+        raise ValueError(
+            f"the tracked block does not follow the arm: {100 * rms:.1f} cm rms from the best "
+            f"rigid fit over {len(p)} poses (at most {100 * MAX_RMS:.1f}); is the tracker on "
+            "the held block, and did the camera move?"
+        )
+    return found
 
 
 def run_survey(
@@ -235,7 +260,8 @@ def run_survey(
 ) -> Survey:
     """Carry the held block along ``survey_route`` (each move over at least ``ramp`` s), wait
     ``observe`` s at each measured pose and take the median of ``frames`` tracked frames there;
-    fit the pose to the block centres the kinematics give for the commands sent. ``stop``
+    fit the pose to the block centres the kinematics give for the commands sent, from the
+    sixth pose on after each (``fit_survey``'s ValueError ends it early). ``stop``
     (called between poses) ends it with ``InterruptedError``; e-stop ends it in the driver
     (``EStopped``)."""
     arm_pts: list[np.ndarray] = []
@@ -255,6 +281,8 @@ def run_survey(
         q = kinematics.pulses_to_degrees(sent, settings.servo)
         arm_pts.append(kinematics.forward(q, settings.arm))
         cam_pts.append(seen)
+        if len(arm_pts) >= MIN_POSES:  # stop early where the block does not follow the arm
+            fit_survey(arm_pts, cam_pts, lost)
     return fit_survey(arm_pts, cam_pts, lost)
 
 

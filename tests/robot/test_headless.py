@@ -37,6 +37,7 @@ def _b2_session(seed: int) -> dict:
             "kinds": [r.kind for r in run.reports],
             "X": X,
             "Y": Y,
+            "prior": run.learner.prior,
             "target_error": float(np.linalg.norm(run.target - run.true_target)),
         }
     finally:
@@ -80,7 +81,8 @@ def test_learns_to_reach_the_b2_target_to_noise_level(b2_runs):
 
 
 def test_gp_infers_noise_of_the_papers_order(b2_runs):
-    """Fitted on all three runs' trials with a noise floor of 1 mm: the noise is found (well
+    """The learner's model (the kinematic prior's mean, the default, and a GP on what differs)
+    fitted on all three runs' trials with a noise floor of 1 mm: the noise is found (well
     above the floor on every output, not absorbed into the signal) and within the paper's
     upper bound of 2 cm (Sec. V-A), with signal-to-noise ratios above the paper's lower 2.
 
@@ -91,7 +93,7 @@ def test_gp_infers_noise_of_the_papers_order(b2_runs):
     noise), which is an open item."""
     X = np.vstack([run["X"] for run in b2_runs])
     Y = np.vstack([run["Y"] for run in b2_runs])
-    gp = GP.fit(X, Y, noise_floor=0.001)
+    gp = GP.fit(X, Y, noise_floor=0.001, mean=b2_runs[0]["prior"])  # the learner's model
     assert np.all(gp.noise_std >= 0.0015) and np.all(gp.noise_std <= 0.02), gp
     assert np.all(gp.snr >= 2.0) and np.all(gp.snr <= 30), gp.snr
 

@@ -60,6 +60,17 @@ def test_clear_keeps_the_held_block_off_the_tower_and_the_table():
     assert not survey.clear(_at((0.2, -0.1, e / 2)), task, SETTINGS)  # on the table
 
 
+def test_clear_allows_for_the_servos_sag(monkeypatch):
+    """A held block 2.5 cm beside B2's tower and 5.4 cm above its top clears it by the
+    kinematics, but the simulated arm holds it about 2 cm lower there, and touched the tower
+    on the way in (a survey over a wider box than the default)."""
+    task = Task(2, 2)
+    beside = _at((0.195, 0.03, 0.094))
+    assert not survey.clear(beside, task, SETTINGS)
+    monkeypatch.setattr(survey, "SAG", 0.0)
+    assert survey.clear(beside, task, SETTINGS)
+
+
 def test_every_command_of_the_route_is_clear_and_within_the_limits():
     lim = SETTINGS.limits
     for block in range(2, 7):
@@ -102,7 +113,7 @@ def test_a_survey_of_the_simulated_arm_touches_nothing_and_finds_its_camera(bloc
         assert robot.collisions_since(t0) == 0 and not robot.tower_displaced()
     angle, offset = found.pose.difference(truth)
     rms = float(np.sqrt(np.mean(found.residuals**2)))
-    assert angle < 8.0 and offset < 0.16 and rms < 0.025, (angle, offset, rms)
+    assert angle < 5.0 and offset < 0.12 and rms < 0.025, (angle, offset, rms)
     assert len(found.residuals) >= survey.MIN_POSES + 2 and found.lost <= 1
 
 
@@ -130,3 +141,14 @@ def test_a_headless_run_with_the_survey_sees_the_kinematics_through_the_fitted_p
         nominal = kinematic_prior(task, SETTINGS, 1.0, episode.kinematic_prior_form)
         assert all(np.allclose(a, b) for a, b in zip(run.learner.prior, want))
         assert not np.allclose(run.learner.prior[1], nominal[1])
+
+
+def test_a_block_that_does_not_follow_the_arm_is_refused():
+    """A tracker on something that stays put (or a camera that moved during the survey)."""
+    rng = np.random.default_rng(4)
+    p = rng.uniform(-0.1, 0.1, (10, 3))
+    with pytest.raises(ValueError, match="does not follow the arm"):
+        survey.fit_survey(p, np.full((10, 3), 1.2) + 0.002 * rng.normal(size=(10, 3)))
+    with pytest.raises(ValueError, match="a fit needs"):
+        survey.fit_survey(p[:5], p[:5])
+    assert survey.fit_survey(p, p).residuals.max() < 1e-12

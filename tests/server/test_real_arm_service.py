@@ -44,7 +44,8 @@ def _moves(board) -> list[np.ndarray]:
 def test_a_real_arm_session(rig, frames):
     service, board = rig
     c, pixel = service.client, frames[1]
-    s = c.post("/api/sessions", json={"task": {"block": "B2", "setup": 1}}).json()
+    body = {"task": {"block": "B2", "setup": 1}, "episode": {"kinematic_prior": 0}}
+    s = c.post("/api/sessions", json=body).json()  # the prior's survey: the next test
     sid = s["id"]
     assert s["driver"] == "lynx" and not s["limits_confirmed"]
 
@@ -99,6 +100,28 @@ def test_a_real_arm_session(rig, frames):
     time.sleep(0.1)
 
 
+def test_the_kinematic_prior_needs_a_survey_and_a_block_that_stays_put_fails_it(rig, frames):
+    """A real session with the kinematic prior (the default) cannot capture before a survey
+    has measured the camera's pose. The replayed frames show the block in one place whatever
+    the arm does, so the survey ends as soon as six poses show it, and stores nothing."""
+    service, board = rig
+    c, pixel = service.client, frames[1]
+    sid = c.post("/api/sessions", json={"task": {"block": "B2", "setup": 1}}).json()["id"]
+    r = c.post(f"/api/sessions/{sid}/camera/survey")
+    assert r.status_code == 409 and "limits" in r.json()["detail"]
+    assert c.post(f"/api/sessions/{sid}/tracker/seed", json=dict(zip("uv", pixel))).is_success
+    assert c.post(f"/api/sessions/{sid}/target", json=dict(zip("uv", pixel))).is_success
+    assert c.post(f"/api/sessions/{sid}/limits/confirm").is_success
+    r = c.post(f"/api/sessions/{sid}/capture", json={})
+    assert r.status_code == 409 and "survey the camera" in r.json()["detail"]
+    before = len(_moves(board))
+    r = c.post(f"/api/sessions/{sid}/camera/survey")
+    assert r.status_code == 409 and "does not follow the arm" in r.json()["detail"], r.text
+    assert len(_moves(board)) > before  # the arm did move through the survey's first poses
+    assert c.get(f"/api/sessions/{sid}/camera/pose").json()["source"] == "settings"
+    assert c.post(f"/api/sessions/{sid}/capture", json={}).status_code == 409
+
+
 def test_calibration_is_edited_through_the_api_and_snapshotted(rig):
     service, board = rig
     c = service.client
@@ -128,7 +151,9 @@ def test_a_wrong_port_is_a_clear_error(rig):
 
 
 def _ready_real_session(c, pixel, **capture) -> int:
-    sid = c.post("/api/sessions", json={"task": {"block": "B2", "setup": 1}}).json()["id"]
+    """Captured without a survey: the replayed frames cannot give one (the paper's learner)."""
+    body = {"task": {"block": "B2", "setup": 1}, "episode": {"kinematic_prior": 0}}
+    sid = c.post("/api/sessions", json=body).json()["id"]
     assert c.post(
         f"/api/sessions/{sid}/tracker/seed", json={"u": pixel[0], "v": pixel[1]}
     ).is_success

@@ -14,7 +14,7 @@ from tests.web.test_security import fingerprint
 
 pytestmark = pytest.mark.slow  # a service
 
-PROTOCOL = {"kinematic_prior": 1.0, "path_points": 2, "tower_penalty": "rim"}
+PROTOCOL = {"kinematic_prior": 1.0}  # the default, said
 
 
 def test_a_survey_is_refused_until_the_tracker_is_seeded_and_while_e_stop_holds(service):

@@ -35,6 +35,7 @@ def test_real_arm_path_in_the_browser(rig, frames, page):
     (u, v) = frames[1]
     page.goto(service.url + "/")
     page.select_option("select[name=driver]", "lynx")
+    page.select_option("select[name=prior]", "paper")  # the replayed frames cannot survey
     page.click("#create")
     expect(page.locator("#limits-panel")).to_be_visible(timeout=30_000)
     expect(page.locator("#limits-text")).to_contain_text(
@@ -69,12 +70,33 @@ def test_real_arm_path_in_the_browser(rig, frames, page):
     assert not errors, errors
 
 
+def test_with_the_kinematic_prior_the_dashboard_asks_for_the_survey(rig, frames, page):
+    """The default prior on the real arm: capture waits for the camera survey, with the reason
+    shown; a survey on frames where the block does not follow the arm is refused and said."""
+    service, _ = rig
+    c, (u, v) = service.client, frames[1]
+    sid = c.post("/api/sessions", json={"task": {"block": "B2", "setup": 1}}).json()["id"]
+    for path, body in (("tracker/seed", {"u": u, "v": v}), ("target", {"u": u, "v": v})):
+        assert c.post(f"/api/sessions/{sid}/{path}", json=body).is_success
+    assert c.post(f"/api/sessions/{sid}/limits/confirm").is_success
+    page.goto(service.url + "/")
+    page.select_option("#session-select", str(sid))
+    expect(page.locator("#session-info")).to_contain_text("B2, setup 1", timeout=30_000)
+    expect(page.locator("#capture")).to_be_disabled(timeout=30_000)
+    expect(page.locator("#reason")).to_contain_text("survey the camera")
+    expect(page.locator("#survey")).to_be_enabled()
+    page.click("#survey")
+    expect(page.locator("#log")).to_contain_text("does not follow the arm", timeout=120_000)
+    expect(page.locator("#capture")).to_be_disabled()
+
+
 def test_a_risky_trial_is_asked_before_it_runs(rig, frames, page):
     """A tower block where the block is: the forecast beside the buttons says so, and a test
     run is sent with accept_risk only when the operator says yes to the dialog."""
     service, _ = rig
     c, (u, v) = service.client, frames[1]
-    sid = c.post("/api/sessions", json={"task": {"block": "B2", "setup": 1}}).json()["id"]
+    body = {"task": {"block": "B2", "setup": 1}, "episode": {"kinematic_prior": 0}}
+    sid = c.post("/api/sessions", json=body).json()["id"]
     for path, body in (
         ("tracker/seed", {"u": u, "v": v}),
         ("target", {"u": u, "v": v}),
