@@ -170,6 +170,10 @@ def measure(data: Path, tries: int = 5) -> list[dict]:
             ),
             ("capture: observe wait", lambda: _in_request(rig, uncaptured, "capture", {}, 1.8)),
             (
+                "camera survey: between its poses",
+                lambda: _in_request(rig, uncaptured, "camera/survey", None, 2.5),
+            ),
+            (
                 "limits/confirm: approach ramp",
                 lambda: _in_request(rig, sid, "limits/confirm", None, 0.6),
             ),
