@@ -26,16 +26,27 @@ QUICK = {"policy_maxiter": 20, "stall_restarts": 0}
 
 
 def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    return free_ports(1)[0]
+
+
+def free_ports(n: int) -> list[int]:
+    """``n`` distinct free ports: each socket stays bound until all are chosen, so that the
+    system cannot hand the same port out twice (it did: the service's API and its viser port
+    were once the same, and the service did not start)."""
+    sockets = [socket.socket() for _ in range(n)]
+    try:
+        for s in sockets:
+            s.bind(("127.0.0.1", 0))
+        return [s.getsockname()[1] for s in sockets]
+    finally:
+        for s in sockets:
+            s.close()
 
 
 class Service:
     def __init__(self, root: Path, extra_args=(), env=None, quick: bool = True):
         self.root = root
-        self.port = free_port()
-        self.viser_port = free_port()
+        self.port, self.viser_port = free_ports(2)
         self.db = root / "pilco.db"
         self.url = f"http://127.0.0.1:{self.port}"
         env = {
