@@ -473,6 +473,8 @@ class Worker:
                 stop=self.stop.is_set,
             )
         except (ValueError, InterruptedError) as e:  # too few poses seen, or stopped
+            if r.arm.estopped or self.line.estop.is_set():  # e-stop sets stop too
+                return self._cut()
             return _error(409, f"survey: {e}")
         report = survey.report(CameraPose.of_settings(self.settings))
         row = self.store.session()

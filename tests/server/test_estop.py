@@ -130,13 +130,17 @@ def test_estop_cuts_a_capture(service):
     assert row["start_state"] is None and row["estop"]  # nothing stored by the cut capture
 
 
-def test_estop_cuts_a_camera_survey(service):
+@pytest.mark.parametrize("delay", [1.8, 2.5])  # the wait at the start pose, the first move
+def test_estop_cuts_a_camera_survey(service, delay):
+    """Held, answered with where the arm holds, nothing stored: in a move (the driver refuses
+    the next command) as between poses (where the survey looks at its stop flag, which
+    e-stop sets too)."""
     c = service.client
     sid = c.post("/api/sessions", json={"driver": "sim", "realtime": True}).json()["id"]
     pixel = c.get(f"/api/sessions/{sid}/tracker/suggest").json()
     assert c.post(f"/api/sessions/{sid}/tracker/seed", json=pixel).status_code == 200
     th, cut = in_thread(lambda: c.post(f"/api/sessions/{sid}/camera/survey"))
-    time.sleep(2.5)  # past the ramp to the start pose, between the survey's poses
+    time.sleep(delay)
     body, _ = estop(service, sid)
     assert body["held"] and body["held_after_s"] <= HOLD_WITHIN, body
     th.join(10)
