@@ -111,9 +111,15 @@ def start_run(
     x0, target = capture_start_and_target(robot, task, tracker, episode)
     survey = None
     if episode.prior_camera == "survey":  # as the real arm would: the tracker is seeded
-        rig, ep = robot, episode
         survey = run_survey(
-            rig.arm, rig.camera, rig.clock, tracker, task, settings, ep.ramp, ep.observe
+            robot.arm,
+            robot.camera,
+            robot.clock,
+            tracker,
+            task,
+            settings,
+            episode.ramp,
+            episode.observe,
         )
     if obstacles is None:
         obstacles = episode.tower_penalties
