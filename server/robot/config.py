@@ -331,14 +331,23 @@ class EpisodeSettings(_Settings):
         "the predictions cut the policy's outputs to max_step as the driver does "
         "(learner/trajectory.py, StepLimit)",
     )
-    tower_penalty: Literal["centres", "rim"] = Field(
+    tower_penalty: Literal["centres", "rim", "solid"] = Field(
         "rim",
         description="the shape of the tower's penalties (server/cost_field.py): centres, one "
         "Gaussian per tower block on its centre (RSS 2011 Sec. V-C), which prices a held "
         "block touching the top block no higher than the placement; rim, the top block's "
         "replaced by Gaussians around its axis where the held block's centre is when it or a "
         "finger touches the top block from the side (the default: setup 2's training "
-        "collisions 54% -> 16%, docs/reproduction.md)",
+        "collisions 54% -> 16%, docs/reproduction.md); solid, the rim and flat Gaussians "
+        "that fill the top block's inside, which a move from beside the tower to its top can "
+        "cut through in one step",
+    )
+    path_combine: Literal["mean", "peak"] = Field(
+        "mean",
+        description="how a step's penalty combines the path points' with the state's: their "
+        "mean (a quadrature of the penalty's time average over the move) or their soft "
+        "maximum (learner/cost.py, path_softness ``PATH_SOFTNESS``), which charges a move "
+        "that cuts through a block in one step the block's penalty, not a third of it",
     )
     tower_penalties: bool | None = Field(
         None,

@@ -523,7 +523,8 @@ def test_the_rim_penalty_prices_a_side_contact_above_the_placement_and_the_paper
     with SimRobot(settings, n_tower=1, seed=0) as robot:
         arm_frame = lambda p: np.asarray(p, float)  # noqa: E731
         for to in (arm_frame, robot.to_camera):
-            at_target = {s: penalty(target, s, to) for s in ("centres", "rim")}
+            at_target = {s: penalty(target, s, to) for s in ("centres", "rim", "solid")}
             for p in onsets:
                 assert penalty(p, "centres", to) <= at_target["centres"] + 1e-9
                 assert penalty(p, "rim", to) > 2 * at_target["rim"]
+                assert penalty(p, "solid", to) > 2 * at_target["solid"]
