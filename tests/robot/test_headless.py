@@ -18,6 +18,7 @@ from server.robot.tasks import Task
 pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
 
 SEEDS = (0, 1, 2)
+ITERATIONS = 6  # trials: the random one and five policy trials
 
 
 def _compile_cache() -> None:
@@ -29,7 +30,7 @@ def _compile_cache() -> None:
 
 def _b2_session(seed: int) -> dict:
     """One fixed-seed learning run on B2 (setup 1), reduced to what the tests look at."""
-    run = run_session(Task(2, 1), iterations=10, seed=seed)
+    run = run_session(Task(2, 1), iterations=ITERATIONS, seed=seed)
     try:
         X, Y = run.learner.training_data()
         return {
@@ -47,8 +48,9 @@ def _b2_session(seed: int) -> dict:
 @pytest.fixture(scope="module")
 def b2_runs():
     """Three seeds, two at a time in fresh processes. One seed is not enough: the learning
-    run is chaotic in floating-point rounding (L-BFGS over 150 iterations, ten times), so a
-    numerically equivalent change to the learner moves a single run's curve by centimetres."""
+    run is chaotic in floating-point rounding (L-BFGS over 150 iterations, at every
+    iteration), so a numerically equivalent change to the learner moves a single run's curve
+    by centimetres."""
     with ProcessPoolExecutor(
         2, mp_context=multiprocessing.get_context("spawn"), initializer=_compile_cache
     ) as pool:
@@ -57,44 +59,42 @@ def b2_runs():
 
 def test_learns_to_reach_the_b2_target_to_noise_level(b2_runs):
     """The paper: ten trials (the random one included) generally suffice to bring the block
-    to noise level (about 1 cm) at the target, and one of four initialisations did not. Here
-    every seed learns (its best policy trial at least twice as close as the random trial), two
-    of three come within 2 cm (the robustness sweep's criterion) and one reaches 1 cm.
+    to noise level (about 1 cm) at the target, and one of four initialisations did not. With
+    the kinematic prior (the default) six do here: every seed's best policy trial within 1 cm
+    after five learning iterations, and within 2 cm after three.
 
-    The bounds are set from the distribution over 8 seeds, not from these three: B2 from setup
-    1's shared start, 22 cm below it, is the hardest block (docs/reproduction.md). In
-    ``data/reports/sweeps/model-controls-b2`` the best policy trial of seeds 0-7 is within 1 cm
-    in 3 (model on the commands as sent) and 4 (on the policy's outputs) of
-    8, and within 2 cm in 6 and 7 of 8. The test asked for two of three at 1 cm until the
-    default changed; these runs then gave 0.67, 5.73 and 1.46 cm (seed 1 stays 8-9 cm off for
-    eight trials), within what the 8 seeds show."""
-    learned = 0
+    The bounds are set from the distribution over 16 seeds, not from these three: B2 from
+    setup 1's shared start, 22 cm below it, is the hardest block (docs/reproduction.md). In
+    ``data/reports/sweeps/kinematic-prior-exact-b2b6`` the best of the first five policy
+    trials of seeds 0-15 is within 1 cm in 16 of 16 (0.10-0.37 cm), of the first three within
+    2 cm in 16 (0.14-1.39 cm); seeds 0-2 here: 0.21, 0.15, 0.37 and 1.39, 0.42, 0.59 cm. (With
+    the paper's zero prior mean, ten trials gave 3-4 of 8 seeds within 1 cm,
+    ``model-controls-b2``.)"""
     for run in b2_runs:
         d = run["distances"]
-        assert run["kinds"][0] == "random" and d[0] > 3.0
-        learned += min(d[1:]) <= d[0] / 2
+        assert run["kinds"][0] == "random" and d[0] > 3.0 and len(d) == ITERATIONS
         assert run["target_error"] < 0.005  # the captured target
     best = [min(run["distances"][1:]) for run in b2_runs]
-    assert learned == len(b2_runs), b2_runs
-    assert sum(b <= 2.0 for b in best) >= 2, best
-    assert min(best) <= 1.0, best
+    assert all(b <= 1.0 for b in best), best
+    early = [min(run["distances"][1:4]) for run in b2_runs]
+    assert all(b <= 2.0 for b in early), early
 
 
 def test_gp_infers_noise_of_the_papers_order(b2_runs):
     """The learner's model (the kinematic prior's mean, the default, and a GP on what differs)
-    fitted on all three runs' trials with a noise floor of 1 mm: the noise is found (well
-    above the floor on every output, not absorbed into the signal) and within the paper's
+    fitted on all three runs' trials with a noise floor of 0.1 mm: the noise is found (ten
+    times the floor on every output, not absorbed into the signal) and within the paper's
     upper bound of 2 cm (Sec. V-A), with signal-to-noise ratios above the paper's lower 2.
 
-    The simulated arm is less noisy than the paper's: pooled, seeds 0-2 give 3.6-5.5 mm and
-    ratios of 6-10 (seeds 0-3: 6.4-7.8 mm, 8-9), where the paper reports 0.5-2 cm and 2-6. The
-    figures move with the runs (2-6 mm, 7-17 before a learner change equal to 2e-10). These
-    bounds test the inference, not the simulator's noise calibration (servo jerk, sway, depth
-    noise), which is an open item."""
+    The simulated arm is less noisy than the paper's: pooled, seeds 0-2 give 1.7-2.9 mm and
+    ratios of 2.8-7.5 after six trials (3.6-5.5 mm and 6-10 after ten), where the paper reports
+    0.5-2 cm and 2-6; with a floor of 1 mm the same (1.7-2.9 mm). These bounds test the
+    inference, not the simulator's noise calibration (servo jerk, sway, depth noise,
+    docs/calibration.md)."""
     X = np.vstack([run["X"] for run in b2_runs])
     Y = np.vstack([run["Y"] for run in b2_runs])
-    gp = GP.fit(X, Y, noise_floor=0.001, mean=b2_runs[0]["prior"])  # the learner's model
-    assert np.all(gp.noise_std >= 0.0015) and np.all(gp.noise_std <= 0.02), gp
+    gp = GP.fit(X, Y, noise_floor=0.0001, mean=b2_runs[0]["prior"])  # the learner's model
+    assert np.all(gp.noise_std >= 0.001) and np.all(gp.noise_std <= 0.02), gp
     assert np.all(gp.snr >= 2.0) and np.all(gp.snr <= 30), gp.snr
 
 
