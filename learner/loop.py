@@ -53,19 +53,21 @@ class LearnerConfig:
     # its half range at the predicted mean of x_{T-1} (search.saturated): a servo kept at its
     # limit, where the squashing's gradient vanishes; None: only searches that end early.
     saturation_stall: float | None = 0.95
+    # a search also counts as stalled when its predicted J is above this fraction of the
+    # horizon T (each step's saturating cost is at most 1): the policy holds the state far
+    # from the target for most of the trial; None: not.
+    held_stall: float | None = None
     # with penalties along the moves (Cost.path): also search on the cost at the states only
     # from the current policy, then on the whole cost from where that ended (a continuation:
     # the states' cost lets a move jump over an obstacle that the path's cost walls off); the
     # lower J of the whole cost wins. No effect without path penalties.
     path_continuation: bool = False
-    # with obstacles in the cost, when a search stalls (as for stall_restarts) or ends with J
-    # above this fraction of the horizon T (each step's saturating cost is at most 1: the
-    # policy holds the state far from the target for most of the trial): also search on the
-    # cost without the obstacles from the current policy, then on the whole cost from where
-    # that ended, a continuation through a policy that reaches the target (a search held
-    # beside an obstacle, where every way to the target first climbs its penalty, escapes);
-    # the lower J of the whole cost wins. None: no such rescue. No effect without obstacles.
-    obstacle_rescue: float | None = None
+    # when a search stalls (as for stall_restarts) and the cost has obstacles: also search on
+    # the cost without them from the current policy, then on the whole cost from where that
+    # ended (a continuation through a policy that reaches the target: a search held beside an
+    # obstacle, where every way to the target first climbs its penalty, can escape); the
+    # lower J of the whole cost wins.
+    obstacle_rescue: bool = False
 
     def __post_init__(self) -> None:
         at_least = {
@@ -87,10 +89,8 @@ class LearnerConfig:
             raise ValueError(
                 f"saturation_stall must be in (0, 1] (or None), got {self.saturation_stall}"
             )
-        if self.obstacle_rescue is not None and not 0 < self.obstacle_rescue <= 1:
-            raise ValueError(
-                f"obstacle_rescue must be in (0, 1] (or None), got {self.obstacle_rescue}"
-            )
+        if self.held_stall is not None and not 0 < self.held_stall <= 1:
+            raise ValueError(f"held_stall must be in (0, 1] (or None), got {self.held_stall}")
         if self.noise_floor is not None and not self.noise_floor > 0:
             raise ValueError(f"noise_floor must be > 0 (or None), got {self.noise_floor}")
 
@@ -193,6 +193,8 @@ class Learner:
         c = self.config
         result = self._search(self.policy, c.restarts, c.seed + len(self.trials), progress)
         result.stall = stalled(result, c.policy_maxiter) or self._saturated(result)
+        if not result.stall and c.held_stall is not None and result.J > c.held_stall * c.horizon:
+            result.stall = f"held: J = {result.J:.3g} of at most {c.horizon} (saturating)"
         if result.stall and c.stall_restarts and not result.stopped:
             offset = len(result.runs)
             again = self._search(
@@ -208,7 +210,7 @@ class Learner:
                 result = again
             else:
                 result.runs += again.runs
-        if self._held(result):
+        if c.obstacle_rescue and result.stall and self.cost.obstacles and not result.stopped:
             result = self._continue(result, progress, self.cost.without_obstacles())
         with_path = self.cost.path.size and self.cost.obstacles
         if c.path_continuation and with_path and not result.stopped:
@@ -216,14 +218,6 @@ class Learner:
         self.last_search = result
         self.policy = result.policy
         return result
-
-    def _held(self, result: PolicySearchResult) -> bool:
-        """Whether ``obstacle_rescue`` runs after this search: obstacles in the cost, and the
-        search stalled or ended with J above the fraction of T."""
-        held = self.config.obstacle_rescue
-        if held is None or not self.cost.obstacles or result.stopped:
-            return False
-        return bool(result.stall) or result.J > held * self.config.horizon
 
     def _saturated(self, result: PolicySearchResult) -> str | None:
         """``search.saturated`` for the searched policy at the predicted mean of x_{T-1}."""
