@@ -334,10 +334,6 @@ class Cost:
             self.target, self.widths, self.obstacles, self.controls, exploration=self.exploration
         )
 
-    def without_obstacles(self) -> Cost:
-        """This cost without the obstacles' penalties: the saturating cost alone."""
-        return Cost(self.target, self.widths, (), self.controls, exploration=self.exploration)
-
     def with_target(self, target: ArrayLike) -> Cost:
         return Cost(
             target,

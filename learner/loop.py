@@ -53,21 +53,11 @@ class LearnerConfig:
     # its half range at the predicted mean of x_{T-1} (search.saturated): a servo kept at its
     # limit, where the squashing's gradient vanishes; None: only searches that end early.
     saturation_stall: float | None = 0.95
-    # a search also counts as stalled when its predicted J is above this fraction of the
-    # horizon T (each step's saturating cost is at most 1): the policy holds the state far
-    # from the target for most of the trial; None: not.
-    held_stall: float | None = None
     # with penalties along the moves (Cost.path): also search on the cost at the states only
     # from the current policy, then on the whole cost from where that ended (a continuation:
     # the states' cost lets a move jump over an obstacle that the path's cost walls off); the
     # lower J of the whole cost wins. No effect without path penalties.
     path_continuation: bool = False
-    # when a search stalls (as for stall_restarts) and the cost has obstacles: also search on
-    # the cost without them from the current policy, then on the whole cost from where that
-    # ended (a continuation through a policy that reaches the target: a search held beside an
-    # obstacle, where every way to the target first climbs its penalty, can escape); the
-    # lower J of the whole cost wins.
-    obstacle_rescue: bool = False
 
     def __post_init__(self) -> None:
         at_least = {
@@ -89,8 +79,6 @@ class LearnerConfig:
             raise ValueError(
                 f"saturation_stall must be in (0, 1] (or None), got {self.saturation_stall}"
             )
-        if self.held_stall is not None and not 0 < self.held_stall <= 1:
-            raise ValueError(f"held_stall must be in (0, 1] (or None), got {self.held_stall}")
         if self.noise_floor is not None and not self.noise_floor > 0:
             raise ValueError(f"noise_floor must be > 0 (or None), got {self.noise_floor}")
 
@@ -193,8 +181,6 @@ class Learner:
         c = self.config
         result = self._search(self.policy, c.restarts, c.seed + len(self.trials), progress)
         result.stall = stalled(result, c.policy_maxiter) or self._saturated(result)
-        if not result.stall and c.held_stall is not None and result.J > c.held_stall * c.horizon:
-            result.stall = f"held: J = {result.J:.3g} of at most {c.horizon} (saturating)"
         if result.stall and c.stall_restarts and not result.stopped:
             offset = len(result.runs)
             again = self._search(
@@ -210,11 +196,9 @@ class Learner:
                 result = again
             else:
                 result.runs += again.runs
-        if c.obstacle_rescue and result.stall and self.cost.obstacles and not result.stopped:
-            result = self._continue(result, progress, self.cost.without_obstacles())
         with_path = self.cost.path.size and self.cost.obstacles
         if c.path_continuation and with_path and not result.stopped:
-            result = self._continue(result, progress, self.cost.at_states_only())
+            result = self._continue(result, progress)
         self.last_search = result
         self.policy = result.policy
         return result
@@ -234,23 +218,22 @@ class Learner:
         return None if why is None else f"{why}, J = {result.J:.3g}"
 
     def _continue(
-        self, result: PolicySearchResult, progress: Progress | None, easier: Cost
+        self, result: PolicySearchResult, progress: Progress | None
     ) -> PolicySearchResult:
-        """A continuation (``path_continuation``, ``obstacle_rescue``): from the current
-        policy, a search on the ``easier`` cost, then one on the whole cost from its end; the
-        lower whole-cost J wins."""
+        """``path_continuation``: from the current policy, a search on the cost at the states
+        only, then one on the whole cost from its end; the lower whole-cost J wins."""
         seed = self.config.seed + len(self.trials)
         offset = len(result.runs)
 
         def shifted(k: int) -> Progress | None:
             return None if progress is None else lambda r, i, J: progress(offset + k + r, i, J)
 
-        first = self._search(self.policy, 0, seed, shifted(0), easier)
-        if first.stopped:  # the caller asked to stop: no second search
-            result.runs += first.runs
+        states = self._search(self.policy, 0, seed, shifted(0), self.cost.at_states_only())
+        if states.stopped:  # the caller asked to stop: no second search
+            result.runs += states.runs
             return result
-        whole = self._search(first.policy, 0, seed, shifted(1))
-        runs = result.runs + first.runs + whole.runs
+        whole = self._search(states.policy, 0, seed, shifted(1))
+        runs = result.runs + states.runs + whole.runs
         if whole.J < result.J:
             whole.runs, whole.best_run = runs, len(runs) - 1
             whole.initial_J, whole.stall, whole.rescued = result.initial_J, result.stall, False

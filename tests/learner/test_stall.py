@@ -156,35 +156,3 @@ def test_a_stop_in_the_continuation_runs_no_second_search():
     learner = _obstacle_learner(True)
     result = learner.improve_policy(progress=lambda r, i, J: r >= direct)
     assert len(result.runs) == direct + 1 and result.stopped and not result.continued
-
-
-def test_a_search_held_before_an_obstacle_escapes_through_the_cost_without_it():
-    """``held_stall``: the direct search ends with J above 0.85 T, the block held before the
-    penalty (here 9.20 of 10; it used all its iterations, so it did not end early); that counts
-    as a stall. ``obstacle_rescue`` then searches on the cost without the obstacles and on the
-    whole cost from there, and keeps the lower whole-cost J (here 8.76), priced on the whole
-    cost. Without the stall, or without obstacles, it does nothing."""
-    from dataclasses import replace
-
-    def learner(**kw):
-        out = _obstacle_learner(False, path=())
-        out.config = replace(out.config, **kw)
-        return out
-
-    plain = learner().improve_policy()
-    assert plain.stall is None and plain.J > 0.85 * 10
-    held = learner(held_stall=0.85).improve_policy()
-    assert held.stall is not None and held.stall.startswith("held")
-    assert learner(held_stall=0.95).improve_policy().stall is None
-    assert len(learner(obstacle_rescue=True).improve_policy().runs) == len(plain.runs)
-    rescuing = learner(held_stall=0.85, obstacle_rescue=True)
-    rescued = rescuing.improve_policy()
-    assert len(rescued.runs) == len(plain.runs) + 2 and rescued.continued
-    assert rescued.J < plain.J - 0.2
-    assert np.isclose(rescued.J, np.sum(rescuing.predict()[2]), rtol=1e-6)
-    assert not rescuing.cost.without_obstacles().obstacles
-    free = learner(held_stall=0.85, obstacle_rescue=True)
-    free.cost = free.cost.without_obstacles()
-    assert not free.improve_policy().continued
-    with pytest.raises(ValueError, match="held_stall"):
-        LearnerConfig(held_stall=0)
