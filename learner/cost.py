@@ -24,12 +24,6 @@ target on the tower). The move's term is what it adds to the state's cost,
 ``(1/(L+1)) sum_i (pen(x(lambda_i)) - pen(x_t))``, negative where the state is nearer an obstacle
 than the move. Under the rollout's joint Gaussian of (x_{t-1}, x_t), x(lambda) is Gaussian too
 (``expected_path_penalty``). Without ``path`` the penalties are the paper's, at the states only.
-A time average prices a contact by how long it lasts: a move that cuts through a tower block
-in one step pays a third of the block's penalty. With ``path_softness`` tau > 0 a step's
-penalty is instead the soft maximum of the expected penalties on the move and at its end,
-``tau log((1/(L+1)) (sum_i exp(E[pen(x(lambda_i))] / tau) + exp(E[pen(x_t)] / tau)))``:
-between their mean and their maximum (at most ``tau log(L+1)`` below it), the state's own
-penalty for a block at rest, and smooth for the search.
 
 Optionally the policy search is optimistic where the model is unsure (``exploration`` b < 0,
 the original code's ``cost.expl``): each target width's term adds b times its standard
@@ -47,7 +41,6 @@ from typing import Any, NamedTuple, TypeAlias
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jax.scipy.special import logsumexp
 
 from . import _jax  # float64, and the compiler options of every jit
 from .arrays import Array, ArrayLike
@@ -67,7 +60,6 @@ class CostArrays(NamedTuple):
     ctrl_offset: Array  # (K,)
     path: Array  # (L,) fractions of each move where the penalties are charged too (L = 0: none)
     exploration: Array  # (0,): none; (1,): b, times the target terms' std in the objective
-    path_softness: Array  # (0,): a step's penalty is the move's mean; (1,): tau of its soft max
 
 
 def block_widths(edge: float) -> np.ndarray:
@@ -172,8 +164,8 @@ def expected_path_penalty(
     """What the move x0 -> x1 adds to the cost of x1: ``(1/(L+1)) sum_i (E[pen(x(lambda_i))] -
     E[pen(x1)])`` over the L fractions ``c.path``, ``x(lambda) = (1 - lambda) x0 + lambda x1``,
     for jointly Gaussian x0 ~ N(m0, s0), x1 ~ N(m1, s1) with cov[x0, x1] = c01 (pure jax), so
-    that the step's penalty is the mean over the move's points and its end (or their soft
-    maximum, ``_combine``). Zero without path points or obstacles, and for a block at rest."""
+    that the step's penalty is the mean over the move's points and its end. Zero without path
+    points or obstacles, and for a block at rest."""
     if c.path.shape[0] == 0 or c.obs_centres.shape[0] == 0:
         return jnp.zeros(())
     per_obstacle = jax.vmap(gaussian_bump_expectation, in_axes=(None, None, 0, 0))
@@ -182,19 +174,8 @@ def expected_path_penalty(
         m, s = _interpolate(lam, m0, s0, m1, s1, c01)
         return jnp.sum(c.obs_weights * per_obstacle(m, s, c.obs_centres, c.obs_covs))
 
-    return _combine(c, jax.vmap(at)(c.path), at(jnp.ones(())))
-
-
-def _combine(c: CostArrays, on_path: Array, end: Array) -> Array:
-    """What the move's L penalties ``on_path`` add to its end's ``end``: their mean with it,
-    minus it; or, with ``c.path_softness`` tau, their soft maximum with it,
-    ``tau log((1/(L+1)) sum_i exp(p_i / tau))``, minus it. Both are 0 for a block at rest."""
-    L = on_path.shape[0]
-    if c.path_softness.shape[0] == 0:
-        return (jnp.sum(on_path) - L * end) / (L + 1)
-    tau = c.path_softness[0]
-    values = jnp.concatenate([on_path, end[None]])
-    return tau * (logsumexp(values / tau) - jnp.log(L + 1.0)) - end
+    L = c.path.shape[0]
+    return (jnp.sum(jax.vmap(at)(c.path)) - L * at(jnp.ones(()))) / (L + 1)
 
 
 def _penalties_at(c: CostArrays, x: Array) -> Array:
@@ -205,11 +186,12 @@ def _penalties_at(c: CostArrays, x: Array) -> Array:
 
 def point_path_penalty(c: CostArrays, x0: Array, x1: Array) -> Array:
     """What the straight move x0 -> x1 adds to the cost of x1 (``expected_path_penalty`` at
-    points, ``_combine``)."""
+    points): ``(1/(L+1)) sum_i (pen(x(lambda_i)) - pen(x1))``."""
     if c.path.shape[0] == 0 or c.obs_centres.shape[0] == 0:
         return jnp.zeros(())
+    L = c.path.shape[0]
     on_path = jax.vmap(lambda lam: _penalties_at(c, (1 - lam) * x0 + lam * x1))(c.path)
-    return _combine(c, on_path, _penalties_at(c, x1))
+    return (jnp.sum(on_path) - L * _penalties_at(c, x1)) / (L + 1)
 
 
 def point_cost(c: CostArrays, x: Array, u: Array) -> Array:
@@ -229,12 +211,11 @@ _path_jit = _jax.jit(jax.vmap(point_path_penalty, in_axes=(None, 0, 0)))
 
 class Cost:
     """``Cost(target, widths, obstacles=[(centre, cov, weight), ...], controls=(P, q),
-    path=(1/3, 2/3), exploration=0.0, path_softness=0.0)``; ``controls``: the costed
-    coordinates ``y = P u + q`` of the control (target 0); ``path``: the fractions of each move
-    where the obstacle penalties are charged too, a step's penalty being their mean with the
-    state's (``expected_path_penalty``; empty: at the states only, as the paper), or with
-    ``path_softness`` tau > 0 their soft maximum; ``exploration``: b of the search's optimism,
-    ``target_spread`` (0: none, as the paper)."""
+    path=(1/3, 2/3), exploration=0.0)``; ``controls``: the costed coordinates ``y = P u + q``
+    of the control (target 0); ``path``: the fractions of each move where the obstacle
+    penalties are charged too, a step's penalty being their mean with the state's
+    (``expected_path_penalty``; empty: at the states only, as the paper); ``exploration``:
+    b of the search's optimism, ``target_spread`` (0: none, as the paper)."""
 
     def __init__(
         self,
@@ -244,7 +225,6 @@ class Cost:
         controls: tuple[ArrayLike, ArrayLike] | None = None,
         path: ArrayLike = (),
         exploration: float = 0.0,
-        path_softness: float = 0.0,
     ):
         self.target = np.asarray(target, float).reshape(-1)
         self.widths = np.atleast_1d(np.asarray(widths, float))
@@ -262,9 +242,6 @@ class Cost:
         if np.any((self.path <= 0) | (self.path >= 1)):
             raise ValueError("path fractions must lie strictly between 0 and 1")
         self.exploration = float(exploration)
-        if path_softness < 0:
-            raise ValueError("path softness must be >= 0")
-        self.path_softness = float(path_softness)
         self.arrays = CostArrays(
             jnp.asarray(self.target),
             jnp.asarray(self.widths),
@@ -275,7 +252,6 @@ class Cost:
             jnp.asarray(self.ctrl_offset),
             jnp.asarray(self.path),
             jnp.asarray([self.exploration] if self.exploration else [], dtype=float),
-            jnp.asarray([self.path_softness] if self.path_softness else [], dtype=float),
         )
 
     @property
@@ -335,15 +311,7 @@ class Cost:
         )
 
     def with_target(self, target: ArrayLike) -> Cost:
-        return Cost(
-            target,
-            self.widths,
-            self.obstacles,
-            self.controls,
-            self.path,
-            self.exploration,
-            self.path_softness,
-        )
+        return Cost(target, self.widths, self.obstacles, self.controls, self.path, self.exploration)
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -357,8 +325,6 @@ class Cost:
             out["path"] = self.path.tolist()
         if self.exploration:
             out["exploration"] = self.exploration
-        if self.path_softness:
-            out["path_softness"] = self.path_softness
         return out
 
     @classmethod
@@ -370,7 +336,6 @@ class Cost:
             d.get("controls"),
             d.get("path", ()),
             d.get("exploration", 0.0),
-            d.get("path_softness", 0.0),
         )
 
     def __repr__(self) -> str:
@@ -378,5 +343,5 @@ class Cost:
             f"Cost(target={np.round(self.target, 4).tolist()}, "
             f"widths={self.widths.tolist()}, obstacles={len(self.obstacles)}, "
             f"control coordinates={len(self.ctrl_map)}, path={self.path.tolist()}, "
-            f"exploration={self.exploration}, path_softness={self.path_softness})"
+            f"exploration={self.exploration})"
         )

@@ -46,7 +46,6 @@ if TYPE_CHECKING:  # the real arm's worker never loads MuJoCo
 #: explain the noise away with short length-scales; the paper's inferred noise was 0.5-2 cm,
 #: so 5 mm is a safe prior. (tests/robot checks the noise a GP infers without this floor.)
 NOISE_FLOOR = 0.005
-PATH_SOFTNESS = 0.05  # tau of a step's soft maximum over its move (episode.path_combine)
 
 #: The 95% ellipsoid of a 3-D Gaussian: Mahalanobis distance^2 up to chi^2_3's 95% quantile.
 ELLIPSOID_95 = float(chi2.ppf(0.95, 3))
@@ -126,9 +125,7 @@ def make_learner(
     """The learner of a task: the holding policy (``initial_policy``), the saturating cost
     around ``target`` with the tower's penalties at the obstacle centres, of the shape
     ``episode.tower_penalty`` (``cost_field.penalties``),
-    charged also at ``episode.path_points`` evenly spaced points of each move (their mean
-    with the state's, or with ``episode.path_combine = "peak"`` their soft maximum, of
-    softness ``PATH_SOFTNESS``: within 0.05 ln 3 = 0.055 of the maximum for two points), and, with
+    charged also at ``episode.path_points`` evenly spaced points of each move, and, with
     ``episode.tilt_scale`` > 0, the held block's tilt as a costed coordinate of the controls,
     and the search's optimism ``episode.exploration``; p(x_0) = N(x0, (edge/4)^2 I). With
     ``episode.model_controls = "cut"`` the predictions cut the policy's outputs to
@@ -142,10 +139,7 @@ def make_learner(
     config = config or default_learner_config(episode, seed)
     controls = control_coordinates(task, settings, episode)
     path = np.arange(1, episode.path_points + 1) / (episode.path_points + 1)
-    softness = PATH_SOFTNESS if episode.path_combine == "peak" else 0.0
-    cost = Cost(
-        target, block_widths(edge), obstacles, controls, path, episode.exploration, softness
-    )
+    cost = Cost(target, block_widths(edge), obstacles, controls, path, episode.exploration)
     cut = None
     if episode.model_controls == "cut":
         cut = StepLimit.of(task.start_pulses(settings), settings.limits.max_step)

@@ -60,7 +60,7 @@ class TaskIn(_In):
 
 class EpisodeIn(_In):
     """What a session may choose of its episode (server/robot/config.py, EpisodeSettings,
-    documents each field); unset: the default. The last six are the protocol of
+    documents each field); unset: the default. The last five are the protocol of
     docs/reproduction.md that adds the kinematics to the paper's learner."""
 
     horizon: int = Field(10, ge=1, le=100, description="control steps per trial")
@@ -68,7 +68,6 @@ class EpisodeIn(_In):
     kinematic_prior: float | None = Field(None, ge=0, le=1)
     path_points: int | None = Field(None, ge=0, le=8)
     tower_penalty: Literal["centres", "rim", "solid"] | None = None
-    path_combine: Literal["mean", "peak"] | None = None
     prior_camera: Literal["settings", "survey"] | None = None
     when_lost: Literal["hold", "model"] | None = None
 

@@ -342,13 +342,6 @@ class EpisodeSettings(_Settings):
         "that fill the top block's inside, which a move from beside the tower to its top can "
         "cut through in one step",
     )
-    path_combine: Literal["mean", "peak"] = Field(
-        "mean",
-        description="how a step's penalty combines the path points' with the state's: their "
-        "mean (a quadrature of the penalty's time average over the move) or their soft "
-        "maximum (learner/cost.py, path_softness ``PATH_SOFTNESS``), which charges a move "
-        "that cuts through a block in one step the block's penalty, not a third of it",
-    )
     tower_penalties: bool | None = Field(
         None,
         description="headless runs (run, sweep): the tower's Gaussian penalties in the cost "

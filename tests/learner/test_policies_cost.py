@@ -305,58 +305,6 @@ def test_a_block_at_rest_pays_the_states_penalty_whatever_the_path_points():
         assert step > paper(through[1]) + 0.4  # the middle of the move is inside the block
 
 
-def test_the_soft_maximum_over_a_move_charges_its_peak_and_a_block_at_rest_its_state():
-    """``path_softness`` tau: a step's penalty is the soft maximum ``tau log mean_i
-    exp(p_i / tau)`` of the expected penalties at the move's points and its end, against each
-    point's expectation sampled from the pair (the soft maximum is 1-Lipschitz in the largest
-    error); observed moves against the points by hand; between the points' mean and their
-    maximum, within tau log(L+1) of it; and 0 for a block at rest."""
-    import jax.numpy as jnp
-
-    from learner.cost import expected_path_penalty
-
-    rng = np.random.default_rng(43)
-    b, tau = 0.04, 0.05
-    target = np.array([0.3, 0.1, 0.2])
-    top, cov = target + [0.0, 0.0, -b], (0.5 * b) ** 2 * np.eye(3)
-    path = (1 / 3, 2 / 3)
-    cost = Cost(target, block_widths(b), [(top, cov, 1.0)], path=path, path_softness=tau)
-    mean = Cost(target, block_widths(b), [(top, cov, 1.0)], path=path)
-
-    def pen(x):
-        d = x - top
-        return np.exp(-0.5 * np.einsum("...d,...d->...", d, d) / cov[0, 0])
-
-    def soft(values):  # (..., L + 1): the points' and the end's penalties
-        return tau * np.log(np.mean(np.exp(np.asarray(values) / tau), -1))
-
-    start, end = top + [-0.06, 0.0, -0.02], top + [0.03, 0.0, 0.025]
-    m = np.r_[start, end]  # through the top block
-    S, F = random_cov(rng, 6, scale=0.003)
-    pairs = sample(rng, m, F, N_MC)
-    per_point = np.stack(
-        [pen((1 - lam) * pairs[:, :3] + lam * pairs[:, 3:]) for lam in (*path, 1.0)], -1
-    )
-    mc, err = per_point.mean(0), 4 * per_point.std(0).max() / np.sqrt(N_MC)
-    moments = (m[:3], S[:3, :3], m[3:], S[3:, 3:], S[:3, 3:])
-    got = float(expected_path_penalty(cost.arrays, *(jnp.asarray(a) for a in moments)))
-    assert got == pytest.approx(soft(mc) - mc[-1], abs=err)
-    averaged = float(expected_path_penalty(mean.arrays, *(jnp.asarray(a) for a in moments)))
-    assert got > averaged + 0.1  # the move's peak, not its third
-
-    states = np.vstack([start, end, target, target])
-    points = np.stack([pen((1 - lam) * states[:-1] + lam * states[1:]) for lam in (*path, 1.0)], -1)
-    want = soft(points) - points[:, -1]
-    np.testing.assert_allclose(cost.path_penalties(states), want, rtol=1e-12, atol=1e-15)
-    assert want[2] == pytest.approx(0.0, abs=1e-15)  # at rest: the state's penalty alone
-    step = points[0, -1] + want[0]
-    assert points[0].mean() < step <= points[0].max()
-    assert step >= points[0].max() - tau * np.log(len(path) + 1)
-    assert Cost.from_dict(cost.to_dict()).path_softness == tau
-    with pytest.raises(ValueError):
-        Cost(target, block_widths(b), path=path, path_softness=-1.0)
-
-
 def test_holding_rbf_policy_holds_among_its_centres_and_lets_go_far_away():
     """``RBFPolicy.holding``: the squashed output of v among centres spread less than a
     length-scale (the GP mean of a constant: here off by up to 1.5% of the range), the
