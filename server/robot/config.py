@@ -332,15 +332,15 @@ class EpisodeSettings(_Settings):
         "(learner/trajectory.py, StepLimit)",
     )
     tower_penalty: Literal["centres", "rim", "solid"] = Field(
-        "rim",
+        "solid",
         description="the shape of the tower's penalties (server/cost_field.py): centres, one "
         "Gaussian per tower block on its centre (RSS 2011 Sec. V-C), which prices a held "
         "block touching the top block no higher than the placement; rim, the top block's "
         "replaced by Gaussians around its axis where the held block's centre is when it or a "
-        "finger touches the top block from the side (the default: setup 2's training "
-        "collisions 54% -> 16%, docs/reproduction.md); solid, the rim and flat Gaussians "
-        "that fill the top block's inside, which a move from beside the tower to its top can "
-        "cut through in one step",
+        "finger touches the top block from the side (setup 2's training collisions 54% -> "
+        "16%); solid (the default), the rim and flat Gaussians that fill the top block's "
+        "inside, which a move from beside the tower to its top can cut through in one step "
+        "(16% -> 1%, docs/reproduction.md)",
     )
     tower_penalties: bool | None = Field(
         None,
