@@ -73,7 +73,7 @@ def test_the_apis_step_costs_use_the_sessions_penalty_shape():
     edge, target = 0.04, [0.02, -0.05, 1.1]
     top = [0.02, -0.01, 1.1]
     graze = [0.068, -0.02, 1.1]  # beside the top block, under the target's height
-    for shape in ("centres", "rim"):
+    for shape in ("centres", "rim", "solid"):
         row = SimpleNamespace(
             target=target, obstacles=[top], config={"episode": {"tower_penalty": shape}}
         )
