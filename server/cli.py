@@ -37,10 +37,12 @@ DATA = Path(os.environ.get("PILCO_DATA", "data"))
 
 
 def _setup_numerics() -> None:
+    """One BLAS thread, and jax's compile cache: ``$PILCO_JAX_CACHE`` if set (as the service's
+    worker and the experiments' jobs read it), else ``data/jax-cache``."""
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     from learner import enable_compilation_cache
 
-    enable_compilation_cache(DATA / "jax-cache")
+    enable_compilation_cache(os.environ.get("PILCO_JAX_CACHE") or DATA / "jax-cache")
 
 
 def demo(trials: int, seed: int) -> int:
@@ -169,7 +171,7 @@ def _add_backend(p: argparse.ArgumentParser) -> None:
     )
 
 
-def run(args) -> int:
+def run(args, parser: argparse.ArgumentParser) -> int:
     _setup_numerics()
     os.environ.setdefault("MUJOCO_GL", "egl")
     import json
@@ -177,11 +179,18 @@ def run(args) -> int:
     from tqdm import tqdm
 
     from server.headless import next_trial, save_run, start_run
-    from server.robot.config import RigSettings
+    from server.pilco_rig import default_learner_config
     from server.robot.tasks import Task
+    from server.sweep import SettingError
+    from server.sweep.grid import apply
 
     task = Task(args.block, args.setup)
-    settings = RigSettings(realtime=args.realtime)
+    try:
+        rig, episode, learner = apply(dict(_one_protocol(parser, args.set, "run")))
+    except SettingError as e:
+        parser.error(str(e))
+    settings = rig.model_copy(update={"realtime": args.realtime or rig.realtime})
+    config = default_learner_config(episode, args.seed, **learner)
     started = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
     out = DATA / "runs" / f"B{task.block}-setup{task.setup}-seed{args.seed}-{started}"
     if not args.json:
@@ -189,7 +198,7 @@ def run(args) -> int:
             f"PILCO on the simulated arm: {task.name}, {args.iterations} trials "
             f"(1 random + {args.iterations - 1} learning iterations), seed {args.seed}"
         )
-    session = start_run(task, args.seed, settings=settings, obstacles=args.obstacles)
+    session = start_run(task, args.seed, settings, config, episode, obstacles=args.obstacles)
     for _ in tqdm(range(args.iterations), desc="run", unit="trial", file=sys.stderr):
         report = next_trial(session)
         tqdm.write(json.dumps(vars(report)) if args.json else report.line(), file=sys.stdout)
@@ -205,27 +214,34 @@ def run(args) -> int:
     return 0
 
 
-def reproduce(args, parser: argparse.ArgumentParser) -> int:
-    from server.reproduce import Plan
-    from server.reproduce import main as run_reproduction
+def _one_protocol(parser: argparse.ArgumentParser, texts: list[str], what: str) -> tuple:
+    """``--set PATH=VALUE`` options as ``((path, value), ...)``: one value each, once each."""
     from server.sweep import SettingError
     from server.sweep.grid import parse_set
 
     try:
-        parsed = [parse_set(text) for text in args.set]
+        parsed = [parse_set(text) for text in texts]
     except SettingError as e:
         parser.error(str(e))
     if any(len(values) != 1 for _, values in parsed):
-        parser.error("reproduce runs one protocol: give each --set one value")
+        parser.error(f"{what} runs one protocol: give each --set one value")
     if len({path for path, _ in parsed}) != len(parsed):
         parser.error("a setting is given twice")
+    return tuple((path, values[0]) for path, values in parsed)
+
+
+def reproduce(args, parser: argparse.ArgumentParser) -> int:
+    from server.reproduce import Plan
+    from server.reproduce import main as run_reproduction
+
+    changes = _one_protocol(parser, args.set, "reproduce")
     plan = Plan(
         blocks=tuple(args.blocks),
         seeds=tuple(_seeds(parser, args.seeds)),
         iterations=args.iterations,
         test_runs=args.test_runs,
         collision_trials=args.collision_trials,
-        changes=tuple((path, values[0]) for path, values in parsed),
+        changes=changes,
         transfer_rescue=args.transfer_rescue,
     )
     out = args.out or DATA / "reports" / "rss2011"
@@ -405,6 +421,14 @@ def _run_args(r: argparse.ArgumentParser) -> None:
         help="plan with the tower as Gaussian obstacles (default: setup 2 only)",
     )
     r.add_argument("--realtime", action="store_true", help="pace the simulation to real time")
+    r.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="PATH=VALUE",
+        help="a setting changed from the defaults, as sweep's --set names it, e.g. "
+        "learner.policy_maxiter=20 (repeat for more)",
+    )
 
 
 def _reproduce_args(rp: argparse.ArgumentParser) -> None:
@@ -507,7 +531,7 @@ COMMANDS = {
         _warmup_args,
         lambda a, p: warmup(a),
     ),
-    "run": ("a headless PILCO session on the simulated arm", _run_args, lambda a, p: run(a)),
+    "run": ("a headless PILCO session on the simulated arm", _run_args, run),
     "reproduce": (
         "the paper's experiments in simulation (Tables I-III)",
         _reproduce_args,

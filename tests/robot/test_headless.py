@@ -11,9 +11,10 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 import pytest
 
-from learner import GP
+from learner import GP, Learner
 from server.headless import run_session
 from server.robot.tasks import Task
+from tests.server.conftest import QUICK
 
 pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
 
@@ -115,6 +116,7 @@ def test_run_command_prints_one_json_object_per_trial(tmp_path):
             "--seed",
             "1",
             "--json",
+            *[a for k, v in QUICK.items() for a in ("--set", f"learner.{k}={v}")],
         ],
         capture_output=True,
         text=True,
@@ -134,3 +136,13 @@ def test_run_command_prints_one_json_object_per_trial(tmp_path):
     assert (saved[0] / "learner.npz").exists()
     trials = json.loads((saved[0] / "trials.json").read_text())["trials"]
     assert len(trials) == 2 and len(trials[1]["controls"]) == 10
+    config = Learner.load(saved[0] / "learner.npz").config  # --set reached the learner
+    assert (config.policy_maxiter, config.stall_restarts) == (20, 0)
+
+
+def test_run_command_refuses_an_unknown_setting_and_runs_nothing(tmp_path):
+    env = {**os.environ, "PILCO_DATA": str(tmp_path)}
+    cmd = [sys.executable, "-m", "server.cli", "run", "--set", "learner.no_such_thing=1"]
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120)
+    assert out.returncode == 2 and "no_such_thing" in out.stderr
+    assert not (tmp_path / "runs").exists()

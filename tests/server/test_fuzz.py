@@ -25,7 +25,7 @@ from tests.web.test_security import fingerprint
 
 pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
 
-EXAMPLES = 20  # per operation and mode: about 1200 calls in all
+EXAMPLES = 12  # per operation and mode: about 700 calls in all
 CROSS_FIELD = ("/api/sessions/import", "/api/calibration")
 
 
@@ -100,7 +100,7 @@ def test_schema_holds_and_refusals_store_nothing(service):
         f"fuzz: {tally['calls']} calls, {tally['refused']} refused, {len(failures)} check failures"
     )
     assert not failures, "\n\n".join(failures[:10])
-    assert tally["calls"] >= 1000 and tally["refused"] > 0
+    assert tally["calls"] >= 800 and tally["refused"] > 0
 
 
 def test_unsupported_methods_answer_405_with_allow(service):

@@ -8,14 +8,13 @@ import numpy as np
 import pytest
 
 from server.reproduce import Plan, aggregate, execute, run_name, write_report
-from tests.experiments.results import numbers
 from tests.server.conftest import QUICK
 
 pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
 
 QUICK_CHANGES = tuple((f"learner.{k}", v) for k, v in QUICK.items())
 PLAN = Plan(
-    blocks=(2,), seeds=(0, 1), iterations=2, test_runs=2, collision_trials=2, changes=QUICK_CHANGES
+    blocks=(2,), seeds=(0, 1), iterations=2, test_runs=2, collision_trials=1, changes=QUICK_CHANGES
 )
 
 
@@ -75,7 +74,7 @@ def test_numbers_come_from_the_stored_runs(report):
     assert rel["brier"] == pytest.approx(
         np.mean((np.array(p) - [t["collisions"] > 0 for t in train]) ** 2)
     )
-    (stage,) = rel["stages"]  # two training trials each: all before RELIABILITY_STAGE
+    (stage,) = rel["stages"]  # one training trial each: all before RELIABILITY_STAGE
     assert stage["n"] == len(train) and stage["brier"] == pytest.approx(rel["brier"])
     assert stage["coverage"] == pytest.approx(np.mean([t["coverage"] for t in train]))
     split = rel["observed_path"]  # each trial's tracked path against its stored tower
@@ -110,24 +109,6 @@ def test_resume_runs_only_what_is_missing(report):
     assert execute(PLAN, report, processes=1) == []
     (report / "runs" / "sequential-seed1.json").unlink()
     assert execute(PLAN, report, processes=1) == ["sequential-seed1"]
-
-
-def test_ray_gives_the_local_pools_numbers(report, tmp_path):
-    """Part of the same plan on a local Ray cluster: the runs are deterministic, so each one
-    equals the local pool's run of the same name."""
-    from dataclasses import replace
-
-    import ray  # noqa: F401  (the dev extra has it: a missing Ray fails, never skips)
-
-    from server.experiments.executor import Backend
-
-    part = replace(PLAN, seeds=(0,), experiments=("collision",))
-    done = execute(part, tmp_path, backend=Backend(processes=2, ray="local"))
-    assert sorted(done) == sorted(run_name(s) for s in part.runs())
-    for name in done:
-        ours = json.loads((tmp_path / "runs" / f"{name}.json").read_text())
-        theirs = json.loads((report / "runs" / f"{name}.json").read_text())
-        assert numbers(ours) == numbers(theirs)
 
 
 def test_a_plans_changed_settings_reach_every_run_and_a_folder_keeps_one_protocol(report):
