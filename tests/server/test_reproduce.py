@@ -1,6 +1,6 @@
-"""A reduced reproduction (one block, two seeds, two iterations, the suite's quick policy
+"""A reduced reproduction (one block, one seed, two iterations, the suite's quick policy
 search): the report's structure, its numbers recomputed from the stored runs, and resuming
-without re-running."""
+without re-running. Table I over several seeds is worked by hand in test_reproduce_tables.py."""
 
 import json
 
@@ -12,9 +12,10 @@ from tests.server.conftest import QUICK
 
 pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
 
+SEEDS = (0,)
 QUICK_CHANGES = tuple((f"learner.{k}", v) for k, v in QUICK.items())
 PLAN = Plan(
-    blocks=(2,), seeds=(0, 1), iterations=2, test_runs=2, collision_trials=1, changes=QUICK_CHANGES
+    blocks=(2,), seeds=SEEDS, iterations=2, test_runs=2, collision_trials=1, changes=QUICK_CHANGES
 )
 
 
@@ -33,7 +34,7 @@ def test_results_have_the_papers_tables(report):
     assert t1["criterion"] == {"median_distance_cm": 1.5, "deposit": 0.8, "test_runs": 2, "cap": 2}
     for kind in ("independent", "sequential"):
         per_seed = t1[kind]["B2"]["per_seed"]
-        assert set(per_seed) == {"0", "1"} and all(2 <= n <= 3 for n in per_seed.values())
+        assert set(per_seed) == {"0"} and all(2 <= n <= 3 for n in per_seed.values())
         assert t1[kind]["B2"]["trials"] == pytest.approx(np.mean(list(per_seed.values())))
     assert set(res["table2"]) >= {"independent", "sequential"}
     for key in ("without", "with"):
@@ -52,15 +53,15 @@ def test_results_have_the_papers_tables(report):
 def test_numbers_come_from_the_stored_runs(report):
     runs = {p.stem: json.loads(p.read_text()) for p in (report / "runs").glob("*.json")}
     res = aggregate(report)
-    tests = [t for s in (0, 1) for t in runs[f"independent-B2-seed{s}"]["iterations"][-1]["tests"]]
+    tests = [t for s in SEEDS for t in runs[f"independent-B2-seed{s}"]["iterations"][-1]["tests"]]
     assert res["table2"]["independent"]["B2"] == pytest.approx(
         np.mean([t["deposit"] for t in tests])
     )
-    train = [t for s in (0, 1) for t in runs[f"collision-B2-seed{s}-with"]["training"]]
+    train = [t for s in SEEDS for t in runs[f"collision-B2-seed{s}-with"]["training"]]
     assert res["table3"]["with"]["B2"]["collisions"] == pytest.approx(
         np.mean([t["collisions"] > 0 for t in train])
     )
-    train += [t for s in (0, 1) for t in runs[f"collision-B2-seed{s}-without"]["training"]]
+    train += [t for s in SEEDS for t in runs[f"collision-B2-seed{s}-without"]["training"]]
     for t in train:  # each iteration's policy search: the best J found, stalled, rescued
         search = t["search"]
         assert search["J"] <= search["initial_J"] and isinstance(search["rescued"], bool)
@@ -82,16 +83,16 @@ def test_numbers_come_from_the_stored_runs(report):
     assert split["collided_inside"] + split["collided_outside"] == sum(
         t["collisions"] > 0 for t in train
     )
-    d = [t["distance_cm"] for s in (0, 1) for t in runs[f"collision-B2-seed{s}-without"]["tests"]]
+    d = [t["distance_cm"] for s in SEEDS for t in runs[f"collision-B2-seed{s}-without"]["tests"]]
     assert res["table3"]["without"]["B2"]["distance_cm"]["mean"] == pytest.approx(np.mean(d))
     first = [
         t["distance_cm"]
-        for s in (0, 1)
+        for s in SEEDS
         for t in runs[f"independent-B2-seed{s}"]["iterations"][0]["tests"]
     ]
     assert res["fig5a"][1]["mean"] == pytest.approx(np.mean(first))
     # Table I: the iterations until the tests first met the criterion, or the cap
-    for s in (0, 1):
+    for s in SEEDS:
         its = runs[f"independent-B2-seed{s}"]["iterations"]
         met = [PLAN.meets(it["tests"]) for it in its]
         want = met.index(True) + 1 if any(met) else None
@@ -107,8 +108,8 @@ def test_numbers_come_from_the_stored_runs(report):
 
 def test_resume_runs_only_what_is_missing(report):
     assert execute(PLAN, report, processes=1) == []
-    (report / "runs" / "sequential-seed1.json").unlink()
-    assert execute(PLAN, report, processes=1) == ["sequential-seed1"]
+    (report / "runs" / "collision-B2-seed0-without.json").unlink()  # one learning iteration
+    assert execute(PLAN, report, processes=1) == ["collision-B2-seed0-without"]
 
 
 def test_a_plans_changed_settings_reach_every_run_and_a_folder_keeps_one_protocol(report):
