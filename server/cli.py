@@ -205,11 +205,12 @@ def run(args, parser: argparse.ArgumentParser) -> int:
     save_run(session, out)
     session.robot.__exit__(None, None, None)
     if not args.json:
-        model = session.learner.model
-        print(
-            f"GP noise std (cm): {[round(100 * float(v), 2) for v in model.noise_std]}, "
-            f"signal-to-noise: {[round(float(v), 1) for v in model.snr]}"
-        )
+        model = session.learner.model  # None after the random trial alone (--iterations 1)
+        if model is not None:
+            print(
+                f"GP noise std (cm): {[round(100 * float(v), 2) for v in model.noise_std]}, "
+                f"signal-to-noise: {[round(float(v), 1) for v in model.snr]}"
+            )
         print(f"trials and learner saved to {out}")
     return 0
 

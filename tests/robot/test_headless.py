@@ -146,3 +146,14 @@ def test_run_command_refuses_an_unknown_setting_and_runs_nothing(tmp_path):
     out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=120)
     assert out.returncode == 2 and "no_such_thing" in out.stderr
     assert not (tmp_path / "runs").exists()
+
+
+def test_run_command_with_the_random_trial_alone_saves_it(tmp_path):
+    """``--iterations 1``: no model is fitted, and the summary says so instead of failing."""
+    env = {**os.environ, "PILCO_DATA": str(tmp_path)}
+    cmd = [sys.executable, "-m", "server.cli", "run", "--iterations", "1", "--seed", "2"]
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "trial  0 random" in out.stdout and "GP noise" not in out.stdout
+    (saved,) = (tmp_path / "runs").iterdir()
+    assert len(json.loads((saved / "trials.json").read_text())["trials"]) == 1
