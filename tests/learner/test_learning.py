@@ -12,7 +12,7 @@ pytestmark = pytest.mark.slow  # a service, a learning run or a fuzz campaign
 def test_learner_reaches_the_target_within_noise_in_seven_trials(tmp_path):
     """Seven trials: seeds 0-2 reach the noise level (1.2 cm) at trial 5, the random trial
     being 0 (seed 0 0.41 cm, seed 1 0.53, seed 2 1.00) and stay within twice it to trial 9;
-    seed 3 stays 2.3-2.6 cm off through trial 9, so no length would make every seed pass."""
+    seed 3 ends 2.3-2.6 cm off in trials 6-9, so no length would make every seed pass."""
     session = learn_toy(trials=7, seed=0)
     d = np.array(session.final_distances)
     noise = np.sqrt(3) * ToyArm().obs_noise  # ~1.2 cm: the size of one measurement's error
