@@ -21,6 +21,6 @@ def needs_survey(config: dict, real: bool) -> bool:
     """The session's kinematic prior takes the camera's pose from a survey, and none is made:
     on the real arm always (its ``CameraSettings`` are typed by hand), in the simulation with
     ``episode.prior_camera = "survey"``."""
-    episode = EpisodeSettings.from_snapshot(config.get("episode", {}))
+    episode = EpisodeSettings.from_snapshot(config.get("episode", {}), strict=False)
     wants = episode.kinematic_prior > 0 and (real or episode.prior_camera == "survey")
     return wants and not config.get("camera_pose")

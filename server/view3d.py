@@ -444,7 +444,9 @@ class SceneView:
         from .cost_field import cost_at
         from .robot.config import EpisodeSettings
 
-        shape = EpisodeSettings.from_snapshot(row.config.get("episode", {})).tower_penalty
+        shape = EpisodeSettings.from_snapshot(
+            row.config.get("episode", {}), strict=False
+        ).tower_penalty
 
         def cost(points):
             return cost_at((points - c) @ R, row.target, edge, row.obstacles or [], shape)

@@ -46,7 +46,7 @@ def _fig5b(out: Path, plt) -> None:
 
     plan = out / "plan.json"
     stored = json.loads(plan.read_text()).get("settings", {}) if plan.exists() else {}
-    shape = EpisodeSettings.from_snapshot(stored.get("episode", {})).tower_penalty
+    shape = EpisodeSettings.from_snapshot(stored.get("episode", {}), strict=False).tower_penalty
 
     def cost(points):
         return cost_at(points, (target - c) @ R, edge, centres, shape)

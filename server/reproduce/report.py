@@ -194,9 +194,53 @@ def _observed_path_split(told: list[dict]) -> dict | None:
     return split if sum(split.values()) else None
 
 
+def _collision_runs(res: dict) -> int:
+    return sum(v["runs"] for rows in res["table3"].values() for v in rows.values())
+
+
+def _table3_lines(res: dict) -> list[str]:
+    """Table III, or one line where the folder holds no collision runs (setup 1 alone)."""
+    P = PAPER
+    lines = [
+        "",
+        "## Table III: collision avoidance (setup 2)",
+        "",
+    ]
+    if not _collision_runs(res):
+        return [*lines, "No collision runs in this folder (`pilco-lab reproduce collision`)."]
+    lines += [
+        "Collisions: the training trials in which, while the block was held, an arm link, a "
+        "finger or the block touched a tower block anywhere but the block's bottom on the top "
+        "face. Tower displaced: training trials after which a tower block had moved more than "
+        "3 mm or 3 degrees.",
+        "",
+        "| block | planning | collisions (ours; per seed) | tower displaced | deposit (ours; per"
+        " seed) | distance at T, cm (ours): mean +- std, median | collisions (paper) | "
+        "deposit (paper) | distance (paper) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for key in ("without", "with"):
+        for b, v in res["table3"][key].items():
+            d = v["distance_cm"]
+            pd = P["table3"][key]
+            j = int(b[1:]) - 2
+            lines.append(
+                f"| {b} | {key} obstacles | {_fmt(v['collisions'], True)} "
+                f"({_seeds(v.get('collisions_per_seed', {}), True)}) | "
+                f"{_fmt(v.get('tower_displaced'), True)} | {_fmt(v['deposit'], True)} "
+                f"({_seeds(v.get('deposit_per_seed', {}), True)}) | "
+                f"{_fmt(d['mean'])} +- {_fmt(d['std'])}, {_fmt(d.get('median'))} | "
+                f"{_fmt(pd['collisions'][j], True)} | "
+                f"{_fmt(pd['deposit'][j], True)} | {pd['distance_cm'][j]:.2f} |"
+            )
+    return lines
+
+
 def _reliability_lines(res: dict) -> list[str]:
     r = res.get("forecast_reliability")
     if not r or not r["trials"]:
+        if not _collision_runs(res):
+            return ["No collision runs in this folder."]
         return ["No stored forecasts (runs made before the forecast was recorded)."]
     lines = [
         "Before every setup-2 training trial, the probability that the held block or the "
@@ -455,34 +499,7 @@ def write_report(out: Path) -> Path:
             f"{_fmt(P['table2']['independent'].get(b), True)} | "
             f"{_fmt(P['table2']['sequential'].get(b), True)} |"
         )
-    lines += [
-        "",
-        "## Table III: collision avoidance (setup 2)",
-        "",
-        "Collisions: the training trials in which, while the block was held, an arm link, a "
-        "finger or the block touched a tower block anywhere but the block's bottom on the top "
-        "face. Tower displaced: training trials after which a tower block had moved more than "
-        "3 mm or 3 degrees.",
-        "",
-        "| block | planning | collisions (ours; per seed) | tower displaced | deposit (ours; per"
-        " seed) | distance at T, cm (ours): mean +- std, median | collisions (paper) | "
-        "deposit (paper) | distance (paper) |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for key in ("without", "with"):
-        for b, v in res["table3"][key].items():
-            d = v["distance_cm"]
-            pd = P["table3"][key]
-            j = int(b[1:]) - 2
-            lines.append(
-                f"| {b} | {key} obstacles | {_fmt(v['collisions'], True)} "
-                f"({_seeds(v.get('collisions_per_seed', {}), True)}) | "
-                f"{_fmt(v.get('tower_displaced'), True)} | {_fmt(v['deposit'], True)} "
-                f"({_seeds(v.get('deposit_per_seed', {}), True)}) | "
-                f"{_fmt(d['mean'])} +- {_fmt(d['std'])}, {_fmt(d.get('median'))} | "
-                f"{_fmt(pd['collisions'][j], True)} | "
-                f"{_fmt(pd['deposit'][j], True)} | {pd['distance_cm'][j]:.2f} |"
-            )
+    lines += _table3_lines(res)
     lines += [
         "",
         "## Fig. 5a: learning curve",

@@ -15,6 +15,10 @@ Driver = Literal["sim", "lynx"]  # the MuJoCo arm, or the real one on an SSC-32
 Baud = Literal[9600, 38400, 115200]  # the SSC-32's settable rates (no auto-baud)
 
 
+class RemovedSetting(ValueError):
+    """A stored snapshot holds a setting that was removed, with a value that no code runs now."""
+
+
 class _Settings(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
@@ -196,10 +200,26 @@ class EpisodeSettings(_Settings):
         "tower_penalty": "centres",
     }
 
+    #: Fields removed since, with the value whose behaviour today's code keeps: a snapshot
+    #: holding that value reads as today's settings. One holding another value ran with a
+    #: cost that is gone: it cannot be resumed, and only read (its views, ``strict=False``).
+    REMOVED: ClassVar[dict[str, object]] = {
+        "path_combine": "mean",  # "peak", the soft maximum over a move: removed in 6c843c7
+    }
+
     @classmethod
-    def from_snapshot(cls, stored: dict[str, object]) -> EpisodeSettings:
-        """The settings of a stored session (its config's ``episode``)."""
-        return cls.model_validate({**cls.ADDED_LATER, **stored})
+    def from_snapshot(cls, stored: dict[str, object], *, strict: bool = True) -> EpisodeSettings:
+        """The settings of a stored session (its config's ``episode``). ``strict``: a removed
+        setting with a value that today's code does not run raises ``RemovedSetting``."""
+        gone = {k: v for k, v in stored.items() if k in cls.REMOVED and v != cls.REMOVED[k]}
+        if gone and strict:
+            raise RemovedSetting(
+                "this snapshot ran with "
+                + ", ".join(f"{k}={v!r}" for k, v in gone.items())
+                + ", which today's code no longer runs (CHANGELOG.md): it can be read, not resumed"
+            )
+        kept = {k: v for k, v in stored.items() if k not in cls.REMOVED}
+        return cls.model_validate({**cls.ADDED_LATER, **kept})
 
     rate: float = Field(2.0, gt=0, description="control rate (Hz)")
     horizon: int = Field(10, ge=1, description="control steps per trial (T = horizon / rate)")

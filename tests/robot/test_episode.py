@@ -199,3 +199,17 @@ def test_a_session_stored_before_the_shared_start_resumes_from_its_own_start():
         assert np.allclose(
             task.start_position(new), Task(SHARED_FROM[setup], setup).start_position(old)
         )
+
+
+def test_a_snapshot_with_a_removed_setting_reads_as_today_only_where_today_runs_its_value():
+    """``EpisodeSettings.REMOVED``: a session (or report folder) stored while ``path_combine``
+    existed, with the mean that today's cost computes, reads as today's settings; one that ran
+    the removed soft maximum cannot be resumed, and its views still read it."""
+    from server.robot.config import RemovedSetting
+
+    now = EpisodeSettings().model_dump(mode="json")
+    assert EpisodeSettings.from_snapshot({**now, "path_combine": "mean"}) == EpisodeSettings()
+    peak = {**now, "path_combine": "peak", "tower_penalty": "solid"}
+    with pytest.raises(RemovedSetting, match="path_combine='peak'"):
+        EpisodeSettings.from_snapshot(peak)
+    assert EpisodeSettings.from_snapshot(peak, strict=False).tower_penalty == "solid"

@@ -48,3 +48,28 @@ def test_table1_counts_each_blocks_trials_to_the_criterion_and_the_cap_where_nev
     assert t1["speedup"] == pytest.approx(5.5 / 4.5)
     assert t1["speedup_per_seed"] == pytest.approx({0: 1.0, 1: 7 / 5})
     assert t1["criterion"] == {"median_distance_cm": 1.5, "deposit": 0.8, "test_runs": 2, "cap": 3}
+
+
+def test_the_defaults_reproduction_folder_resumes_under_todays_settings():
+    """``data/reports/rss2011-solid`` was stored while ``episode.path_combine`` existed (its
+    mean is today's cost): read as stored, its settings are today's with its own change."""
+    import json
+    from pathlib import Path
+
+    from server.reproduce.runs import _as_stored, _differences, resolved_settings
+
+    stored = json.loads(
+        (Path(__file__).parents[2] / "data/reports/rss2011-solid/plan.json").read_text()
+    )
+    assert stored["settings"]["episode"]["path_combine"] == "mean"
+    plan = Plan.from_dict(stored)
+    now = json.loads(json.dumps(resolved_settings(plan)))
+    assert _differences(_as_stored(stored["settings"], now), now) == []
+
+
+def test_table3_is_one_line_in_a_folder_without_collision_runs():
+    from server.reproduce.report import _reliability_lines, _table3_lines
+
+    empty = {"table3": {"without": {"B2": {"runs": 0}}, "with": {"B2": {"runs": 0}}}}
+    assert _table3_lines(empty)[-1].startswith("No collision runs in this folder")
+    assert _reliability_lines(empty) == ["No collision runs in this folder."]

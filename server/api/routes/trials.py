@@ -55,7 +55,7 @@ def step_costs(row: SessionRow, states: list) -> list[float | None]:
     if row.target is None:
         return [None] * len(states)
     edge = row.config.get("sim", {}).get("block", {}).get("edge", 0.04)
-    shape = EpisodeSettings.from_snapshot(row.config.get("episode", {})).tower_penalty
+    shape = EpisodeSettings.from_snapshot(row.config.get("episode", {}), strict=False).tower_penalty
     obstacles = row.obstacles or []
     return [
         None if x is None or None in x else float(cost_at(x, row.target, edge, obstacles, shape))
