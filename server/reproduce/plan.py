@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -39,8 +39,29 @@ class Plan:
             raise ValueError(f"transfer_rescue: one of {TRANSFER_RESCUES}")
 
     def protocol(self) -> dict[str, Any]:
-        """What must agree between a folder's stored runs and more runs made into it."""
-        return {"changes": list(self.changes), "transfer_rescue": self.transfer_rescue}
+        """What must agree between a folder's stored runs and more runs made into it: what
+        shapes a run and what scores it (the cap and the criterion are Table I's)."""
+        return {
+            "changes": list(self.changes),
+            "transfer_rescue": self.transfer_rescue,
+            "iterations": self.iterations,
+            "test_runs": self.test_runs,
+            "collision_trials": self.collision_trials,
+            "criterion_cm": self.criterion_cm,
+            "criterion_deposit": self.criterion_deposit,
+        }
+
+    def joined(self, other: Plan) -> Plan:
+        """This plan with ``other``'s blocks, seeds and experiments added: what a folder was
+        asked for over two commands of one protocol (its plan.json)."""
+        return replace(
+            self,
+            blocks=tuple(sorted({*self.blocks, *other.blocks})),
+            seeds=tuple(sorted({*self.seeds, *other.seeds})),
+            experiments=tuple(
+                e for e in EXPERIMENTS if e in self.experiments or e in other.experiments
+            ),
+        )
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Plan:

@@ -289,8 +289,10 @@ def execute_plan(
 ) -> Outcome:
     stored = out / "plan.json"
     settings = json.loads(json.dumps(resolved_settings(plan)))  # as stored: lists, not tuples
+    held = plan  # what the folder was asked for, over every command into it
     if stored.exists() and any((out / "runs").glob("*.json")):
         d = json.loads(stored.read_text())
+        held = plan.joined(Plan.from_dict(d))
         before = Plan.from_dict(d).protocol()
         if before != plan.protocol():
             raise ValueError(
@@ -304,7 +306,7 @@ def execute_plan(
                 "changed since; give another --out, or --set the old values"
             )
     (out / "runs").mkdir(parents=True, exist_ok=True)
-    stored.write_text(json.dumps({**asdict(plan), "settings": settings}))
+    stored.write_text(json.dumps({**asdict(held), "settings": settings}))
     jobs = [
         Job(
             run_name(s),

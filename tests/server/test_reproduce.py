@@ -107,7 +107,14 @@ def test_numbers_come_from_the_stored_runs(report):
 
 
 def test_resume_runs_only_what_is_missing(report):
+    from dataclasses import replace
+
     assert execute(PLAN, report, processes=1) == []
+    # a command for part of the folder runs nothing, and its plan.json keeps the whole
+    assert execute(replace(PLAN, experiments=("collision",)), report, processes=1) == []
+    stored = json.loads((report / "plan.json").read_text())
+    assert stored["experiments"] == ["independent", "sequential", "collision"]
+    assert stored["blocks"] == [2] and stored["seeds"] == [0]
     (report / "runs" / "collision-B2-seed0-without.json").unlink()  # one learning iteration
     assert execute(PLAN, report, processes=1) == ["collision-B2-seed0-without"]
 
@@ -135,6 +142,14 @@ def test_a_plans_changed_settings_reach_every_run_and_a_folder_keeps_one_protoco
         execute(other, report, processes=1)
     with pytest.raises(ValueError, match="'transfer_rescue': 'holding'"):
         execute(replace(PLAN, transfer_rescue="previous"), report, processes=1)
+    for other in (  # what shapes a run or scores it (Table I's cap and criterion)
+        replace(PLAN, iterations=3),
+        replace(PLAN, test_runs=3),
+        replace(PLAN, collision_trials=2),
+        replace(PLAN, criterion_cm=1.0),
+    ):
+        with pytest.raises(ValueError, match="holds runs made with"):
+            execute(other, report, processes=1)
     assert sorted(p.name for p in (report / "runs").iterdir()) == stored
     # a default that changed since the runs were made (here: the plan as if the runs had
     # started every block at its own offset) is refused too, and named
