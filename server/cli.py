@@ -276,7 +276,10 @@ def sweep(args, parser: argparse.ArgumentParser) -> int:
         )
     except SettingError as e:
         parser.error(str(e))
-    summary, outcome = run_sweep(plan, args.out, _backend(args))
+    try:
+        summary, outcome = run_sweep(plan, args.out, _backend(args))
+    except SettingError as e:  # a folder whose runs were made otherwise
+        parser.error(str(e))
     print(f"summary: {summary} (every run: {args.out / 'results.json'})")
     return _failed(outcome)
 

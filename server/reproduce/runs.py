@@ -3,7 +3,6 @@ by the command's process the moment it comes back."""
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from dataclasses import asdict
@@ -11,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..experiments import folder
 from ..experiments.executor import Backend, Job, Outcome, ResultStore
 from ..experiments.executor import execute as run_jobs
 from .plan import Plan, run_name
@@ -245,50 +245,15 @@ def execute(
 
 def resolved_settings(plan: Plan) -> dict:
     """Every setting the plan's runs use (the defaults with its changes; the learner's but
-    the seed): a folder's runs must agree in these too, so that a changed default cannot mix
-    two protocols in one folder."""
-    from ..pilco_rig import default_learner_config
-    from ..sweep.grid import apply
-
-    rig, episode, learner = apply(dict(plan.changes))
-    config = dataclasses.asdict(default_learner_config(episode, 0, **learner))
-    config.pop("seed")
-    return {
-        "sim": rig.model_dump(mode="json"),
-        "episode": episode.model_dump(mode="json"),
-        "learner": config,
-    }
-
-
-def _as_stored(stored: dict, now: dict) -> dict:
-    """A folder's stored settings read as a stored session's are: a setting added since takes
-    the value such runs ran with (the models' ``ADDED_LATER``) or, where a new setting left
-    the old behaviour as its default, that default; the learner's missing fields, today's."""
-    from ..robot.config import EpisodeSettings, RigSettings
-
-    return {
-        "sim": RigSettings.from_snapshot(stored.get("sim", {})).model_dump(mode="json"),
-        "episode": EpisodeSettings.from_snapshot(stored.get("episode", {})).model_dump(mode="json"),
-        "learner": {**now["learner"], **stored.get("learner", {})},
-    }
-
-
-def _differences(a: dict, b: dict, prefix: str = "") -> list[str]:
-    out = []
-    for k in sorted(set(a) | set(b)):
-        x, y = a.get(k), b.get(k)
-        if isinstance(x, dict) and isinstance(y, dict):
-            out += _differences(x, y, f"{prefix}{k}.")
-        elif x != y:
-            out.append(f"{prefix}{k}: {x!r} there, {y!r} now")
-    return out
+    the seed): a folder's runs must agree in these too."""
+    return folder.resolved_settings(plan.changes)
 
 
 def execute_plan(
     plan: Plan, out: Path, backend: Backend, env: dict[str, str] | None = None
 ) -> Outcome:
     stored = out / "plan.json"
-    settings = json.loads(json.dumps(resolved_settings(plan)))  # as stored: lists, not tuples
+    settings = resolved_settings(plan)
     held = plan  # what the folder was asked for, over every command into it
     if stored.exists() and any((out / "runs").glob("*.json")):
         d = json.loads(stored.read_text())
@@ -298,8 +263,7 @@ def execute_plan(
             raise ValueError(
                 f"{out} holds runs made with {before}, not {plan.protocol()}: give another --out"
             )
-        before_settings = _as_stored(d["settings"], settings) if "settings" in d else settings
-        changed = _differences(before_settings, settings)  # older folders: none
+        changed = folder.changed_since(d, settings)
         if changed:
             raise ValueError(
                 f"{out} holds runs made with other settings ({'; '.join(changed)}): a default "

@@ -88,6 +88,29 @@ def test_a_rerun_runs_nothing_and_writes_the_same(local, jax_cache):
     assert (local / "results.json").read_text() == before
 
 
+def test_a_rerun_with_other_iterations_or_under_another_default_is_refused(local, jax_cache):
+    """Stored runs keep the iterations, the test runs and the defaults they were made with: a
+    command that differs in one is refused before anything runs or is written."""
+    from dataclasses import replace
+
+    from server.sweep import SettingError
+
+    files = {p.name: p.read_bytes() for p in local.rglob("*") if p.is_file()}
+    for other in (replace(PLAN, iterations=2), replace(PLAN, test_runs=2)):
+        with pytest.raises(SettingError, match="iterations and 1 test runs, not"):
+            main(other, local, Backend(processes=1), env=jax_cache)
+    stored = json.loads((local / "plan.json").read_text())
+    assert stored["settings"]["episode"]["horizon"] == 10
+    stored["settings"]["episode"]["horizon"] = 8  # as if the runs had been made under it
+    (local / "plan.json").write_text(json.dumps(stored))
+    try:
+        with pytest.raises(SettingError, match="episode.horizon: 8 there, 10 now"):
+            main(PLAN, local, Backend(processes=1), env=jax_cache)
+    finally:
+        (local / "plan.json").write_bytes(files["plan.json"])
+    assert {p.name: p.read_bytes() for p in local.rglob("*") if p.is_file()} == files
+
+
 def _ray_workers() -> list[int]:
     """PIDs of Ray worker processes running a job (Ray names them after the task)."""
     pids = []

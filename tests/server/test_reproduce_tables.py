@@ -56,15 +56,14 @@ def test_the_defaults_reproduction_folder_resumes_under_todays_settings():
     import json
     from pathlib import Path
 
-    from server.reproduce.runs import _as_stored, _differences, resolved_settings
+    from server.experiments.folder import changed_since
+    from server.reproduce.runs import resolved_settings
 
     stored = json.loads(
         (Path(__file__).parents[2] / "data/reports/rss2011-solid/plan.json").read_text()
     )
     assert stored["settings"]["episode"]["path_combine"] == "mean"
-    plan = Plan.from_dict(stored)
-    now = json.loads(json.dumps(resolved_settings(plan)))
-    assert _differences(_as_stored(stored["settings"], now), now) == []
+    assert changed_since(stored, resolved_settings(Plan.from_dict(stored))) == []
 
 
 def test_table3_is_one_line_in_a_folder_without_collision_runs():
