@@ -5,14 +5,13 @@ what differs from now, so that a default changed since cannot mix two protocols 
 from __future__ import annotations
 
 import dataclasses
+import json
 from typing import Any
 
 
 def resolved_settings(changes: tuple[tuple[str, Any], ...] = ()) -> dict:
     """Every setting a run uses: the defaults with ``changes`` (``--set`` paths), the
     learner's but the seed, as JSON stores them (lists, not tuples)."""
-    import json
-
     from ..pilco_rig import default_learner_config
     from ..sweep.grid import apply
 
