@@ -274,11 +274,8 @@ def sweep(args, parser: argparse.ArgumentParser) -> int:
             args.test_runs,
             args.set,
         )
-    except SettingError as e:
-        parser.error(str(e))
-    try:
         summary, outcome = run_sweep(plan, args.out, _backend(args))
-    except SettingError as e:  # a folder whose runs were made otherwise
+    except SettingError as e:  # a bad --set, or a folder whose runs were made otherwise
         parser.error(str(e))
     print(f"summary: {summary} (every run: {args.out / 'results.json'})")
     return _failed(outcome)

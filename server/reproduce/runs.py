@@ -243,25 +243,20 @@ def execute(
     return execute_plan(plan, out, backend or Backend(processes=processes), env).done
 
 
-def resolved_settings(plan: Plan) -> dict:
-    """Every setting the plan's runs use (the defaults with its changes; the learner's but
-    the seed): a folder's runs must agree in these too."""
-    return folder.resolved_settings(plan.changes)
-
-
 def execute_plan(
     plan: Plan, out: Path, backend: Backend, env: dict[str, str] | None = None
 ) -> Outcome:
     stored = out / "plan.json"
-    settings = resolved_settings(plan)
+    settings = folder.resolved_settings(plan.changes)  # the defaults with the plan's changes
     held = plan  # what the folder was asked for, over every command into it
     if stored.exists() and any((out / "runs").glob("*.json")):
         d = json.loads(stored.read_text())
-        held = plan.joined(Plan.from_dict(d))
-        before = Plan.from_dict(d).protocol()
-        if before != plan.protocol():
+        before = Plan.from_dict(d)
+        held = plan.joined(before)
+        if before.protocol() != plan.protocol():
             raise ValueError(
-                f"{out} holds runs made with {before}, not {plan.protocol()}: give another --out"
+                f"{out} holds runs made with {before.protocol()}, not {plan.protocol()}: "
+                "give another --out"
             )
         changed = folder.changed_since(d, settings)
         if changed:

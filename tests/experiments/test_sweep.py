@@ -95,7 +95,10 @@ def test_a_rerun_with_other_iterations_or_under_another_default_is_refused(local
 
     from server.sweep import SettingError
 
-    files = {p.name: p.read_bytes() for p in local.rglob("*") if p.is_file()}
+    def snapshot() -> dict[str, bytes]:
+        return {str(p.relative_to(local)): p.read_bytes() for p in local.rglob("*") if p.is_file()}
+
+    files = snapshot()
     for other in (replace(PLAN, iterations=2), replace(PLAN, test_runs=2)):
         with pytest.raises(SettingError, match="iterations and 1 test runs, not"):
             main(other, local, Backend(processes=1), env=jax_cache)
@@ -108,7 +111,7 @@ def test_a_rerun_with_other_iterations_or_under_another_default_is_refused(local
             main(PLAN, local, Backend(processes=1), env=jax_cache)
     finally:
         (local / "plan.json").write_bytes(files["plan.json"])
-    assert {p.name: p.read_bytes() for p in local.rglob("*") if p.is_file()} == files
+    assert snapshot() == files
 
 
 def _ray_workers() -> list[int]:

@@ -56,14 +56,13 @@ def test_the_defaults_reproduction_folder_resumes_under_todays_settings():
     import json
     from pathlib import Path
 
-    from server.experiments.folder import changed_since
-    from server.reproduce.runs import resolved_settings
+    from server.experiments.folder import changed_since, resolved_settings
 
     stored = json.loads(
         (Path(__file__).parents[2] / "data/reports/rss2011-solid/plan.json").read_text()
     )
     assert stored["settings"]["episode"]["path_combine"] == "mean"
-    assert changed_since(stored, resolved_settings(Plan.from_dict(stored))) == []
+    assert changed_since(stored, resolved_settings(Plan.from_dict(stored).changes)) == []
 
 
 def test_table3_is_one_line_in_a_folder_without_collision_runs():
