@@ -1,5 +1,6 @@
 """``pilco-lab bench robot``: render time per RGB-D frame (noise-free render, and with the
-sensor model), tracker time per 640 x 480 frame (goal <= 3 ms), and the wall time of one
+sensor model), tracker time per 640 x 480 frame (goal <= 3 ms; and where the block moved
+beyond the search window, so the whole image is searched), and the wall time of one
 simulated trial without learning (goal <= 0.5 s). Median and 90th percentile of repeats; pin
 to one core (``--cpu 0``) for numbers that mean something on a VM.
 """
@@ -27,7 +28,7 @@ def measure(seed: int = 0) -> dict:
 
     run = start_run(Task(2, 1), seed)
     robot, cam = run.robot, run.robot.camera
-    render, frame_t, track_t = [], [], []
+    render, frame_t, track_t, whole_t = [], [], [], []
     for _ in range(30):
         t = time.perf_counter()
         cam.render_state()
@@ -40,6 +41,9 @@ def measure(seed: int = 0) -> dict:
         t = time.perf_counter()
         run.tracker.track(frame)
         track_t.append(time.perf_counter() - t)
+        t = time.perf_counter()  # the window misses the block: the whole image is searched
+        run.tracker.track(frame, near=(0.0, 0.0))
+        whole_t.append(time.perf_counter() - t)
     trial = []
     for _ in range(5):
         t = time.perf_counter()
@@ -50,6 +54,7 @@ def measure(seed: int = 0) -> dict:
         "render_rgbd": _stats(render),
         "camera_frame": _stats(frame_t),
         "tracker": _stats(track_t),
+        "tracker_whole": _stats(whole_t),
         "trial": _stats(trial),
         "sim_seconds_per_trial": run.episode.ramp
         + run.episode.observe
@@ -62,6 +67,7 @@ ROWS = [
     ("render_rgbd", "render RGB + depth, 640 x 480", None),
     ("camera_frame", "camera frame (render + sensor noise)", None),
     ("tracker", "tracker, one 640 x 480 frame", 3.0),
+    ("tracker_whole", "... the block beyond the search window: the whole image", None),
     ("trial", "one simulated trial, no learning", 500.0),
 ]
 

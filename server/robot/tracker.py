@@ -14,10 +14,12 @@ about 1.55 seen from 20 degrees above). The state is that centre in the camera f
 y down, z forward; metres).
 
 Tracking: the seed region's colour range (HSV percentiles plus margins) is matched in a window
-around the last position; matches are grouped across the gaps the fingers leave, and the group
-scored best by size and closeness to the last position is the block. Too few pixels (a mostly
-hidden block, whose position would be biased), no depth, a region far larger than a block or
-an implausible jump all return a lost observation with the reason: never a silently wrong
+around the last position, or in the whole image where the block is not there or the window's
+edge cuts its region (a block that moved further than the window since the last frame);
+matches are grouped across the gaps the fingers leave, and the group scored best by size and
+closeness to the last position is the block. Too few pixels (a mostly hidden block, whose
+position would be biased), no depth, a region far larger than a block or an implausible jump
+all return a lost observation with the reason: never a silently wrong
 position.
 """
 
@@ -52,6 +54,19 @@ def _hsv(rgb: np.ndarray) -> np.ndarray:
 
 
 Window: TypeAlias = tuple[int, int, int, int]  # x0, y0, x1, y1 (pixels, end exclusive)
+
+
+def _cut(region: np.ndarray, window: Window, shape: tuple[int, ...]) -> bool:
+    """Whether ``region`` (in ``window``'s pixels) touches an edge of the window that lies
+    inside the image: the window cut the block's region."""
+    x0, y0, x1, y1 = window
+    H, W = shape[:2]
+    return bool(
+        (x0 > 0 and region[:, 0].any())
+        or (y0 > 0 and region[0].any())
+        or (x1 < W and region[:, -1].any())
+        or (y1 < H and region[-1].any())
+    )
 
 
 class Tracker:
@@ -137,7 +152,10 @@ class Tracker:
         z = float(last.position[2]) if last is not None and last.position is not None else 1.2
         window = self._window(frame, near[0], near[1], z, s.search)
         found = self._find(frame, window, near, z)
-        if found is None:  # not near the last position: look in the whole image
+        if found is None or _cut(found, window, frame.depth.shape):
+            # Not near the last position, or only the part of it the window holds (a block
+            # that moved more than the window's half-size since: a truncated region reads as
+            # a hidden block, or a centre pulled towards the last position): the whole image.
             H, W = frame.depth.shape
             window = (0, 0, W, H)
             found = self._find(frame, window, near, z)

@@ -69,3 +69,26 @@ def test_accuracy_over_whole_trials():
     assert len(errors) >= 30 and lost <= 6
     assert np.median(errors) <= 0.005
     assert errors.max() < 0.02
+
+
+@pytest.mark.parametrize(
+    "move", [(-0.2, 0.3, 0), (0.3, 0.35, 0.05), (0.35, 0.35, 0.15), (-0.4, 0.35, 0.05)]
+)
+def test_a_block_that_moved_beyond_the_search_window(sim, move):
+    """One command from the start moves the held block 13-17 cm, 55-85 px in the image: about
+    the search window's half-size, so the window holds only part of the block's region. The
+    tracker must not take that part for the block, but find it whole. Before, it put the
+    centre 0.7-1.3 cm towards the last position (the first two moves), or called a block cut
+    to under 40% of a face hidden (the last two; a trial holding there lost it to its end)."""
+    start = np.asarray(Task(2, 1).start_pulses(sim.settings))
+    sim.arm.move_to(start, 1.0)
+    sim.clock.sleep_until(sim.clock.now() + 0.5)
+    tracker = Tracker(sim.settings.block.edge)
+    first = tracker.seed(sim.camera.latest(), *sim.block_pixel())
+    sim.arm.move_to(start + [*move, 0.0], 0.5)
+    sim.clock.sleep_until(sim.clock.now() + 0.5)
+    frame = sim.camera.latest()
+    obs = tracker.track(frame)
+    assert obs.ok, obs.reason
+    assert np.hypot(*np.subtract(obs.pixel, first.pixel)) > 45
+    assert np.linalg.norm(obs.position - sim.true_state(frame)) < 0.005
