@@ -60,6 +60,38 @@ def _final_tests(run: dict) -> list[dict]:
     return run["iterations"][-1]["tests"] if "iterations" in run else run["tests"]
 
 
+def _trials(run: dict) -> tuple[list[dict], list[dict]]:
+    """A run's policy training trials and its test runs, every iteration's."""
+    if run["kind"] == "collision":
+        return run["training"], run["tests"]
+    blocks = run["blocks"] if run["kind"] == "sequential" else [run]
+    training = [it for b in blocks for it in b["iterations"]]
+    return training, [t for it in training for t in it["tests"]]
+
+
+def tracking(runs: list[dict]) -> dict:
+    """How often the tracker lost the block, per experiment: the policy training trials and
+    the test runs with a lost step, and the lost steps in all (a lost step's state is NaN:
+    the learner has one point less, and a held arm may keep the block hidden)."""
+    out: dict = {}
+    for kind in ("independent", "sequential", "collision"):
+        training, tests = [], []
+        for r in runs:
+            if r["kind"] == kind:
+                a, b = _trials(r)
+                training += a
+                tests += b
+        if training:
+            out[kind] = {
+                "training": len(training),
+                "training_lost": sum(t.get("lost_steps", 0) > 0 for t in training),
+                "tests": len(tests),
+                "tests_lost": sum(t.get("lost_steps", 0) > 0 for t in tests),
+                "steps_lost": sum(t.get("lost_steps", 0) for t in training + tests),
+            }
+    return out
+
+
 def _deposits(res: dict, kind: str, block: str, per_seed: dict[int, list[dict]]) -> None:
     tests = [t for ts in per_seed.values() for t in ts]
     res["table2"][kind][block] = _rate([t["deposit"] for t in tests])
@@ -373,6 +405,7 @@ def aggregate(out: Path) -> dict:
     }
     P = Plan.from_dict(plan)
     res["table1"] = table1(P, ind, seq, group)
+    res["tracking"] = tracking(runs)
     res["not_converged"] = [
         r["name"] for r in ind + col if _median(_final_tests(r), "distance_cm") > DIVERGED_CM
     ]
@@ -572,6 +605,18 @@ def _distance_lines(res: dict) -> list[str]:
         + (", ".join(res["not_converged"]) or "none")
         + ".",
     ]
+    lost = [
+        f"{kind} {v['training_lost']} of {v['training']} training trials and {v['tests_lost']} "
+        f"of {v['tests']} test runs"
+        for kind, v in res.get("tracking", {}).items()
+    ]
+    if lost:
+        steps = sum(v["steps_lost"] for v in res["tracking"].values())
+        lines += [
+            "",
+            "Trials in which the tracker lost the block for a step or more: "
+            f"{'; '.join(lost)} ({steps} steps in all).",
+        ]
     return lines
 
 

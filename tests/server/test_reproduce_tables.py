@@ -4,7 +4,7 @@
 import pytest
 
 from server.reproduce import Plan
-from server.reproduce.report import table1
+from server.reproduce.report import table1, tracking
 
 PLAN = Plan(blocks=(2, 3), seeds=(0, 1), iterations=3, test_runs=2)
 MET = [{"distance_cm": 1.0, "deposit": True}, {"distance_cm": 1.2, "deposit": True}]
@@ -71,3 +71,48 @@ def test_table3_is_one_line_in_a_folder_without_collision_runs():
     empty = {"table3": {"without": {"B2": {"runs": 0}}, "with": {"B2": {"runs": 0}}}}
     assert _table3_lines(empty)[-1].startswith("No collision runs in this folder")
     assert _reliability_lines(empty) == ["No collision runs in this folder."]
+
+
+def test_tracking_counts_every_iterations_trials_with_a_lost_step():
+    lost, seen = {"lost_steps": 3}, {"lost_steps": 0}
+    runs = [
+        {
+            "kind": "independent",
+            "iterations": [{**lost, "tests": [seen, lost]}, {**seen, "tests": [seen]}],
+        },
+        {
+            "kind": "sequential",
+            "blocks": [
+                {"iterations": [{**seen, "tests": [lost]}]},
+                {"iterations": [{**lost, "tests": []}]},
+            ],
+        },
+        {
+            "kind": "collision",
+            "training": [seen, seen],
+            "tests": [seen, {}],
+        },  # older runs: no count
+    ]
+    t = tracking(runs)
+    assert t["independent"] == {
+        "training": 2,
+        "training_lost": 1,
+        "tests": 3,
+        "tests_lost": 1,
+        "steps_lost": 6,
+    }
+    assert t["sequential"] == {
+        "training": 2,
+        "training_lost": 1,
+        "tests": 1,
+        "tests_lost": 1,
+        "steps_lost": 6,
+    }
+    assert t["collision"] == {
+        "training": 2,
+        "training_lost": 0,
+        "tests": 2,
+        "tests_lost": 0,
+        "steps_lost": 0,
+    }
+    assert tracking([]) == {}
