@@ -46,6 +46,8 @@ def test_results_have_the_papers_tables(report):
     text = (report / "report.md").read_text()
     for heading in ("Table I", "Table II", "Table III", "Fig. 5a", "Fig. 5b", "reliability"):
         assert heading in text
+    assert set(res["tracking"]) == {"independent", "sequential", "collision"}
+    assert "the tracker lost the block for a step or more: independent" in text
     assert (report / "fig5a.png").read_bytes()[:4] == b"\x89PNG"
     assert (report / "fig5b.png").read_bytes()[:4] == b"\x89PNG"
 
