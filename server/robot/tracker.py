@@ -19,8 +19,7 @@ edge cuts its region (a block that moved further than the window since the last 
 matches are grouped across the gaps the fingers leave, and the group scored best by size and
 closeness to the last position is the block. Too few pixels (a mostly hidden block, whose
 position would be biased), no depth, a region far larger than a block or an implausible jump
-all return a lost observation with the reason: never a silently wrong
-position.
+all return a lost observation with the reason: never a silently wrong position.
 """
 
 from __future__ import annotations
