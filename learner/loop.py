@@ -38,7 +38,9 @@ class LearnerConfig:
     horizon: int = 10  # T: prediction and episode length in steps (the arm: 5 s at 2 Hz)
     policy_maxiter: int = 150  # L-BFGS-B iterations per policy search run
     restarts: int = 0  # extra policy-search runs from perturbed starts (best J kept)
-    restart_scale: float = 0.5  # std of the perturbation of every policy parameter
+    # std of the perturbation of every policy parameter, for the restarts and the rescue;
+    # 1.5 (0.5 before) freed 3 of 4 setup-2 runs held beside the tower, docs/experiments.md
+    restart_scale: float = 1.5
     gp_maxiter: int = 300  # L-BFGS-B iterations of evidence maximisation
     noise_floor: float | None = None  # lower bound on the GP noise std (target units)
     sparse_threshold: int = 400  # FITC from this many training points on (the paper: 400)

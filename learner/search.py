@@ -128,7 +128,7 @@ def optimize_policy(
     *,
     maxiter: int = 150,
     restarts: int = 0,
-    restart_scale: float = 0.5,
+    restart_scale: float = 1.5,
     seed: int = 0,
     progress: Progress | None = None,
     cut: StepLimit | None = None,

@@ -50,19 +50,38 @@ def test_table1_counts_each_blocks_trials_to_the_criterion_and_the_cap_where_nev
     assert t1["criterion"] == {"median_distance_cm": 1.5, "deposit": 0.8, "test_runs": 2, "cap": 3}
 
 
-def test_the_defaults_reproduction_folder_resumes_under_todays_settings():
-    """``data/reports/rss2011-solid`` was stored while ``episode.path_combine`` existed (its
-    mean is today's cost): read as stored, its settings are today's with its own change."""
+def _stored_plan(folder: str) -> dict:
     import json
     from pathlib import Path
 
+    return json.loads(
+        (Path(__file__).parents[2] / "data/reports" / folder / "plan.json").read_text()
+    )
+
+
+def test_the_defaults_reproduction_folder_resumes_under_todays_settings():
+    """``data/reports/rss2011-restart-scale`` holds the defaults' reproduction: its settings
+    are today's with its own change, which is today's default."""
     from server.experiments.folder import changed_since, resolved_settings
 
-    stored = json.loads(
-        (Path(__file__).parents[2] / "data/reports/rss2011-solid/plan.json").read_text()
-    )
-    assert stored["settings"]["episode"]["path_combine"] == "mean"
+    stored = _stored_plan("rss2011-restart-scale")
+    assert changed_since(stored, resolved_settings()) == []
     assert changed_since(stored, resolved_settings(Plan.from_dict(stored).changes)) == []
+
+
+def test_an_older_folder_differs_from_today_only_where_the_defaults_moved():
+    """``data/reports/rss2011-solid`` was stored while ``episode.path_combine`` existed (its
+    mean is today's cost) and ``learner.restart_scale`` was 0.5: read as stored, its settings
+    are today's with its own change and that one."""
+    from server.experiments.folder import changed_since, resolved_settings
+
+    stored = _stored_plan("rss2011-solid")
+    assert stored["settings"]["episode"]["path_combine"] == "mean"
+    changes = (*Plan.from_dict(stored).changes, ("learner.restart_scale", 0.5))
+    assert changed_since(stored, resolved_settings(Plan.from_dict(stored).changes)) == [
+        "learner.restart_scale: 0.5 there, 1.5 now"
+    ]
+    assert changed_since(stored, resolved_settings(changes)) == []
 
 
 def test_table3_is_one_line_in_a_folder_without_collision_runs():
