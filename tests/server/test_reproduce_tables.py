@@ -77,11 +77,11 @@ def test_an_older_folder_differs_from_today_only_where_the_defaults_moved():
 
     stored = _stored_plan("rss2011-solid")
     assert stored["settings"]["episode"]["path_combine"] == "mean"
-    changes = (*Plan.from_dict(stored).changes, ("learner.restart_scale", 0.5))
-    assert changed_since(stored, resolved_settings(Plan.from_dict(stored).changes)) == [
+    own = Plan.from_dict(stored).changes
+    assert changed_since(stored, resolved_settings(own)) == [
         "learner.restart_scale: 0.5 there, 1.5 now"
     ]
-    assert changed_since(stored, resolved_settings(changes)) == []
+    assert changed_since(stored, resolved_settings((*own, ("learner.restart_scale", 0.5)))) == []
 
 
 def test_table3_is_one_line_in_a_folder_without_collision_runs():
