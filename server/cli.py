@@ -244,6 +244,7 @@ def reproduce(args, parser: argparse.ArgumentParser) -> int:
         collision_trials=args.collision_trials,
         changes=changes,
         transfer_rescue=args.transfer_rescue,
+        transfer_policy=args.transfer_policy,
     )
     out = args.out or DATA / "reports" / "rss2011"
     try:
@@ -456,6 +457,14 @@ def _reproduce_args(rp: argparse.ArgumentParser) -> None:
         default="holding",
         help="sequential: where a transferred block's stalled searches start again, the new "
         "block's holding policy (as a transferred session) or the previous block's policy",
+    )
+    rp.add_argument(
+        "--transfer-policy",
+        choices=["previous", "holding"],  # reproduce.plan.TRANSFER_POLICIES
+        default="previous",
+        help="sequential: the policy a transferred block's first search starts from, the "
+        "previous block's (the paper's transfer) or the new block's holding policy (the data "
+        "and the model transferred only, the paper's ablation)",
     )
     _add_backend(rp)
 

@@ -9,6 +9,7 @@ import numpy as np
 
 EXPERIMENTS = ("independent", "sequential", "collision")
 TRANSFER_RESCUES = ("holding", "previous")
+TRANSFER_POLICIES = ("previous", "holding")
 
 
 @dataclass(frozen=True)
@@ -19,7 +20,12 @@ class Plan:
     ``test_runs`` at most ``criterion_cm`` and at least ``criterion_deposit`` deposited.
     ``transfer_rescue``: where a transferred block's stalled searches start again (the
     sequential experiment): ``holding``, the new block's holding policy, as a transferred
-    session's worker does; ``previous``, the previous block's final policy."""
+    session's worker does; ``previous``, the previous block's final policy.
+    ``transfer_policy``: the policy a transferred block's first search starts from: ``previous``,
+    the previous block's final policy (RSS 2011 Sec. V-B reuses "both the dynamics model and the
+    controller parameters"), or ``holding``, the new block's holding policy, so that only the
+    data and the model are transferred (the paper's ablation: "resetting the controller
+    parameters to zero and retraining leads to very similar results")."""
 
     blocks: tuple[int, ...] = (2, 3, 4, 5, 6)
     seeds: tuple[int, ...] = (0, 1, 2, 3)
@@ -33,10 +39,13 @@ class Plan:
     #: them (``(("episode.aim_scale", 0.0), ...)``): the protocol the report is about
     changes: tuple[tuple[str, Any], ...] = ()
     transfer_rescue: str = "holding"
+    transfer_policy: str = "previous"
 
     def __post_init__(self) -> None:
         if self.transfer_rescue not in TRANSFER_RESCUES:
             raise ValueError(f"transfer_rescue: one of {TRANSFER_RESCUES}")
+        if self.transfer_policy not in TRANSFER_POLICIES:
+            raise ValueError(f"transfer_policy: one of {TRANSFER_POLICIES}")
 
     def protocol(self) -> dict[str, Any]:
         """What must agree between a folder's stored runs and more runs made into it: what
@@ -44,6 +53,7 @@ class Plan:
         return {
             "changes": list(self.changes),
             "transfer_rescue": self.transfer_rescue,
+            "transfer_policy": self.transfer_policy,
             "iterations": self.iterations,
             "test_runs": self.test_runs,
             "collision_trials": self.collision_trials,

@@ -506,6 +506,12 @@ def write_report(out: Path) -> Path:
             "the previous block's policy."
             if res["plan"].get("transfer_rescue") == "previous"
             else "the new block's holding policy."
+        )
+        + (
+            " A transferred block's first search starts from its holding policy: only the data"
+            " and the model are transferred."
+            if res["plan"].get("transfer_policy") == "holding"
+            else ""
         ),
         "",
         "## Distance at T after the last learning iteration (setup 1, independent)",

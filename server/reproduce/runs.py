@@ -63,6 +63,7 @@ class _Session:
         learner=None,
         changes=(),
         rescue: str = "holding",
+        policy: str = "previous",
     ):
         from ..robot.tasks import Task
 
@@ -78,6 +79,8 @@ class _Session:
                 cut=new.cut,
                 prior=new.prior,
             )
+            if policy == "holding":  # the data and the model only (Plan.transfer_policy)
+                self.run.learner.policy = new.policy
 
     def trial(self, policy, kind: str):
         from ..pilco_rig import trial
@@ -185,7 +188,13 @@ def run_one(spec: tuple, plan: Plan) -> dict:
         blocks, learner, trials = [], None, 1
         for block in plan.blocks:
             s = _Session(
-                block, 1, seed, learner=learner, changes=plan.changes, rescue=plan.transfer_rescue
+                block,
+                1,
+                seed,
+                learner=learner,
+                changes=plan.changes,
+                rescue=plan.transfer_rescue,
+                policy=plan.transfer_policy,
             )
             if learner is None:
                 s.add_trial(shared)

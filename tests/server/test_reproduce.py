@@ -148,6 +148,7 @@ def test_a_plans_changed_settings_reach_every_run_and_a_folder_keeps_one_protoco
         replace(PLAN, iterations=3),
         replace(PLAN, test_runs=3),
         replace(PLAN, collision_trials=2),
+        replace(PLAN, transfer_policy="holding"),
         replace(PLAN, criterion_cm=1.0),
     ):
         with pytest.raises(ValueError, match="holds runs made with"):
@@ -229,3 +230,37 @@ def test_the_transfer_can_rescue_from_the_previous_blocks_policy():
         second.close()
     with pytest.raises(ValueError):
         Plan(transfer_rescue="elsewhere")
+
+
+def test_the_transfer_can_carry_the_data_and_the_model_only():
+    """``--transfer-policy holding``: a transferred block's first search starts from the new
+    block's holding policy (the paper's ablation, Sec. V-B), with the previous block's data
+    and model; the default carries the previous block's policy too."""
+    from server.reproduce.runs import _Session
+
+    first = _Session(2, 1, 0)
+    try:
+        learned = first.run.learner.policy.perturbed(np.random.default_rng(0), 0.5)
+        first.run.learner.policy = learned
+        first.run.learner.add_trial(np.zeros((11, 3)), np.full((10, 4), 1.5))
+        reset = _Session(3, 1, 0, learner=first.run.learner, policy="holding")
+        kept, fresh = _Session(3, 1, 0, learner=first.run.learner), _Session(3, 1, 0)
+    finally:
+        first.close()
+    try:
+        new = reset.run.learner
+        assert kept.run.learner.policy is learned and new.policy is not learned
+        assert len(new.trials) == 1 and new.model is first.run.learner.model
+        want = fresh.run.learner.policy.to_dict()
+        got = new.policy.to_dict()
+        assert set(got) == set(want)
+        for k, v in want.items():
+            assert np.array_equal(np.asarray(got[k]), np.asarray(v)), k
+        assert not all(
+            np.array_equal(np.asarray(v), np.asarray(learned.to_dict()[k])) for k, v in want.items()
+        )
+    finally:
+        for s in (reset, kept, fresh):
+            s.close()
+    with pytest.raises(ValueError):
+        Plan(transfer_policy="elsewhere")
