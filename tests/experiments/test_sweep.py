@@ -1,5 +1,5 @@
 """A reduced sweep on the local pool: what it stores and writes, and resuming; the same sweep
-on a local Ray cluster, with one worker killed mid-run, gives the same numbers."""
+on a local Ray cluster, its one run's worker killed mid-run, gives the same numbers."""
 
 import json
 import os
@@ -22,6 +22,10 @@ pytestmark = pytest.mark.slow  # learning runs
 
 QUICK_CHANGES = {f"learner.{k}": v for k, v in QUICK.items()}  # the suite's quick search
 SETS = ["sim.servo.jerk=0,1.8", *(f"{p}={v}" for p, v in QUICK_CHANGES.items())]
+#: The Ray sweep: one of PLAN's runs (the grid's first value names the same run), on one CPU.
+#: One run is enough to see a killed worker's job run again and give the local numbers; Ray's
+#: other failures (a job that always dies, one that raises) are test_executor.py's.
+RAY_SETS = ["sim.servo.jerk=0", *SETS[1:]]
 QUICK_LABEL = " ".join(f"{p}={v}" for p, v in QUICK_CHANGES.items())
 PLAN = make_plan([2], [1], [0, 1], 1, 1, SETS)
 
@@ -150,8 +154,8 @@ def test_ray_gives_the_same_numbers_with_a_worker_killed_mid_run(local, tmp_path
         "--ray",
         "local",
         "--processes",
-        "2",
-        *[a for s in SETS for a in ("--set", s)],
+        "1",
+        *[a for s in RAY_SETS for a in ("--set", s)],
     ]
     proc = subprocess.Popen(cmd, env={**os.environ, **jax_cache}, stderr=subprocess.PIPE, text=True)
     killed, deadline = None, time.monotonic() + 240
@@ -168,6 +172,8 @@ def test_ray_gives_the_same_numbers_with_a_worker_killed_mid_run(local, tmp_path
     assert proc.returncode == 0, stderr
     theirs = ResultStore(local / "runs")
     ours = ResultStore(out / "runs")
-    for spec in make_plan([2], [1], [0], 1, 1, SETS).runs():
+    specs = list(make_plan([2], [1], [0], 1, 1, RAY_SETS).runs())
+    assert [s.name for s in specs] == [next(PLAN.runs()).name]  # the local fixture's first run
+    for spec in specs:
         assert ours.has(spec.name), f"{spec.name} was dropped"
         assert numbers(ours.load(spec.name)) == numbers(theirs.load(spec.name))
