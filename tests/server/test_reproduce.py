@@ -243,6 +243,7 @@ def test_the_transfer_can_carry_the_data_and_the_model_only():
         learned = first.run.learner.policy.perturbed(np.random.default_rng(0), 0.5)
         first.run.learner.policy = learned
         first.run.learner.add_trial(np.zeros((11, 3)), np.full((10, 4), 1.5))
+        model = first.run.learner.model = object()  # a stand-in: the transfer hands it on
         reset = _Session(3, 1, 0, learner=first.run.learner, policy="holding")
         kept, fresh = _Session(3, 1, 0, learner=first.run.learner), _Session(3, 1, 0)
     finally:
@@ -250,7 +251,7 @@ def test_the_transfer_can_carry_the_data_and_the_model_only():
     try:
         new = reset.run.learner
         assert kept.run.learner.policy is learned and new.policy is not learned
-        assert len(new.trials) == 1 and new.model is first.run.learner.model
+        assert len(new.trials) == 1 and new.model is model
         want = fresh.run.learner.policy.to_dict()
         got = new.policy.to_dict()
         assert set(got) == set(want)
